@@ -1,0 +1,27 @@
+# The two commands of the README: `make demo` (the main job) and `make test`.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint setup clean
+
+setup: $(STAMP)
+
+$(STAMP): setup.py requirements/core.txt requirements/ros.txt requirements/dev.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[core,ros,dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/revealnet demo --out demo_out
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint
+	$(PY) -m pytest -q test
+
+clean:
+	rm -rf $(VENV) build install log demo_out

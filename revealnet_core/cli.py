@@ -1,0 +1,39 @@
+"""
+The ``revealnet`` command line: one subcommand per module.
+
+Each subcommand module defines ``add_arguments(parser)`` and ``run(args) -> int``; it is imported
+only when its subcommand runs (no work at import time).
+"""
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+SUBCOMMANDS = {
+    'fuse-demo-room': ('revealnet_core.fusion.demo_room', 'fuse the synthetic benchmark room'),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='revealnet', description='RevealNet: seeing behind objects in RGB-D scans.')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        sub_parser = sub.add_parser(name, help=help_text, description=help_text)
+        sub_parser.set_defaults(_module=module_name)
+        importlib.import_module(module_name).add_arguments(sub_parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    return int(importlib.import_module(args._module).run(args) or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
