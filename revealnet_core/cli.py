@@ -11,7 +11,7 @@ import sys
 
 # name -> (module, one-line help)
 SUBCOMMANDS = {
-    'fuse-demo-room': ('revealnet_core.fusion.demo_room', 'fuse the synthetic benchmark room'),
+    'demo': ('revealnet_core.demo', 'run the main job: scan a demo room and complete its objects'),
 }
 
 
