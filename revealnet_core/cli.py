@@ -11,7 +11,6 @@ import sys
 
 # name -> (module, one-line help)
 SUBCOMMANDS = {
-    'demo': ('revealnet_core.demo', 'run the main job: scan a demo room and complete its objects'),
 }
 
 
