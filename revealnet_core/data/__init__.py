@@ -1,0 +1,1 @@
+"""Data: sample format, synthetic scenes, dataset readers and training crops."""

@@ -1,0 +1,1 @@
+"""Synthetic scenes: procedural rooms and ray-cast RGB-D frames."""
