@@ -1,0 +1,162 @@
+"""
+Scene in, completed objects out: the network's API for the node, the replay tool and the demo.
+
+``RevealNetPredictor.predict`` takes a dense TSDF crop (voxel units, +-3 truncation), its known
+flags, its lattice-aligned :class:`Grid` and the colour keyframes, runs the network once on the
+whole grid and returns :class:`CompletedObject`\\ s in the world frame (metres). An object's
+occupancy lives on the scene lattice: voxel (0, 0, 0) of ``occupancy`` is scene voxel
+``offset``, so ``origin_m = grid.origin_m + offset * voxel_size_m``. ``observed`` marks the
+occupied voxels on the observed surface (known and ``|tsdf| < 1`` voxel).
+"""
+
+from dataclasses import dataclass
+import os
+
+import numpy as np
+import torch
+
+from revealnet_core.geometry.grid import Grid
+from revealnet_core.objects import CompletedObject, Keyframes
+
+DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'weights', 'lite.pt')
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    weights_path: str | None = None    # None = the shipped revealnet_core/weights/lite.pt
+    device: str = 'cpu'
+    score_threshold: float = 0.5       # minimum class probability of a detection
+    max_views: int = 20                # keyframes back-projected per call (greedy coverage)
+    nms_iou: float = 0.3               # class-wise NMS of the final boxes
+    max_objects: int = 64
+
+
+def network_input(tsdf_vox: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """``(2, X, Y, Z)`` float32: TSDF clipped to +-3 (-3 where unknown) and the known flag."""
+    tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
+    known = np.asarray(known, dtype=bool)
+    if tsdf_vox.ndim != 3 or tsdf_vox.shape != known.shape:
+        raise ValueError(f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf_vox.shape} '
+                         f'and {known.shape}')
+    tsdf = np.where(known, np.clip(tsdf_vox, -3.0, 3.0), -3.0)
+    return np.stack([tsdf, known.astype(np.float32)]).astype(np.float32)
+
+
+class RevealNetPredictor:
+    """A trained RevealNet with its anchors, ready to complete scenes."""
+
+    def __init__(self, config: InferenceConfig = InferenceConfig()):
+        from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
+        path = config.weights_path or DEFAULT_WEIGHTS
+        state = load_checkpoint(path)
+        model, anchors = model_from_checkpoint(state, config.device, path)
+        self._setup(model, anchors, config)
+        self.weights_path = path
+        self.step = int(state.get('step', 0))
+
+    def _setup(self, model, anchors, config: InferenceConfig) -> None:
+        self.model = model.to(config.device).eval()
+        self.anchors_vox = np.asarray(anchors, dtype=np.float32)
+        self.config = config
+        self.device = torch.device(config.device)
+
+    @classmethod
+    def from_model(cls, model, anchors, config: InferenceConfig = InferenceConfig()
+                   ) -> 'RevealNetPredictor':
+        """Wrap an in-memory model (e.g. untrained, or being trained) without reading a file."""
+        self = cls.__new__(cls)
+        self._setup(model, anchors, config)
+        self.weights_path = None
+        self.step = 0
+        return self
+
+    def _select_views(self, keyframes: Keyframes, tsdf_vox: np.ndarray, known: np.ndarray,
+                      grid: Grid) -> Keyframes:
+        if len(keyframes) <= self.config.max_views:
+            return keyframes
+        from revealnet_core.fusion.keyframes import select_keyframes
+        idx = np.argwhere(known & (np.abs(tsdf_vox) < 1.0))
+        points_m = np.asarray(grid.origin_m) + (idx + 0.5) * grid.voxel_size_m
+        sel = np.asarray(select_keyframes(keyframes, points_m.astype(np.float32),
+                                          self.config.max_views,
+                                          self.model.config.depth_tolerance_vox
+                                          * grid.voxel_size_m), dtype=np.int64)
+        return Keyframes(keyframes.images[sel], keyframes.depths_m[sel], keyframes.K[sel],
+                         keyframes.T_world_cam[sel])
+
+    def predict(self, tsdf_vox: np.ndarray, known: np.ndarray, grid: Grid,
+                keyframes: Keyframes | None) -> list[CompletedObject]:
+        """
+        Detect and complete the objects of a scene.
+
+        Args:
+            tsdf_vox: ``(X, Y, Z)`` float32 TSDF in voxel units (network channel 0 semantics).
+            known: ``(X, Y, Z)`` bool, observed at least once.
+            grid: the lattice-aligned grid of the arrays (its voxel size must be the model's).
+            keyframes: colour keyframes (``None`` or empty: no colour).
+
+        Returns:
+            objects by decreasing score, ids 0..K-1.
+        """
+        from revealnet_core.model.color import ColorViews
+        x_np = network_input(tsdf_vox, known)
+        if tuple(grid.dims) != x_np.shape[1:]:
+            raise ValueError(f'grid dims {tuple(grid.dims)} do not match arrays {x_np.shape[1:]}')
+        model_vs = self.model.config.voxel_size_m
+        if abs(grid.voxel_size_m - model_vs) > 0.01 * model_vs:
+            raise ValueError(f'grid voxel size {grid.voxel_size_m} m, the model was trained at '
+                             f'{model_vs} m')
+        if min(grid.dims) == 0:
+            return []
+        known = np.asarray(known, dtype=bool)
+        tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
+        views = None
+        if keyframes is not None and len(keyframes) > 0 and self.model.config.use_color:
+            keyframes = self._select_views(keyframes, tsdf_vox, known, grid)
+            views = ColorViews.from_keyframes(keyframes, grid.origin_m, grid.voxel_size_m,
+                                              self.device)
+        x = torch.from_numpy(x_np)[None].to(self.device)
+        det = self.model.detect(x, views, self.config.score_threshold, self.config.nms_iou,
+                                self.config.max_objects)
+        surface = known & (np.abs(tsdf_vox) < 1.0)
+        origin = np.asarray(grid.origin_m, dtype=np.float64)
+        vs = float(grid.voxel_size_m)
+        objects = []
+        boxes = det.boxes_vox.cpu().numpy().astype(np.float64)
+        for k in range(boxes.shape[0]):
+            occ = det.masks[k].cpu().numpy().astype(bool)
+            lo = np.asarray(det.offsets[k], dtype=np.int64)
+            hi = lo + np.asarray(occ.shape)
+            observed = occ & surface[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+            objects.append(CompletedObject(
+                id=k, class_id=int(det.classes[k]), score=float(det.scores[k]),
+                box_min_m=origin + boxes[k, :3] * vs, box_max_m=origin + boxes[k, 3:] * vs,
+                origin_m=origin + lo * vs, voxel_size_m=vs, occupancy=occ, observed=observed,
+                extra={'offset_vox': lo.tolist()}))
+        return objects
+
+    def predict_volume(self, volume, keyframes: Keyframes | None) -> list[CompletedObject]:
+        """Run :meth:`predict` on the observed region of a ``TSDFVolume`` (empty volume: [])."""
+        grid = volume.observed_grid()
+        if grid is None or min(grid.dims) == 0:
+            return []
+        crop = volume.extract(grid)
+        return self.predict(crop.tsdf_vox, crop.known, crop.grid, keyframes)
+
+
+def untrained_predictor(device='cpu', score_threshold: float = 0.0, max_objects: int = 8,
+                        seed: int = 0) -> RevealNetPredictor:
+    """
+    A ``lite`` RevealNet with random (seeded) weights and the default anchors, for tests of the
+    parts around the network. With the default threshold 0 it returns up to ``max_objects``
+    arbitrary objects; the global torch RNG is left untouched.
+    """
+    from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
+    from revealnet_core.model.config import LITE
+    from revealnet_core.model.revealnet import build_model
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = build_model(LITE, DEFAULT_ANCHORS_VOX)
+    config = InferenceConfig(device=str(device), score_threshold=score_threshold,
+                             max_objects=max_objects)
+    return RevealNetPredictor.from_model(model, DEFAULT_ANCHORS_VOX, config)

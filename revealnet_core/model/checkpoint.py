@@ -1,0 +1,104 @@
+"""
+RevealNet checkpoints: plain tensors and primitive containers, loaded with ``weights_only=True``.
+
+A checkpoint is a dict with ``format == 'revealnet-checkpoint'``, ``version``, ``model`` (state
+dict), ``config`` (:meth:`ModelConfig.to_dict`), ``anchors_vox`` ``(A, 3)`` float32 tensor,
+``class_names`` and, for training checkpoints, ``optimizer``, ``scheduler``, ``step``,
+``train_config`` and ``rng`` (torch RNG state). Nothing in it is unpickled as an object, so a
+weights file from elsewhere cannot run code.
+"""
+
+import os
+
+import numpy as np
+import torch
+
+from revealnet_core.classes import CLASS_NAMES
+from revealnet_core.model.config import ModelConfig
+from revealnet_core.model.revealnet import build_model, RevealNet
+
+FORMAT = 'revealnet-checkpoint'
+VERSION = 1
+
+
+def save_checkpoint(path: str, model: RevealNet, anchors_vox, optimizer=None, scheduler=None,
+                    step: int = 0, train_config: dict | None = None,
+                    extra: dict | None = None) -> None:
+    """
+    Write a checkpoint atomically (temporary file + rename, so an interrupted save never leaves
+    a truncated file behind). ``model`` may be wrapped in DDP.
+    """
+    model = getattr(model, 'module', model)
+    state = {
+        'format': FORMAT,
+        'version': VERSION,
+        'model': {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        'config': model.config.to_dict(),
+        'anchors_vox': torch.as_tensor(np.asarray(anchors_vox, dtype=np.float32)),
+        'class_names': list(CLASS_NAMES),
+        'step': int(step),
+        'train_config': dict(train_config or {}),
+        'rng': torch.get_rng_state(),
+    }
+    if optimizer is not None:
+        state['optimizer'] = optimizer.state_dict()
+    if scheduler is not None:
+        state['scheduler'] = scheduler.state_dict()
+    if extra:
+        state['extra'] = dict(extra)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f'{path}.tmp{os.getpid()}'
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str, map_location='cpu') -> dict:
+    """
+    Read a checkpoint with ``torch.load(weights_only=True)``.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist (the message names it).
+        ValueError: the file is corrupt, truncated or not a RevealNet checkpoint (names it).
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f'RevealNet weights file not found: {path}')
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:   # torch raises many types for corrupt / foreign / unsafe files
+        raise ValueError(f'{path} is not a readable RevealNet checkpoint: {e}') from e
+    if not isinstance(state, dict) or state.get('format') != FORMAT:
+        raise ValueError(f'{path} is not a RevealNet checkpoint (missing format marker)')
+    if state.get('version') != VERSION:
+        raise ValueError(f'{path}: unsupported checkpoint version {state.get("version")}')
+    for key in ('model', 'config', 'anchors_vox', 'class_names'):
+        if key not in state:
+            raise ValueError(f'{path} is not a complete RevealNet checkpoint: no {key!r}')
+    if list(state['class_names']) != list(CLASS_NAMES):
+        raise ValueError(f'{path}: trained for classes {state["class_names"]}, this code uses '
+                         f'{list(CLASS_NAMES)}')
+    return state
+
+
+def model_from_checkpoint(state: dict, device='cpu', path: str = '<checkpoint>'
+                          ) -> tuple[RevealNet, np.ndarray]:
+    """Build the model of a loaded checkpoint and load its weights; returns (model, anchors)."""
+    try:
+        config = ModelConfig.from_dict(dict(state['config']))
+        anchors = state['anchors_vox'].numpy().astype(np.float32)
+        model = build_model(config, anchors)
+        model.load_state_dict(state['model'])
+    except (ValueError, TypeError, RuntimeError, KeyError) as e:
+        raise ValueError(f'{path}: checkpoint does not match the RevealNet model: {e}') from e
+    return model.to(device), anchors
+
+
+def export_weights(src: str, dst: str) -> None:
+    """Copy a training checkpoint without optimizer / scheduler state (the shipped file)."""
+    state = load_checkpoint(src)
+    for key in ('optimizer', 'scheduler', 'rng'):
+        state.pop(key, None)
+    os.makedirs(os.path.dirname(os.path.abspath(dst)), exist_ok=True)
+    tmp = f'{dst}.tmp{os.getpid()}'
+    torch.save(state, tmp)
+    os.replace(tmp, dst)

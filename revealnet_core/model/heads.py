@@ -1,0 +1,94 @@
+"""
+Second-stage heads: classification MLP with per-class box refinement, and instance completion.
+"""
+
+import torch
+from torch import nn
+
+from revealnet_core.model.backbone import conv_norm_relu
+
+
+class ClassificationHead(nn.Module):
+    """
+    ``(N, C, S, S, S)`` pooled features -> class logits ``(N, K + 1)`` (last = background) and
+    per-class box refinement deltas ``(N, K, 6)``.
+
+    The paper's head has no background class; one is added so the second stage can reject false
+    proposals (3D-SIS / Faster R-CNN practice).
+    """
+
+    def __init__(self, in_features: int, mlp_channels: tuple[int, ...], num_classes: int):
+        super().__init__()
+        layers, c = [], in_features
+        for width in mlp_channels:
+            layers += [nn.Linear(c, width), nn.ReLU(inplace=True)]
+            c = width
+        self.mlp = nn.Sequential(*layers)
+        self.num_classes = num_classes
+        self.cls = nn.Linear(c, num_classes + 1)
+        self.bbox = nn.Linear(c, 6 * num_classes)
+        nn.init.normal_(self.bbox.weight, std=0.001)
+        nn.init.zeros_(self.bbox.bias)
+
+    def forward(self, pooled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.mlp(pooled.flatten(1))
+        return self.cls(h), self.bbox(h).reshape(-1, self.num_classes, 6)
+
+
+def box_crop_bounds(box_vox: torch.Tensor, dims, min_size: int = 2) -> tuple[list, list]:
+    """
+    Integer voxel range ``[lo, hi)`` per axis covering a box, clipped to ``dims``.
+
+    Every axis spans at least ``min_size`` voxels (when the grid allows), so instance
+    normalisation inside the completion head has more than one value.
+    """
+    lo, hi = [], []
+    for a in range(3):
+        n = int(dims[a])
+        low = max(0, min(n - 1, int(torch.floor(box_vox[a]).item())))
+        high = max(low + 1, min(n, int(torch.ceil(box_vox[a + 3]).item())))
+        if high - low < min_size:
+            high = min(n, low + min_size)
+            low = max(0, high - min_size)
+        lo.append(low)
+        hi.append(high)
+    return lo, hi
+
+
+class CompletionHead(nn.Module):
+    """
+    Per-box complete occupancy from F5 (full resolution).
+
+    Five 3D convs with kernels (9, 7, 5, 3, 1) keep the resolution of the crop; IN + ReLU between
+    them; the last one outputs one logit channel per class.
+    """
+
+    def __init__(self, in_channels: int, channels: int, num_classes: int,
+                 kernels: tuple[int, ...] = (9, 7, 5, 3, 1)):
+        super().__init__()
+        layers, c = [], in_channels
+        for k in kernels[:-1]:
+            layers.append(conv_norm_relu(c, channels, k))
+            c = channels
+        layers.append(nn.Conv3d(c, num_classes, kernels[-1], padding=kernels[-1] // 2))
+        self.layers = nn.Sequential(*layers)
+
+    def forward(self, f5: torch.Tensor, boxes_vox: torch.Tensor,
+                classes: torch.Tensor) -> list[tuple[torch.Tensor, list]]:
+        """
+        Occupancy logits of each box's class channel.
+
+        Args:
+            f5: ``(1, C, X, Y, Z)``.
+            boxes_vox: ``(N, 6)`` boxes in voxels.
+            classes: ``(N,)`` class channel to read for each box.
+
+        Returns:
+            per box ``(logits (dx, dy, dz), lo)`` with ``lo`` the crop's voxel offset.
+        """
+        out = []
+        for box, cls in zip(boxes_vox, classes.tolist()):
+            lo, hi = box_crop_bounds(box, f5.shape[2:])
+            crop = f5[:, :, lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+            out.append((self.layers(crop)[0, cls], lo))
+        return out

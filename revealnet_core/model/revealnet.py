@@ -1,0 +1,247 @@
+"""
+RevealNet assembled from its parts (detectron2 style: the parts are passed in).
+
+``build_model(config, anchors_vox)`` translates a :class:`ModelConfig` into the parts. The model
+works on one scene or crop at a time, ``x: (1, 2, X, Y, Z)`` of any size: it pads to a multiple
+of the stride (unobserved voxels: tsdf -3, known 0) and crops the results back. Boxes are in
+input-voxel coordinates ``(min_xyz, max_xyz)``, voxel ``i`` spanning ``[i, i + 1)``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from revealnet_core.geometry.boxes import box_iou, nms_3d
+from revealnet_core.model import losses as L
+from revealnet_core.model.anchors import split_anchors
+from revealnet_core.model.backbone import Backbone
+from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, surface_candidates
+from revealnet_core.model.config import ModelConfig
+from revealnet_core.model.heads import box_crop_bounds, ClassificationHead, CompletionHead
+from revealnet_core.model.roi import roi_pool_3d
+from revealnet_core.model.rpn import (
+    decode_deltas,
+    encode_deltas,
+    match_anchors,
+    RPN,
+    sample_labels,
+    select_proposals,
+)
+
+LOSS_NAMES = ('objectness', 'box', 'class', 'completion', 'proxy')
+
+
+@dataclass
+class Targets:
+    """Ground truth of one crop: boxes ``(G, 6)`` voxels, classes ``(G,)``, ``(G, X, Y, Z)``."""
+
+    boxes_vox: torch.Tensor
+    classes: torch.Tensor
+    complete: torch.Tensor
+
+
+@dataclass
+class Detections:
+    """
+    Detections of one scene, in input-voxel coordinates.
+
+    boxes_vox ``(K, 6)``, scores ``(K,)``, classes ``(K,)``; masks: per detection a bool
+    ``(dx, dy, dz)`` occupancy whose voxel (0, 0, 0) is input voxel ``offsets[k]`` ``(3,)``.
+    """
+
+    boxes_vox: torch.Tensor
+    scores: torch.Tensor
+    classes: torch.Tensor
+    masks: list[torch.Tensor]
+    offsets: list[list[int]]
+
+
+class RevealNet(nn.Module):
+    """Colour encoder + back-projection, backbone, RPN, classification and completion heads."""
+
+    def __init__(self, config: ModelConfig, backbone: Backbone, rpn: RPN,
+                 box_head: ClassificationHead, completion_head: CompletionHead | None = None,
+                 color_encoder: ColorEncoder | None = None):
+        super().__init__()
+        self.config = config
+        self.backbone = backbone
+        self.rpn = rpn
+        self.box_head = box_head
+        self.completion_head = completion_head
+        self.color_encoder = color_encoder
+        shapes = backbone.output_shape()
+        self.stride = shapes['f2'][1]
+        self.large_vox = config.large_anchor_m / config.voxel_size_m
+
+    # ---------------------------------------------------------------- features
+    def features(self, x: torch.Tensor, views: ColorViews | None = None) -> dict:
+        """Backbone feature maps of the padded input (see :meth:`Backbone.forward`)."""
+        if x.ndim != 5 or x.shape[:2] != (1, 2):
+            raise ValueError(f'x must be (1, 2, X, Y, Z), got {tuple(x.shape)}')
+        dims = x.shape[2:]
+        pad = [(-n) % self.stride for n in dims]
+        color = None
+        if self.color_encoder is not None:
+            C = self.color_encoder.out_channels
+            if views is not None and len(views) > 0:
+                candidates = surface_candidates(x[0, 0], x[0, 1] > 0.5,
+                                                self.config.surface_band_vox)
+                feat2d = self.color_encoder(views.images.to(x.device))
+                color = back_project(feat2d, views, candidates,
+                                     self.config.depth_tolerance_vox)[None]
+            else:
+                color = x.new_zeros(1, C, *dims)
+            color = F.pad(color, (0, pad[2], 0, pad[1], 0, pad[0]))
+        geo = F.pad(x[:, :1], (0, pad[2], 0, pad[1], 0, pad[0]), value=-3.0)
+        known = F.pad(x[:, 1:], (0, pad[2], 0, pad[1], 0, pad[0]), value=0.0)
+        return self.backbone(torch.cat([geo, known], dim=1), color)
+
+    def _pool(self, feats: dict, boxes: torch.Tensor) -> torch.Tensor:
+        """RoI features ``(N, C, 4, 4, 4)``: F3 for large boxes (any axis > 1.125 m), else F2."""
+        large = ((boxes[:, 3:] - boxes[:, :3]) > self.large_vox).any(dim=1)
+        s = self.config.roi_size
+        pooled = feats['f2'].new_zeros(boxes.shape[0], feats['f2'].shape[1], s, s, s)
+        for mask, name in ((~large, 'f2'), (large, 'f3')):
+            if mask.any():
+                pooled[mask] = roi_pool_3d(feats[name], boxes[mask], self.stride, s)
+        return pooled
+
+    # ---------------------------------------------------------------- training
+    def forward(self, x: torch.Tensor, views: ColorViews | None, targets: Targets,
+                generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """
+        Training losses of one crop.
+
+        Returns ``{'objectness', 'box', 'class', 'completion', 'proxy', 'total'}`` scalars
+        (disabled parts give 0) plus ``'num_completion'`` (boxes that trained the completion).
+        """
+        cfg = self.config
+        dims = tuple(x.shape[2:])
+        gt = targets.boxes_vox.to(x.device).float().reshape(-1, 6)
+        gt_cls = targets.classes.to(x.device).long().reshape(-1)
+        complete = targets.complete.to(x.device).bool()
+        if complete.shape != (gt.shape[0], *dims):
+            raise ValueError(
+                f'targets.complete must be ({gt.shape[0]}, {dims}), got {tuple(complete.shape)}')
+        feats = self.features(x, views)
+        out = {}
+        # RPN.
+        anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
+        labels, match = match_anchors(anchors, gt, cfg.rpn_positive_iou, cfg.rpn_negative_iou)
+        idx = sample_labels(labels, cfg.rpn_batch_size, 0.5, generator)
+        out['objectness'] = L.objectness_loss(logits[idx], labels[idx])
+        pos = idx[labels[idx] == 1]
+        rpn_box = L.box_loss(deltas[pos], encode_deltas(gt[match[pos]], anchors[pos]))
+        proposals, _ = select_proposals(anchors, logits, deltas, dims, cfg.rpn_pre_nms_train,
+                                        cfg.rpn_post_nms_train, cfg.rpn_nms_iou)
+        # Classification and box refinement on sampled proposals plus the GT boxes.
+        rois = torch.cat([proposals, gt])
+        if gt.shape[0]:
+            roi_iou, roi_gt = box_iou(rois, gt).max(dim=1)
+        else:
+            roi_iou = rois.new_zeros(rois.shape[0])
+            roi_gt = torch.zeros(rois.shape[0], dtype=torch.long, device=x.device)
+        positive = roi_iou >= cfg.cls_positive_iou
+        sel = sample_labels(positive.long(), cfg.cls_batch_size, cfg.cls_positive_fraction,
+                            generator)
+        cls_logits, cls_deltas = self.box_head(self._pool(feats, rois[sel]))
+        cls_labels = torch.where(positive[sel], gt_cls[roi_gt[sel]] if gt.shape[0] else
+                                 roi_gt[sel], torch.full_like(roi_gt[sel], cfg.num_classes))
+        out['class'] = L.classification_loss(cls_logits, cls_labels)
+        p = torch.nonzero(positive[sel], as_tuple=False)[:, 0]
+        refine = cls_deltas[p, cls_labels[p]]
+        refine_box = L.box_loss(refine, encode_deltas(gt[roi_gt[sel][p]], rois[sel][p]))
+        out['box'] = rpn_box + refine_box
+        # Instance completion on GT boxes plus proposals with IoU >= 0.5 (paper section 5.2).
+        out['completion'] = x.new_zeros(())
+        num_completion = 0
+        if self.completion_head is not None and gt.shape[0]:
+            prop_iou, prop_gt = (box_iou(proposals, gt).max(dim=1) if proposals.shape[0]
+                                 else (proposals.new_zeros(0), roi_gt[:0]))
+            good = torch.nonzero(prop_iou >= cfg.completion_iou, as_tuple=False)[:, 0]
+            gt_order = torch.randperm(gt.shape[0], generator=generator).to(x.device)
+            prop_order = good[torch.randperm(good.numel(), generator=generator).to(x.device)]
+            boxes = torch.cat([gt[gt_order], proposals[prop_order]])[:cfg.completion_max_boxes]
+            which = torch.cat([gt_order, prop_gt[prop_order]])[:cfg.completion_max_boxes]
+            preds = self.completion_head(feats['f5'], boxes, gt_cls[which])
+            targets_c = [complete[g, lo[0]:lo[0] + p.shape[0], lo[1]:lo[1] + p.shape[1],
+                                  lo[2]:lo[2] + p.shape[2]]
+                         for g, (p, lo) in zip(which.tolist(), preds)]
+            out['completion'] = L.completion_loss([p for p, _ in preds], targets_c)
+            num_completion = len(preds)
+        # Scene-level proxy completion on F5.
+        proxy = feats['proxy'][0, 0, :dims[0], :dims[1], :dims[2]]
+        union = complete.any(dim=0) if gt.shape[0] else torch.zeros_like(proxy, dtype=torch.bool)
+        out['proxy'] = L.proxy_loss(proxy, union)
+        total = out['objectness'] + out['box'] + out['class']
+        if cfg.use_completion:
+            total = total + out['completion']
+        if cfg.use_proxy_loss:
+            total = total + out['proxy']
+        else:
+            total = total + 0.0 * out['proxy']   # keeps the proxy conv in the graph for DDP
+        out['total'] = total
+        out['num_completion'] = torch.tensor(float(num_completion))
+        return out
+
+    # ---------------------------------------------------------------- inference
+    @torch.no_grad()
+    def detect(self, x: torch.Tensor, views: ColorViews | None = None,
+               score_threshold: float = 0.5, nms_iou: float = 0.3,
+               max_detections: int = 64) -> Detections:
+        """Detect and complete the objects of one scene (class-wise NMS on refined boxes)."""
+        cfg = self.config
+        dims = tuple(x.shape[2:])
+        feats = self.features(x, views)
+        anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
+        proposals, _ = select_proposals(anchors, logits, deltas, dims, cfg.rpn_pre_nms_test,
+                                        cfg.rpn_post_nms_test, cfg.rpn_nms_iou)
+        cls_logits, cls_deltas = self.box_head(self._pool(feats, proposals))
+        probs = torch.softmax(cls_logits, dim=1)[:, :cfg.num_classes]
+        scores, classes = probs.max(dim=1) if probs.shape[0] else (probs[:, 0], probs[:, 0].long())
+        refined = decode_deltas(cls_deltas[torch.arange(classes.numel()), classes], proposals)
+        hi = torch.as_tensor([float(d) for d in dims], device=x.device).repeat(2)
+        refined = torch.minimum(refined.clamp(min=0), hi)
+        ok = (scores >= score_threshold) & ((refined[:, 3:] - refined[:, :3]) >= 1).all(dim=1)
+        refined, scores, classes = refined[ok], scores[ok], classes[ok]
+        # Class-wise NMS: shift each class far apart along x so boxes of different classes
+        # never overlap.
+        shift = (classes.float() * (max(dims) + 10.0))[:, None]
+        keep = nms_3d(refined + torch.cat([shift, shift.new_zeros(shift.shape[0], 2)] * 2, 1),
+                      scores, nms_iou, max_keep=max_detections)
+        refined, scores, classes = refined[keep], scores[keep], classes[keep]
+        masks, offsets = [], []
+        if self.completion_head is not None and cfg.use_completion:
+            for logit, lo in self.completion_head(feats['f5'], refined, classes):
+                masks.append(torch.sigmoid(logit) > 0.5)
+                offsets.append(lo)
+        else:
+            # 'No completion' ablation: the object is its observed surface inside the box.
+            surface = (x[0, 1] > 0.5) & (x[0, 0].abs() < 1.0)
+            for box in refined:
+                lo, hi_b = box_crop_bounds(box, dims)
+                masks.append(surface[lo[0]:hi_b[0], lo[1]:hi_b[1], lo[2]:hi_b[2]].clone())
+                offsets.append(lo)
+        return Detections(refined, scores, classes, masks, offsets)
+
+
+def build_model(config: ModelConfig, anchors_vox) -> RevealNet:
+    """Assemble a :class:`RevealNet` from a configuration and ``(A, 3)`` anchor sizes (voxels)."""
+    anchors = np.asarray(anchors_vox, dtype=np.float32)
+    small, large = split_anchors(anchors, config.voxel_size_m, config.large_anchor_m)
+    color_channels = config.color_feature_channels if config.use_color else 0
+    backbone = Backbone(config.stream_channels, config.encoder_channels,
+                        config.decoder_channels, config.f5_channels, color_channels)
+    shapes = backbone.output_shape()
+    rpn = RPN(shapes['f2'][0], config.rpn_channels, torch.from_numpy(anchors[small]),
+              torch.from_numpy(anchors[large]), stride=shapes['f2'][1])
+    box_head = ClassificationHead(shapes['f2'][0] * config.roi_size ** 3, config.mlp_channels,
+                                  config.num_classes)
+    completion = (CompletionHead(shapes['f5'][0], config.completion_channels, config.num_classes,
+                                 config.completion_kernels) if config.use_completion else None)
+    encoder = (ColorEncoder(config.color_hidden_channels, config.color_feature_channels)
+               if config.use_color else None)
+    return RevealNet(config, backbone, rpn, box_head, completion, encoder)
