@@ -11,6 +11,8 @@ import sys
 
 # name -> (module, one-line help)
 SUBCOMMANDS = {
+    'evaluate': ('revealnet_core.evaluation.evaluate_cli',
+                 'mAP@0.5 of completion, detection and instance segmentation on a split'),
 }
 
 
