@@ -89,7 +89,7 @@ def depth_m_from_image(msg) -> np.ndarray:
         depth_m = pixels.astype(np.float32, copy=False)
         depth_m[~np.isfinite(depth_m) | (depth_m < 0)] = 0.0
         return depth_m
-    return pixels.astype(np.float32) * np.float32(0.001)
+    return pixels.astype(np.float32) / np.float32(1000.0)
 
 
 def image_from_array(array: np.ndarray, encoding: str, frame_id: str = '', stamp_ns: int = 0,
