@@ -11,6 +11,8 @@ import sys
 
 # name -> (module, one-line help)
 SUBCOMMANDS = {
+    'train': ('revealnet_core.train_cli', 'train RevealNet on generated scenes'),
+    'anchors': ('revealnet_core.model.anchors_cli', 'k-means anchor sizes of a training split'),
     'evaluate': ('revealnet_core.evaluation.evaluate_cli',
                  'mAP@0.5 of completion, detection and instance segmentation on a split'),
 }
