@@ -298,7 +298,11 @@ def match_task(iou: np.ndarray, pred_class: np.ndarray, pred_score: np.ndarray,
     pred_score = np.asarray(pred_score, np.float64).reshape(-1)
     gt_class = np.asarray(gt_class, np.int64).reshape(-1)
     gt_observed_fraction = np.asarray(gt_observed_fraction, np.float64).reshape(-1)
-    iou = np.asarray(iou, np.float64).reshape(len(pred_class), len(gt_class))
+    iou = np.asarray(iou, np.float64)
+    if iou.size == 0:
+        iou = iou.reshape(len(pred_class), len(gt_class))
+    if iou.shape != (len(pred_class), len(gt_class)):
+        raise ValueError(f'iou must be ({len(pred_class)}, {len(gt_class)}), got {iou.shape}')
     if pred_score.shape != pred_class.shape or gt_observed_fraction.shape != gt_class.shape:
         raise ValueError(
             f'pred_class {pred_class.shape} / pred_score {pred_score.shape} and gt_class '

@@ -19,6 +19,7 @@ from revealnet_core.evaluation.metrics import (
     LatticeMask,
     mask_iou,
     match_scene,
+    match_task,
     precision_recall,
 )
 from revealnet_core.geometry.grid import Grid
@@ -143,6 +144,15 @@ def test_greedy_match_duplicates_threshold_and_ties():
     np.testing.assert_array_equal(greedy_match(np.array([[0.6], [0.9]]), np.array([0.5, 0.5])),
                                   [0, -1])
     np.testing.assert_array_equal(greedy_match(np.zeros((2, 0)), np.array([0.5, 0.4])), [-1, -1])
+
+
+def test_match_task_checks_shapes_and_classes():
+    with pytest.raises(ValueError, match=r'iou must be \(2, 1\)'):
+        match_task(np.zeros((1, 2)), [CHAIR, CHAIR], [0.5, 0.4], [CHAIR], [0.5])
+    with pytest.raises(ValueError, match='pred_class'):
+        match_task(np.zeros((1, 1)), [8], [0.5], [CHAIR], [0.5])
+    m = match_task(np.zeros((0, 1)), [], [], [CHAIR], [0.5])
+    assert m.pred_gt.shape == (0,) and m.gt_class.tolist() == [CHAIR]
 
 
 def test_class_average_precision_duplicates_and_missing_classes():
