@@ -1,0 +1,239 @@
+"""
+Writes completion results to files (used by ``revealnet replay`` and the demo).
+
+Layout of ``out_dir``::
+
+    objects.json              every object's summary (what the ROS service returns) + run info
+    objects/<id>_<class>.ply  completed object surface (world frame, metres, class colour)
+    objects/<id>_<class>.npz  dense occupancy: origin_m (3,), voxel_size_m (), occupancy and
+                              observed (X, Y, Z) bool, plus class_id, score, box_min_m, box_max_m;
+                              voxel i has its centre at origin_m + (i + 0.5) * voxel_size_m
+    scene_mesh.ply            the fused surface
+    preview.png               top and side views: fused scan, boxes, labels, completed voxels
+
+Every file loads without running code (npz with ``allow_pickle=False``).
+"""
+
+from dataclasses import dataclass
+import json
+import os
+import re
+
+import numpy as np
+
+from revealnet_core.classes import CLASS_COLORS, CLASS_NAMES
+from revealnet_core.objects import CompletedObject
+
+OBJECT_FILE_RE = re.compile(r'^\d+_[a-z]+\.(ply|npz)$')
+GRID_KEYS = ('origin_m', 'voxel_size_m', 'occupancy', 'observed', 'class_id', 'score',
+             'box_min_m', 'box_max_m')
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """What the exporter writes."""
+
+    object_mesh: str = 'marching_cubes'   # or 'cubes': one box per occupied voxel
+    preview: bool = True
+    preview_max_points: int = 40000       # fused-scan points drawn in the preview
+    preview_dpi: int = 110
+    predicted_lighten: float = 0.5        # predicted voxels: class colour blended to white
+
+    def __post_init__(self):
+        if self.object_mesh not in ('marching_cubes', 'cubes'):
+            raise ValueError(
+                f"object_mesh must be 'marching_cubes' or 'cubes', got {self.object_mesh!r}")
+
+
+def object_basename(obj: CompletedObject) -> str:
+    return f'{int(obj.id)}_{obj.class_name}'
+
+
+def occupancy_mesh(obj: CompletedObject, style: str = 'marching_cubes'):
+    """
+    World-frame ``trimesh.Trimesh`` of an object's occupancy (class-coloured vertices).
+
+    ``marching_cubes``: the 0.5 level set of the zero-padded occupancy (vertex at padded index
+    ``p`` -> ``origin_m + (p - 1 + 0.5) * voxel_size_m``); ``cubes``: one voxel-sized box per
+    occupied voxel. An empty occupancy gives an empty mesh.
+    """
+    import trimesh
+
+    occupancy = np.asarray(obj.occupancy, bool)
+    if occupancy.ndim != 3:
+        raise ValueError(f'occupancy must be (X, Y, Z), got {occupancy.shape}')
+    color = (np.asarray(CLASS_COLORS[obj.class_id]) * 255).astype(np.uint8)
+    origin = np.asarray(obj.origin_m, np.float64)
+    voxel = float(obj.voxel_size_m)
+    if not occupancy.any():
+        return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), process=False)
+    if style == 'cubes':
+        idx = np.argwhere(occupancy)
+        unit = trimesh.creation.box(extents=(voxel, voxel, voxel))
+        n_v = len(unit.vertices)
+        centers = origin + (idx + 0.5) * voxel                                  # (N, 3)
+        vertices = (centers[:, None, :] + unit.vertices[None]).reshape(-1, 3)
+        faces = (unit.faces[None] + (np.arange(len(idx)) * n_v)[:, None, None]).reshape(-1, 3)
+    elif style == 'marching_cubes':
+        from skimage.measure import marching_cubes
+        padded = np.pad(occupancy.astype(np.float32), 1)
+        verts, faces, _, _ = marching_cubes(padded, level=0.5)
+        vertices = origin + (verts - 1 + 0.5) * voxel
+    else:
+        raise ValueError(f"style must be 'marching_cubes' or 'cubes', got {style!r}")
+    colors = np.tile(np.append(color, 255)[None], (len(vertices), 1))
+    return trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False)
+
+
+def save_object_grid(path: str, obj: CompletedObject) -> None:
+    """Write an object's dense occupancy grid (see the module docstring) as ``.npz``."""
+    np.savez_compressed(
+        path, origin_m=np.asarray(obj.origin_m, np.float64),
+        voxel_size_m=np.float64(obj.voxel_size_m),
+        occupancy=np.asarray(obj.occupancy, bool), observed=np.asarray(obj.observed, bool),
+        class_id=np.int64(obj.class_id), score=np.float64(obj.score),
+        box_min_m=np.asarray(obj.box_min_m, np.float64),
+        box_max_m=np.asarray(obj.box_max_m, np.float64))
+
+
+def load_object_grid(path: str) -> dict[str, np.ndarray]:
+    """Read a grid written by :func:`save_object_grid`; ValueError naming the file if bad."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in GRID_KEYS if k not in data.files]
+            if missing:
+                raise ValueError(f'{path}: not a RevealNet object grid (missing {missing})')
+            out = {k: data[k] for k in GRID_KEYS}
+    except ValueError as err:
+        if str(err).startswith(str(path)):
+            raise
+        raise ValueError(f'{path}: cannot read object grid: {err}') from err
+    except (OSError, EOFError) as err:
+        raise ValueError(f'{path}: cannot read object grid: {err}') from err
+    occ, obs = out['occupancy'], out['observed']
+    if (occ.ndim != 3 or occ.dtype != bool or obs.shape != occ.shape
+            or out['origin_m'].shape != (3,)):
+        raise ValueError(f'{path}: bad shapes: occupancy {occ.shape} {occ.dtype}, observed '
+                         f'{obs.shape}, origin_m {out["origin_m"].shape}')
+    return out
+
+
+def _export_mesh(mesh, path: str) -> None:
+    if len(mesh.faces) == 0:   # trimesh cannot write an empty PLY; write a valid empty one
+        with open(path, 'wb') as f:
+            f.write(b'ply\nformat binary_little_endian 1.0\nelement vertex 0\n'
+                    b'property float x\nproperty float y\nproperty float z\n'
+                    b'element face 0\nproperty list uchar int vertex_indices\nend_header\n')
+        return
+    mesh.export(path, file_type='ply')
+
+
+def write_results(out_dir: str, objects: list[CompletedObject], volume, keyframes=None,
+                  frame_counts: dict | None = None, extra: dict | None = None,
+                  config: ExportConfig = ExportConfig()) -> dict:
+    """
+    Write ``objects`` and the fused ``volume`` (a ``TSDFVolume``) to ``out_dir``.
+
+    Args:
+        keyframes: the colour keyframes used (only their count is recorded).
+        frame_counts: e.g. frames read / fused / dropped by reason, stored in objects.json.
+        extra: more JSON-able run information stored under ``"run"``.
+
+    Returns:
+        The dict written to ``objects.json``. Old ``objects/<id>_<class>.*`` files of an
+        earlier run in the same folder are removed first.
+    """
+    objects_dir = os.path.join(out_dir, 'objects')
+    os.makedirs(objects_dir, exist_ok=True)
+    for name in os.listdir(objects_dir):
+        if OBJECT_FILE_RE.match(name):
+            os.remove(os.path.join(objects_dir, name))
+
+    entries = []
+    for obj in objects:
+        base = object_basename(obj)
+        _export_mesh(occupancy_mesh(obj, config.object_mesh),
+                     os.path.join(objects_dir, base + '.ply'))
+        save_object_grid(os.path.join(objects_dir, base + '.npz'), obj)
+        entry = obj.summary()
+        entry['origin_m'] = [round(float(v), 6) for v in obj.origin_m]
+        entry['voxel_size_m'] = float(obj.voxel_size_m)
+        entry['dims'] = [int(n) for n in np.shape(obj.occupancy)]
+        entry['mesh'] = f'objects/{base}.ply'
+        entry['grid'] = f'objects/{base}.npz'
+        entries.append(entry)
+
+    scene_mesh = volume.extract_mesh()
+    _export_mesh(scene_mesh, os.path.join(out_dir, 'scene_mesh.ply'))
+    grid = volume.observed_grid()
+    summary = {
+        'objects': entries,
+        'num_objects': len(entries),
+        'frames': dict(frame_counts or {}),
+        'volume': {
+            'voxel_size_m': float(volume.config.voxel_size_m),
+            'frames_integrated': int(volume.frames_integrated),
+            'memory_bytes': int(volume.memory_bytes),
+            'observed_origin_m': None if grid is None else [float(v) for v in grid.origin_m],
+            'observed_dims': None if grid is None else [int(n) for n in grid.dims],
+            'keyframes': 0 if keyframes is None else len(keyframes),
+            'scene_mesh_faces': int(len(scene_mesh.faces)),
+        },
+        'run': dict(extra or {}),
+    }
+    with open(os.path.join(out_dir, 'objects.json'), 'w') as f:
+        json.dump(summary, f, indent=2)
+    if config.preview:
+        write_preview(os.path.join(out_dir, 'preview.png'), objects, scene_mesh, config)
+    return summary
+
+
+def write_preview(path: str, objects: list[CompletedObject], scene_mesh,
+                  config: ExportConfig = ExportConfig()) -> None:
+    """
+    Top (x-y) and side (x-z) orthographic views: fused scan points (vertex colours or grey),
+    completed voxels (class colour, lighter where predicted), boxes and "class score" labels.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Rectangle
+
+    vertices = np.asarray(scene_mesh.vertices, np.float64).reshape(-1, 3)
+    rng = np.random.default_rng(0)
+    if len(vertices) > config.preview_max_points:
+        pick = rng.choice(len(vertices), config.preview_max_points, replace=False)
+    else:
+        pick = np.arange(len(vertices))
+    scan = vertices[pick]
+    scan_colors = np.full((len(scan), 3), 0.55)
+    visual = getattr(scene_mesh, 'visual', None)
+    if getattr(visual, 'kind', None) == 'vertex' and len(vertices):
+        scan_colors = np.asarray(visual.vertex_colors)[pick, :3] / 255.0
+
+    figure = Figure(figsize=(12, 6), dpi=config.preview_dpi)
+    FigureCanvasAgg(figure)
+    views = (('top view (x, y)', 0, 1), ('side view (x, z)', 0, 2))
+    for panel, (title, a, b) in enumerate(views):
+        ax = figure.add_subplot(1, 2, panel + 1)
+        ax.set_title(title)
+        ax.set_aspect('equal')
+        ax.set_xlabel('xyz'[a] + ' (m)')
+        ax.set_ylabel('xyz'[b] + ' (m)')
+        order = np.argsort(scan[:, 3 - a - b]) if len(scan) else pick[:0]
+        ax.scatter(scan[order, a], scan[order, b], s=0.5, c=scan_colors[order], alpha=0.35,
+                   linewidths=0)
+        for obj in objects:
+            base = np.asarray(CLASS_COLORS[obj.class_id])
+            light = base + (1 - base) * config.predicted_lighten
+            centers, observed = obj.voxel_centers_m()
+            colors = np.where(observed[:, None], base[None], light[None])
+            ax.scatter(centers[:, a], centers[:, b], s=4, c=colors, marker='s', linewidths=0)
+            lo, hi = np.asarray(obj.box_min_m), np.asarray(obj.box_max_m)
+            ax.add_patch(Rectangle((lo[a], lo[b]), hi[a] - lo[a], hi[b] - lo[b], fill=False,
+                                   edgecolor=base, linewidth=1.5))
+            ax.text(lo[a], hi[b], f'{obj.class_name} {obj.score:.2f}', color=base, fontsize=8,
+                    va='bottom')
+    handles = [Rectangle((0, 0), 1, 1, color=CLASS_COLORS[i]) for i in range(len(CLASS_NAMES))]
+    figure.legend(handles, CLASS_NAMES, loc='lower center', ncol=len(CLASS_NAMES), fontsize=8)
+    figure.suptitle(f'RevealNet: {len(objects)} objects (light = predicted, dark = observed)')
+    figure.savefig(path)
