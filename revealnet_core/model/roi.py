@@ -17,7 +17,7 @@ def roi_pool_3d(feature: torch.Tensor, boxes_vox: torch.Tensor, stride: int,
     Pool a feature map over boxes.
 
     Args:
-        feature: ``(1, C, X, Y, Z)`` feature map of stride ``stride``.
+        feature: ``(1, C, X, Y, Z)`` feature map of stride ``stride`` (border values extend it).
         boxes_vox: ``(N, 6)`` boxes in input-voxel coordinates ``(min_xyz, max_xyz)``.
         stride: input voxels per feature cell.
         output_size: S, bins per axis.
@@ -44,7 +44,7 @@ def roi_pool_3d(feature: torch.Tensor, boxes_vox: torch.Tensor, stride: int,
     gz = norm[:, None, None, :, 2].expand(N, S, S, S)
     # grid_sample's last axis is (W, H, D) = (z, y, x) for a (D, H, W) = (X, Y, Z) volume.
     grid = torch.stack([gz, gy, gx], dim=-1).reshape(1, N * S, S, S, 3)
-    sampled = F.grid_sample(feature, grid, mode='bilinear', padding_mode='zeros',
+    sampled = F.grid_sample(feature, grid, mode='bilinear', padding_mode='border',
                             align_corners=False)   # (1, C, N S, S, S)
     sampled = sampled.reshape(C, N, S, S, S).transpose(0, 1)   # (N, C, S, S, S)
     return F.max_pool3d(sampled, kernel_size=samples)

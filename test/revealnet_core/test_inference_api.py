@@ -1,0 +1,132 @@
+"""Checkpoints and the inference API (untrained network: plumbing, not quality)."""
+
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from revealnet_core.geometry.grid import Grid
+from revealnet_core.inference import (
+    InferenceConfig,
+    network_input,
+    RevealNetPredictor,
+    untrained_predictor,
+)
+from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
+from revealnet_core.model.checkpoint import (
+    export_weights,
+    load_checkpoint,
+    model_from_checkpoint,
+    save_checkpoint,
+)
+from revealnet_core.model.config import get_config
+from revealnet_core.model.revealnet import build_model
+from revealnet_core.objects import Keyframes
+
+
+class _Evil:
+    """An arbitrary pickled object: weights_only loading must refuse it."""
+
+
+def _room(dims=(40, 32, 24)):
+    tsdf = np.full(dims, 3.0, np.float32)
+    tsdf[:, :, 1] = 0.0
+    tsdf[:, :, 0] = -1.0
+    tsdf[10:20, 8:16, 2:12] = 0.0
+    known = np.ones(dims, bool)
+    known[30:] = False
+    return tsdf, known
+
+
+def test_checkpoint_round_trip(tmp_path):
+    torch.manual_seed(0)
+    model = build_model(get_config('lite', use_proxy_loss=False), DEFAULT_ANCHORS_VOX)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    path = str(tmp_path / 'ckpt.pt')
+    save_checkpoint(path, model, DEFAULT_ANCHORS_VOX, opt, step=17, train_config={'steps': 5})
+    state = load_checkpoint(path)
+    assert state['step'] == 17 and state['train_config'] == {'steps': 5}
+    loaded, anchors = model_from_checkpoint(state)
+    np.testing.assert_array_equal(anchors, DEFAULT_ANCHORS_VOX)
+    assert loaded.config == model.config and loaded.config.use_proxy_loss is False
+    for (n, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items()):
+        assert torch.equal(a, b), n
+    small = str(tmp_path / 'weights.pt')
+    export_weights(path, small)
+    assert 'optimizer' not in load_checkpoint(small)
+    assert os.path.getsize(small) < 25e6 and os.path.getsize(small) < os.path.getsize(path)
+
+
+def test_bad_weights_files_name_the_path(tmp_path):
+    missing = str(tmp_path / 'nope.pt')
+    with pytest.raises(FileNotFoundError, match='nope.pt'):
+        RevealNetPredictor(InferenceConfig(weights_path=missing))
+    garbage = tmp_path / 'garbage.pt'
+    garbage.write_bytes(b'not a zip file at all')
+    with pytest.raises(ValueError, match='garbage.pt'):
+        load_checkpoint(str(garbage))
+    foreign = tmp_path / 'foreign.pt'
+    torch.save({'state_dict': {'w': torch.zeros(2)}}, foreign)
+    with pytest.raises(ValueError, match='foreign.pt is not a RevealNet checkpoint'):
+        RevealNetPredictor(InferenceConfig(weights_path=str(foreign)))
+    pickled = tmp_path / 'pickled.pt'
+    torch.save({'format': 'revealnet-checkpoint', 'obj': _Evil()}, pickled)
+    with pytest.raises(ValueError, match='pickled.pt'):
+        load_checkpoint(str(pickled))
+    truncated = tmp_path / 'truncated.pt'
+    model = build_model(get_config('lite'), DEFAULT_ANCHORS_VOX)
+    save_checkpoint(str(truncated), model, DEFAULT_ANCHORS_VOX)
+    truncated.write_bytes(truncated.read_bytes()[:5000])
+    with pytest.raises(ValueError, match='truncated.pt'):
+        load_checkpoint(str(truncated))
+
+
+def test_predictor_from_checkpoint_equals_in_memory(tmp_path):
+    pred = untrained_predictor(max_objects=4)
+    path = str(tmp_path / 'w.pt')
+    save_checkpoint(path, pred.model, pred.anchors_vox)
+    loaded = RevealNetPredictor(InferenceConfig(weights_path=path, score_threshold=0.0,
+                                                max_objects=4))
+    tsdf, known = _room()
+    grid = Grid((0.0469 * 3, -0.0469 * 2, 0.0), 0.0469, tsdf.shape)
+    a = pred.predict(tsdf, known, grid, None)
+    b = loaded.predict(tsdf, known, grid, None)
+    assert [o.summary() for o in a] == [o.summary() for o in b]
+
+
+def test_untrained_predictor_objects_are_consistent():
+    pred = untrained_predictor(max_objects=5)
+    again = untrained_predictor(max_objects=5)
+    tsdf, known = _room()
+    grid = Grid((0.0469 * 3, -0.0469 * 2, 0.0), 0.0469, tsdf.shape)
+    objs = pred.predict(tsdf, known, grid, Keyframes.empty(120, 160))
+    assert 0 < len(objs) <= 5
+    assert [o.summary() for o in objs] == \
+        [o.summary() for o in again.predict(tsdf, known, grid, None)]
+    surface = known & (np.abs(tsdf) < 1)
+    for i, o in enumerate(objs):
+        assert o.id == i and 0 <= o.class_id < 8 and 0.0 <= o.score <= 1.0
+        lo = np.round((o.origin_m - np.asarray(grid.origin_m)) / 0.0469).astype(int)
+        hi = lo + np.asarray(o.occupancy.shape)
+        assert (lo >= 0).all() and (hi <= np.asarray(tsdf.shape)).all()
+        np.testing.assert_array_equal(
+            o.observed, o.occupancy & surface[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]])
+        assert (o.box_min_m >= np.asarray(grid.origin_m) - 1e-9).all()
+        assert (o.box_max_m <= grid.max_m + 1e-9).all()
+    assert [o.score for o in objs] == sorted((o.score for o in objs), reverse=True)
+    strict = untrained_predictor(score_threshold=0.99)
+    assert strict.predict(tsdf, known, grid, None) == []
+
+
+def test_predict_validates_inputs():
+    pred = untrained_predictor()
+    tsdf, known = _room()
+    with pytest.raises(ValueError, match='grid dims'):
+        pred.predict(tsdf, known, Grid((0.0, 0.0, 0.0), 0.0469, (1, 2, 3)), None)
+    with pytest.raises(ValueError, match='voxel size'):
+        pred.predict(tsdf, known, Grid((0.0, 0.0, 0.0), 0.1, tsdf.shape), None)
+    with pytest.raises(ValueError, match='same'):
+        network_input(tsdf, known[:-1])
+    x = network_input(np.array([[[5.0, -0.5]]]), np.array([[[True, False]]]))
+    np.testing.assert_array_equal(x, [[[[3.0, -3.0]]], [[[1.0, 0.0]]]])

@@ -1,0 +1,300 @@
+"""Unit tests of the RevealNet parts against naive references and hand-computed values."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from revealnet_core.model import losses as L
+from revealnet_core.model.anchors import (
+    DEFAULT_ANCHORS_VOX,
+    kmeans_anchors,
+    load_anchors,
+    save_anchors,
+    split_anchors,
+)
+from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, surface_candidates
+from revealnet_core.model.config import get_config, LITE, ModelConfig, PAPER
+from revealnet_core.model.revealnet import build_model, Targets
+from revealnet_core.model.roi import roi_pool_3d
+from revealnet_core.model.rpn import (
+    decode_deltas,
+    encode_deltas,
+    grid_anchors,
+    match_anchors,
+    sample_labels,
+)
+
+
+def _look_at(eye, target):
+    """Camera-to-world pose of an optical-frame camera at ``eye`` looking at ``target``."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def _tiny_views(V=3, H=12, W=16, seed=0):
+    rng = np.random.default_rng(seed)
+    K = np.array([[12.0, 0, 7.5], [0, 12.0, 5.5], [0, 0, 1]], np.float32)
+    T = np.stack([_look_at([0.2 + 0.3 * v - 1.0, -1.2, 0.5 + 0.1 * v], [0.1, 0.1, 0.1])
+                  for v in range(V)])
+    depth = rng.uniform(1.0, 1.8, size=(V, H, W)).astype(np.float32)
+    depth[:, 0, 0] = 0.0
+    return ColorViews(torch.rand(V, 3, H, W), torch.from_numpy(depth),
+                      torch.from_numpy(np.repeat(K[None], V, 0)), torch.from_numpy(T),
+                      origin_m=(-0.3, -0.2, -0.1), voxel_size_m=0.1)
+
+
+def _naive_back_project(features, views, candidates, tol_vox):
+    V, C, h, w = features.shape
+    H, W = views.depths_m.shape[1:]
+    out = np.zeros((C, *candidates.shape), np.float32)
+    feats = features.numpy()
+    for idx in zip(*np.nonzero(candidates.numpy())):
+        center = np.asarray(views.origin_m) + (np.asarray(idx) + 0.5) * views.voxel_size_m
+        best = None
+        for v in range(V):
+            T_cam_world = np.linalg.inv(views.T_world_cam[v].numpy())
+            p = T_cam_world[:3, :3] @ center + T_cam_world[:3, 3]
+            if p[2] <= 1e-6:
+                continue
+            K = views.K[v].numpy()
+            u = K[0, 0] * p[0] / p[2] + K[0, 2]
+            vv = K[1, 1] * p[1] / p[2] + K[1, 2]
+            ui, vi = int(math.floor(u + 0.5)), int(math.floor(vv + 0.5))
+            if not (0 <= ui < W and 0 <= vi < H):
+                continue
+            d = float(views.depths_m[v, vi, ui])
+            if d <= 0 or abs(p[2] - d) > tol_vox * views.voxel_size_m:
+                continue
+            f = feats[v, :, vi * h // H, ui * w // W]
+            best = f if best is None else np.maximum(best, f)
+        if best is not None:
+            out[(slice(None), *idx)] = best
+    return out
+
+
+def test_back_project_matches_naive_loop():
+    views = _tiny_views()
+    torch.manual_seed(0)
+    features = torch.rand(3, 4, 3, 4)                       # (V, C, h, w), stride 4
+    candidates = torch.ones(6, 5, 4, dtype=torch.bool)
+    candidates[0, 0, 0] = False
+    fast = back_project(features, views, candidates, depth_tolerance_vox=3.0).numpy()
+    naive = _naive_back_project(features, views, candidates, 3.0)
+    assert (naive != 0).any(axis=0).sum() >= 5             # the test exercises real hits
+    np.testing.assert_allclose(fast, naive, atol=1e-6)
+
+
+def test_back_project_gradient_reaches_max_view_only():
+    views = _tiny_views(V=2)
+    features = torch.rand(2, 3, 3, 4, requires_grad=True)
+    candidates = torch.ones(6, 5, 4, dtype=torch.bool)
+    out = back_project(features, views, candidates, depth_tolerance_vox=3.0)
+    out.sum().backward()
+    assert features.grad is not None and features.grad.sum() > 0
+    assert float(features.grad.sum()) <= float((out != 0).sum()) + 1e-4
+
+
+def test_surface_candidates_and_encoder_shape():
+    tsdf = torch.tensor([[[0.5, 2.0], [-0.9, 1.5]]])
+    known = torch.tensor([[[True, True], [True, False]]])
+    np.testing.assert_array_equal(surface_candidates(tsdf, known, 1.5).numpy(),
+                                  [[[True, False], [True, False]]])
+    enc = ColorEncoder((4, 4), 6)
+    assert enc(torch.rand(2, 3, 120, 160)).shape == (2, 6, 30, 40)
+    with pytest.raises(ValueError, match='images'):
+        enc(torch.rand(3, 120, 160))
+
+
+def test_deltas_round_trip_and_values():
+    ref = torch.tensor([[0.0, 0, 0, 10, 10, 10], [2, 4, 6, 4, 8, 12]])
+    boxes = torch.tensor([[1.0, 1, 1, 11, 11, 11], [2, 4, 6, 6, 12, 18]])
+    d = encode_deltas(boxes, ref)
+    np.testing.assert_allclose(d[0].numpy(), [0.1, 0.1, 0.1, 0, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(d[1, 3:].numpy(), [math.log(2)] * 3, atol=1e-6)
+    np.testing.assert_allclose(decode_deltas(d, ref).numpy(), boxes.numpy(), atol=1e-5)
+
+
+def test_grid_anchors_layout():
+    a = grid_anchors((2, 1, 1), 4, torch.tensor([[2.0, 2, 2], [4, 4, 4]]))
+    np.testing.assert_allclose(a.numpy(), [[1, 1, 1, 3, 3, 3], [0, 0, 0, 4, 4, 4],
+                                           [5, 1, 1, 7, 3, 3], [4, 0, 0, 8, 4, 4]])
+
+
+def test_match_anchors_and_sampling():
+    anchors = torch.tensor([[0.0, 0, 0, 4, 4, 4], [0, 0, 0, 4, 4, 2], [10, 10, 10, 12, 12, 12],
+                            [0, 0, 0, 4, 4, 1]])
+    gt = torch.tensor([[0.0, 0, 0, 4, 4, 4], [9.0, 9, 9, 13, 13, 13]])
+    labels, match = match_anchors(anchors, gt, positive_iou=0.6, negative_iou=0.3)
+    # IoUs with gt 0: 1, 0.5, 0, 0.25; anchor 2 is gt 1's best anchor (IoU 8/64).
+    assert labels.tolist() == [1, -1, 1, 0]
+    assert match[0] == 0 and match[2] == 1
+    idx = sample_labels(torch.tensor([1, 1, 1, 0, 0, 0, 0, -1]), 4, 0.5,
+                        torch.Generator().manual_seed(0))
+    lab = torch.tensor([1, 1, 1, 0, 0, 0, 0, -1])[idx]
+    assert (lab == 1).sum() == 2 and (lab == 0).sum() == 2
+
+
+def test_roi_pool_matches_hand_values():
+    # Feature value = x index of the stride-1 cell; max over the samples of a bin is the
+    # largest sampled x, interpolated linearly between cell centres.
+    X, Y, Z = 8, 4, 4
+    feature = torch.arange(X, dtype=torch.float32).reshape(1, 1, X, 1, 1).expand(1, 1, X, Y, Z)
+    pooled = roi_pool_3d(feature.contiguous(), torch.tensor([[0.0, 0, 0, 8, 4, 4]]), stride=1,
+                         output_size=4, samples=2)
+    assert pooled.shape == (1, 1, 4, 4, 4)
+    # Bin b covers x in [2b, 2b + 2); samples at 2b + 0.5 and 2b + 1.5 -> value x - 0.5.
+    np.testing.assert_allclose(pooled[0, 0, :, 0, 0].numpy(), [1.0, 3.0, 5.0, 7.0], atol=1e-5)
+    # With stride 2 the same box covers 4 cells; coordinate x maps to cell x / 2.
+    pooled2 = roi_pool_3d(feature[:, :, :4, :2, :2].contiguous(),
+                          torch.tensor([[0.0, 0, 0, 8, 4, 4]]), stride=2)
+    np.testing.assert_allclose(pooled2[0, 0, :, 0, 0].numpy(), [0.25, 1.25, 2.25, 3.0],
+                               atol=1e-5)
+
+
+def test_losses_hand_made():
+    assert float(L.objectness_loss(torch.zeros(4), torch.tensor([0, 1, 0, 1]))) == \
+        pytest.approx(math.log(2))
+    # Huber: 0.5 * 0.5^2 + (3 - 0.5) = 2.625 for one box, summed over its values.
+    d = torch.tensor([[0.5, 3.0, 0, 0, 0, 0]])
+    assert float(L.box_loss(d, torch.zeros(1, 6))) == pytest.approx(0.125 + 2.5)
+    logits = torch.tensor([[2.0, 0.0, 0.0]])
+    expect = -math.log(math.exp(2) / (math.exp(2) + 2))
+    assert float(L.classification_loss(logits, torch.tensor([0]))) == pytest.approx(expect)
+    pred = [torch.zeros(2, 2, 2), torch.full((1, 1, 2), 10.0)]
+    target = [torch.ones(2, 2, 2, dtype=torch.bool), torch.ones(1, 1, 2, dtype=torch.bool)]
+    expect = 0.5 * (math.log(2) + math.log1p(math.exp(-10)))
+    assert float(L.completion_loss(pred, target)) == pytest.approx(expect, rel=1e-5)
+    assert float(L.proxy_loss(torch.zeros(2, 2, 2), torch.zeros(2, 2, 2))) == \
+        pytest.approx(math.log(2))
+    assert float(L.box_loss(torch.zeros(0, 6), torch.zeros(0, 6))) == 0.0
+    with pytest.raises(ValueError, match='prediction'):
+        L.completion_loss([torch.zeros(2, 2, 2)], [torch.zeros(2, 2, 1)])
+
+
+def test_kmeans_anchors_recovers_clusters():
+    rng = np.random.default_rng(0)
+    truth = np.array([[6, 6, 8], [12, 12, 18], [40, 20, 16]], np.float32)
+    sizes = np.concatenate([t + rng.normal(0, 0.3, size=(50, 3)) for t in truth])
+    anchors = kmeans_anchors(sizes, 3, seed=1)
+    np.testing.assert_allclose(anchors, truth, atol=0.3)
+    small, large = split_anchors(anchors, 0.0469)
+    assert small.tolist() == [True, True, False] and large.tolist() == [False, False, True]
+    with pytest.raises(ValueError, match='at least'):
+        kmeans_anchors(sizes[:2], 3)
+
+
+def test_default_anchors_split_like_the_paper(tmp_path):
+    small, large = split_anchors(DEFAULT_ANCHORS_VOX, 0.0469)
+    assert small.sum() == 4 and large.sum() == 5       # paper: 4 small, 5 large on ScanNet
+    path = tmp_path / 'anchors.json'
+    save_anchors(str(path), DEFAULT_ANCHORS_VOX, 0.0469)
+    np.testing.assert_allclose(load_anchors(str(path)), DEFAULT_ANCHORS_VOX)
+    path.write_text('{"nope": 1}')
+    with pytest.raises(ValueError, match='anchors'):
+        load_anchors(str(path))
+
+
+def test_configs():
+    assert PAPER.stream_channels == 32 and PAPER.encoder_channels == 128
+    assert PAPER.f5_channels == 32 and PAPER.rpn_channels == 256
+    assert PAPER.mlp_channels == (256, 128, 128)
+    assert ModelConfig.from_dict(PAPER.to_dict()) == PAPER
+    assert get_config('lite', use_color=False).use_color is False
+    with pytest.raises(ValueError, match='unknown model configuration'):
+        get_config('huge')
+    with pytest.raises(ValueError, match='unknown ModelConfig'):
+        ModelConfig.from_dict({'bogus': 1})
+
+
+def _scene(dims=(36, 28, 20)):
+    X, Y, Z = dims
+    x = torch.full((1, 2, X, Y, Z), 3.0)
+    x[0, 1] = 1.0
+    x[0, 0, :, :, :2] = -1.0
+    x[0, 0, 4:14, 4:12, 2:12] = 0.0
+    x[0, 0, 18:34, 6:26, 2:18] = 0.0
+    boxes = torch.tensor([[4.0, 4, 2, 14, 12, 12], [18, 6, 2, 34, 26, 18]])
+    complete = torch.zeros(2, X, Y, Z, dtype=torch.bool)
+    complete[0, 4:14, 4:12, 2:12] = True
+    complete[1, 18:34, 6:26, 2:18] = True
+    return x, Targets(boxes, torch.tensor([5, 1]), complete)
+
+
+def _views_for(dims, origin=(0.0, 0.0, 0.0), vs=0.0469, V=3):
+    H, W = 120, 160
+    K = np.array([[120.0, 0, 79.5], [0, 120.0, 59.5], [0, 0, 1]], np.float32)
+    center = np.asarray(origin) + np.asarray(dims) * vs / 2
+    T = np.stack([_look_at(center + [2.0 * math.cos(a), 2.0 * math.sin(a), 1.0], center)
+                  for a in np.linspace(0, 2, V)])
+    depth = np.full((V, H, W), 1.5, np.float32)
+    return ColorViews(torch.rand(V, 3, H, W), torch.from_numpy(depth),
+                      torch.from_numpy(np.repeat(K[None], V, 0)), torch.from_numpy(T),
+                      origin, vs)
+
+
+def test_gradients_reach_every_parameter():
+    torch.manual_seed(0)
+    cfg = get_config('lite', surface_band_vox=4.0, depth_tolerance_vox=40.0)
+    # Anchors sized like the two objects so both RPN levels get positives.
+    model = build_model(cfg, np.array([[10, 8, 10], [6, 6, 6], [16, 26, 16], [30, 30, 20]]))
+    x, targets = _scene()
+    views = _views_for(x.shape[2:])
+    out = model(x, views, targets, generator=torch.Generator().manual_seed(0))
+    assert set(out) >= {'objectness', 'box', 'class', 'completion', 'proxy', 'total'}
+    assert out['num_completion'] >= 2
+    out['total'].backward()
+    missing = [n for n, p in model.named_parameters()
+               if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0]
+    assert missing == []
+    assert any(n.startswith('color_encoder') for n, _ in model.named_parameters())
+
+
+@pytest.mark.parametrize('dims', [(36, 28, 20), (21, 18, 13)])
+def test_detect_any_size(dims):
+    torch.manual_seed(0)
+    model = build_model(LITE, DEFAULT_ANCHORS_VOX).eval()
+    x = torch.full((1, 2, *dims), 3.0)
+    x[0, 1] = 1
+    x[0, 0, :, :, 1] = 0
+    det = model.detect(x, _views_for(dims), score_threshold=0.0, max_detections=5)
+    assert 0 < det.boxes_vox.shape[0] <= 5
+    assert (det.boxes_vox[:, :3] >= 0).all()
+    assert (det.boxes_vox[:, 3:] <= torch.tensor(dims, dtype=torch.float32)).all()
+    for mask, lo in zip(det.masks, det.offsets):
+        assert mask.dtype == torch.bool
+        assert all(0 <= lo[a] and lo[a] + mask.shape[a] <= dims[a] for a in range(3))
+    assert det.scores.tolist() == sorted(det.scores.tolist(), reverse=True)
+
+
+def test_ablation_switches_change_the_model():
+    x, targets = _scene()
+    no_color = build_model(get_config('lite', use_color=False), DEFAULT_ANCHORS_VOX)
+    assert no_color.color_encoder is None and no_color.backbone.color is None
+    with torch.no_grad():
+        out = no_color(x, None, targets)
+    assert float(out['total']) == pytest.approx(
+        float(sum(out[k] for k in ('objectness', 'box', 'class', 'completion', 'proxy'))),
+        rel=1e-5)
+    no_proxy = build_model(get_config('lite', use_proxy_loss=False, use_color=False),
+                           DEFAULT_ANCHORS_VOX)
+    with torch.no_grad():
+        out = no_proxy(x, None, targets)
+    assert float(out['total']) == pytest.approx(
+        float(sum(out[k] for k in ('objectness', 'box', 'class', 'completion'))), rel=1e-5)
+    no_comp = build_model(get_config('lite', use_completion=False, use_color=False),
+                          DEFAULT_ANCHORS_VOX).eval()
+    assert no_comp.completion_head is None
+    det = no_comp.detect(x, None, score_threshold=0.0, max_detections=3)
+    surface = (x[0, 1] > 0.5) & (x[0, 0].abs() < 1)
+    for mask, lo in zip(det.masks, det.offsets):
+        sx, sy, sz = mask.shape
+        assert torch.equal(mask, surface[lo[0]:lo[0] + sx, lo[1]:lo[1] + sy, lo[2]:lo[2] + sz])
