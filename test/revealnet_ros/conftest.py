@@ -1,0 +1,346 @@
+"""
+Fixtures of the ROS tests: an isolated loopback ROS environment and node subprocesses.
+
+Per ROS_NOTES.md every test run gets LOCALHOST discovery, its own ROS_DOMAIN_ID, a temporary
+ROS_LOG_DIR and the package's shared-memory Fast DDS profile; the same environment is used by
+this process (set before any ``rclpy.init``) and by the node processes it starts.
+"""
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+if REPO not in sys.path:   # packages added after the editable install are found from the repo
+    sys.path.insert(0, REPO)
+
+READY_LINE = 'revealnet ready'
+
+
+def ros_environment(log_dir: str, domain_id: int | None = None) -> dict[str, str]:
+    """The ROS variables of ROS_NOTES.md for one isolated run on loopback."""
+    if domain_id is None:
+        domain_id = random.Random(os.getpid() ^ time.time_ns()).randint(20, 99)
+    python_path = os.environ.get('PYTHONPATH', '')
+    return {
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+        'ROS_DOMAIN_ID': str(domain_id),
+        'ROS_LOG_DIR': log_dir,
+        'FASTRTPS_DEFAULT_PROFILES_FILE': os.path.join(REPO, 'config', 'fastdds_shm.xml'),
+        'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
+        'PYTHONPATH': REPO + (os.pathsep + python_path if python_path else ''),
+        'PYTHONUNBUFFERED': '1',
+        'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
+        'OMP_NUM_THREADS': '2',
+    }
+
+
+@pytest.fixture(scope='session')
+def ros_env(tmp_path_factory):
+    """Set the isolated ROS environment in this process (before rclpy.init) and return it."""
+    env = ros_environment(str(tmp_path_factory.mktemp('ros_log')))
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    yield dict(os.environ)
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+class NodeProcess:
+    """A node started as a subprocess; its stdout+stderr go to ``log_path``."""
+
+    def __init__(self, command: list[str], env: dict, log_path: str):
+        self.command = command
+        self.log_path = log_path
+        self._log = open(log_path, 'wb')
+        self.process = subprocess.Popen(command, env=env, stdout=self._log,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def log(self) -> str:
+        with open(self.log_path, 'rb') as f:
+            return f.read().decode(errors='replace')
+
+    def wait_for_log(self, text: str, timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.log():
+                return
+            if self.process.poll() is not None:
+                raise AssertionError(f'node exited with {self.process.returncode} before '
+                                     f'logging {text!r}:\n{self.log()}')
+            time.sleep(0.1)
+        raise AssertionError(f'node did not log {text!r} in {timeout_s} s:\n{self.log()}')
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    def stop(self, timeout_s: float = 15.0) -> int:
+        """SIGINT (the node shuts down cleanly), SIGKILL if it does not exit in time."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(5)
+        self._log.close()
+        return self.process.returncode
+
+
+def node_command(params: dict, executable: list[str] | None = None) -> list[str]:
+    """``python -m revealnet_ros.node --ros-args -p name:=value ...``."""
+    command = list(executable or [sys.executable, '-m', 'revealnet_ros.node'])
+    command.append('--ros-args')
+    for name, value in params.items():
+        if isinstance(value, bool):
+            text = 'true' if value else 'false'
+        elif isinstance(value, str):
+            text = json.dumps(value) if value == '' else value
+        else:
+            text = repr(value)
+        command += ['-p', f'{name}:={text}']
+    return command
+
+
+# Small parameters shared by the node tests: tiny images, untrained network, reliable inputs.
+TEST_NODE_PARAMS = {
+    'untrained_model': True,
+    'input_qos_reliability': 'reliable',
+    'input_qos_depth': 50,
+    'queue_size': 50,
+    'voxel_size_m': 0.0469,
+    'max_depth_m': 5.0,
+    'mesh_rate_hz': 2.0,
+    'diagnostics_rate_hz': 4.0,
+    'score_threshold': 0.0,
+    'keyframe_min_translation_m': 0.1,
+    'warn_throttle_s': 0.5,
+}
+
+
+@pytest.fixture(scope='session')
+def node_params():
+    """A copy of ``TEST_NODE_PARAMS`` to extend per test."""
+    return dict(TEST_NODE_PARAMS)
+
+
+@pytest.fixture(scope='session')
+def start_node(ros_env, tmp_path_factory):
+    """``start_node(params, name) -> NodeProcess`` once it is ready; all are stopped at the end."""
+    started = []
+
+    def start(params: dict, name: str = 'node', executable=None, env_extra=None,
+              ready_timeout_s: float = 90.0) -> NodeProcess:
+        log_path = str(tmp_path_factory.mktemp('node_logs') / f'{name}.log')
+        env = dict(ros_env, **(env_extra or {}))
+        node = NodeProcess(node_command(params, executable), env, log_path)
+        started.append(node)
+        node.wait_for_log(READY_LINE, ready_timeout_s)
+        return node
+
+    yield start
+    for node in started:
+        node.stop()
+
+
+class GraphClient:
+    """
+    A test-side node: publishes the node's inputs, records its outputs, calls its services.
+
+    Spins its own executor in a background thread; every wait has a timeout.
+    """
+
+    def __init__(self, node_name: str = 'revealnet'):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+        from std_srvs.srv import Trigger
+        from visualization_msgs.msg import Marker, MarkerArray
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(f'revealnet_test_{os.getpid()}', context=self.context)
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        pub = self.node.create_publisher
+        self.publishers = {
+            'color': pub(Image, 'color/image', reliable),
+            'depth': pub(Image, 'depth/image', reliable),
+            'color_info': pub(CameraInfo, 'color/camera_info', reliable),
+            'depth_info': pub(CameraInfo, 'depth/camera_info', reliable),
+            'pose': pub(PoseStamped, 'pose', reliable),
+        }
+        self._lock = threading.Lock()
+        self.received = {'markers': [], 'points': [], 'mesh': [], 'diagnostics': []}
+        prefix = f'/{node_name}'
+        for key, msg_type, topic, qos in (
+                ('markers', MarkerArray, f'{prefix}/objects/markers', latched),
+                ('points', PointCloud2, f'{prefix}/objects/points', latched),
+                ('mesh', Marker, f'{prefix}/scene/mesh', latched),
+                ('diagnostics', DiagnosticArray, '/diagnostics', reliable)):
+            self.node.create_subscription(msg_type, topic, self._recorder(key), qos)
+        self.clients = {name: self.node.create_client(Trigger, f'{prefix}/{name}')
+                        for name in ('complete', 'reset', 'save')}
+        self._trigger_request = Trigger.Request
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        from rclpy.executors import ExternalShutdownException
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def _recorder(self, key):
+        def record(msg):
+            with self._lock:
+                self.received[key].append(msg)
+        return record
+
+    def messages(self, key: str) -> list:
+        with self._lock:
+            return list(self.received[key])
+
+    def clear(self, key: str) -> None:
+        with self._lock:
+            self.received[key].clear()
+
+    def wait_for(self, predicate, timeout_s: float = 20.0, what: str = 'condition'):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            time.sleep(0.05)
+        raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+
+    def wait_for_subscribers(self, timeout_s: float = 20.0) -> None:
+        for name in ('depth', 'color', 'pose', 'color_info', 'depth_info'):
+            pub = self.publishers[name]
+            self.wait_for(lambda p=pub: p.get_subscription_count() > 0, timeout_s,
+                          f'a subscriber on {pub.topic_name}')
+
+    def call(self, service: str, timeout_s: float = 30.0):
+        """Call a Trigger service of the node; returns ``(response, seconds)``."""
+        client = self.clients[service]
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise AssertionError(f'service {client.srv_name} not available')
+        t0 = time.monotonic()
+        future = client.call_async(self._trigger_request())
+        self.wait_for(future.done, timeout_s, f'a response of {client.srv_name}')
+        return future.result(), time.monotonic() - t0
+
+    def diagnostics(self, after_s: float | None = None) -> dict[str, str]:
+        """KeyValues of the newest revealnet status on /diagnostics."""
+        for array in reversed(self.messages('diagnostics')):
+            for status in array.status:
+                if status.name.startswith('revealnet'):
+                    return {kv.key: kv.value for kv in status.values}
+        return {}
+
+    def wait_for_diagnostics(self, predicate, timeout_s: float = 20.0, what='diagnostics'):
+        """Wait until the newest diagnostics satisfy ``predicate(values)``; return them."""
+        def check():
+            values = self.diagnostics()
+            return values if values and predicate(values) else None
+        return self.wait_for(check, timeout_s, what)
+
+    def publish(self, key: str, msg) -> None:
+        self.publishers[key].publish(msg)
+
+    def publish_frame(self, frame: dict, stamp_ns: int, frame_id: str = 'map',
+                      with_color: bool = True, info_keys=('color_info',)) -> None:
+        """Publish one frame of ``scene_frames``: camera info, pose, colour, depth (16UC1)."""
+        from msg_adapters import (
+            camera_info_from_intrinsics,
+            image_from_array,
+            image_from_depth_m,
+            pose_stamped_from_matrix,
+        )
+        height, width = frame['depth_m'].shape
+        for key in info_keys:
+            self.publish(key, camera_info_from_intrinsics(
+                frame['K'], width, height, frame_id='camera', stamp_ns=stamp_ns))
+        self.publish('pose', pose_stamped_from_matrix(frame['T_world_cam'], frame_id,
+                                                      stamp_ns))
+        if with_color:
+            self.publish('color', image_from_array(frame['color'], 'rgb8', 'camera', stamp_ns))
+        self.publish('depth', image_from_depth_m(frame['depth_m'], '16UC1', 'camera', stamp_ns))
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+        self._thread.join(5.0)
+
+
+@pytest.fixture(scope='module')
+def graph(ros_env):
+    """A GraphClient talking to the node named ``revealnet``."""
+    client = GraphClient()
+    yield client
+    client.close()
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """``T_world_cam`` (4, 4) of an optical-frame camera at ``eye`` looking at ``target``."""
+    eye, target = np.asarray(eye, float), np.asarray(target, float)
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def scene_mesh():
+    """A floor with a box (a 'cabinet') and a sphere on it; per-face colours."""
+    import trimesh
+    floor = trimesh.creation.box((3.0, 3.0, 0.05))
+    floor.apply_translation((0.0, 0.0, -0.025))
+    box = trimesh.creation.box((0.6, 0.5, 0.8))
+    box.apply_translation((-0.4, 0.1, 0.4))
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    sphere.apply_translation((0.5, -0.2, 0.3))
+    parts = [(floor, (120, 120, 120)), (box, (200, 60, 40)), (sphere, (40, 90, 220))]
+    mesh = trimesh.util.concatenate([p for p, _ in parts])
+    colors = np.concatenate([np.tile(np.array(c, np.uint8), (len(p.faces), 1)) for p, c in parts])
+    return mesh, colors
+
+
+@pytest.fixture(scope='session')
+def scene_frames():
+    """Twelve 160x120 RGB-D views orbiting the scene: dicts of depth_m, color, K, T_world_cam."""
+    from revealnet_core.data.synthetic.render import render_depth
+    mesh, face_colors = scene_mesh()
+    width, height = 160, 120
+    K = np.array([[120.0, 0.0, 79.5], [0.0, 120.0, 59.5], [0.0, 0.0, 1.0]])
+    frames = []
+    for angle in np.linspace(0.0, np.pi, 12):
+        eye = (2.2 * np.cos(angle), 2.2 * np.sin(angle), 1.4)
+        T = look_at(eye, (0.0, 0.0, 0.3))
+        depth_m, face = render_depth(mesh, K, T, height, width)
+        color = np.zeros((height, width, 3), np.uint8)
+        color[face >= 0] = face_colors[face[face >= 0]]
+        frames.append({'depth_m': depth_m, 'color': color, 'K': K, 'T_world_cam': T})
+    return frames

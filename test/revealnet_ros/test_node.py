@@ -1,0 +1,190 @@
+"""
+The live node, end to end: a generated scene is published to a ``revealnet`` subprocess.
+
+Checks ``~/complete`` (JSON summary vs the published markers and points), the mesh and the
+diagnostics, services answering while frames are fused, ``~/save`` + restart resuming the
+volume, ``~/reset``, and a clean SIGINT shutdown.
+"""
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from msg_adapters import MarkerConfig, points_from_point_cloud
+from msg_adapters.objects import (
+    CUBE_LIST,
+    DELETEALL,
+    marker_voxel_budget,
+    points_from_marker,
+    TRIANGLE_LIST,
+)
+
+STAMP0_NS = 1_000_000_000_000
+
+
+@pytest.fixture(scope='module')
+def volume_path(tmp_path_factory):
+    return str(tmp_path_factory.mktemp('volume') / 'room.npz')
+
+
+@pytest.fixture(scope='module')
+def node(start_node, node_params, volume_path):
+    process = start_node(dict(node_params, volume_path=volume_path), name='node')
+    yield process
+    process.stop()
+
+
+@pytest.fixture(scope='module')
+def fused(node, graph, scene_frames):
+    """Publish the scene once; returns the number of frames the node fused."""
+    graph.wait_for_subscribers()
+    response, _ = graph.call('complete')   # before any frame: the empty-volume answer
+    assert not response.success and 'empty' in response.message
+    for i, frame in enumerate(scene_frames):
+        graph.publish_frame(frame, STAMP0_NS + i * 100_000_000)
+        time.sleep(0.03)
+    n = len(scene_frames)
+    values = graph.wait_for_diagnostics(lambda v: int(v['frames_fused']) >= n, 60,
+                                        f'{n} frames fused')
+    return int(values['frames_fused']), values
+
+
+def test_empty_volume_is_refused_and_counted(fused):
+    _, values = fused
+    assert int(values['dropped_empty_volume']) == 1
+
+
+def test_all_frames_fused_without_drops(fused, scene_frames):
+    frames, values = fused
+    assert frames == len(scene_frames)
+    assert int(values['depth_received']) == len(scene_frames)
+    assert int(values['frames_dropped']) == 1   # only the empty-volume completion
+    assert float(values['fusion_latency_p95_ms']) > 0
+    assert float(values['volume_memory_mb']) > 0
+    vmin = np.array(values['volume_min_m'].split(), float)
+    vmax = np.array(values['volume_max_m'].split(), float)
+    # the observed region covers the objects on the floor (the floor is 3 x 3 m at z = 0)
+    assert (vmin <= [-0.7, -0.5, 0.0]).all() and (vmax >= [0.8, 0.4, 0.8]).all()
+    assert int(values['keyframes']) >= 2
+
+
+def test_complete_summary_matches_markers_and_points(fused, graph):
+    frames, _ = fused
+    graph.clear('markers')
+    graph.clear('points')
+    response, call_s = graph.call('complete', timeout_s=60)
+    assert response.success, response.message
+    summary = json.loads(response.message)
+    assert summary['frames_fused'] == frames and summary['frame_id'] == 'map'
+    objects = summary['objects']
+    assert len(objects) > 0   # the untrained network with threshold 0 reports objects
+    # the service answers within the completion time plus a small overhead
+    assert call_s < summary['completion_s'] + 1.0
+
+    markers = graph.wait_for(lambda: graph.messages('markers'), 10, 'markers')[-1].markers
+    assert markers[0].action == DELETEALL
+    voxel_markers = {m.id: m for m in markers if m.type == CUBE_LIST}
+    cloud = graph.wait_for(lambda: graph.messages('points'), 10, 'points')[-1]
+    assert cloud.header.frame_id == 'map'
+    points = points_from_point_cloud(cloud)
+    assert len(points) == sum(o['voxels'] for o in objects)
+    budget = dict(zip([o['id'] for o in objects], marker_voxel_budget(
+        [o['voxels'] for o in objects], MarkerConfig().max_marker_voxels)))
+    for obj in objects:
+        mine = points[points['instance'] == obj['id']]
+        assert len(mine) == obj['voxels']
+        assert (mine['class'] == obj['class_id']).all()
+        assert np.allclose(mine['score'], obj['score'], atol=1e-4)
+        assert mine['observed'].mean() == pytest.approx(obj['observed_fraction'], abs=1e-3)
+        xyz = np.stack([mine['x'], mine['y'], mine['z']], axis=1)
+        pad = 0.0469
+        assert (xyz >= np.array(obj['box_min_m']) - pad).all()
+        assert (xyz <= np.array(obj['box_max_m']) + pad).all()
+        # the voxel marker holds the object's voxel centres (evenly thinned beyond the cap)
+        marker_xyz = points_from_marker(voxel_markers[obj['id']])
+        assert len(marker_xyz) == budget[obj['id']]
+        cloud_keys = {tuple(k) for k in np.round(xyz / 1e-3).astype(np.int64)}
+        assert all(tuple(k) in cloud_keys for k in np.round(marker_xyz / 1e-3).astype(np.int64))
+    labels = [m.text for m in markers if m.text]
+    assert sorted(labels) == sorted(f"{o['class']} {o['score']:.2f}" for o in objects)
+
+
+def test_mesh_is_published(fused, graph):
+    mesh = graph.wait_for(lambda: [m for m in graph.messages('mesh') if m.points], 10,
+                          'a non-empty mesh')[-1]
+    assert mesh.type == TRIANGLE_LIST and mesh.header.frame_id == 'map'
+    assert len(mesh.points) % 3 == 0 and len(mesh.points) > 300
+    z = np.array([p.z for p in mesh.points])
+    assert z.min() > -0.2 and z.max() < 1.0   # floor at 0, box top at 0.8 m
+
+
+def test_services_answer_while_fusing(fused, graph, scene_frames):
+    frames, _ = fused
+    stop = threading.Event()
+
+    def publish_loop():
+        while not stop.is_set() and len(published) < 30:
+            i = len(published)
+            graph.publish_frame(scene_frames[i % len(scene_frames)],
+                                STAMP0_NS + (100 + i) * 100_000_000)
+            published.append(i)
+            time.sleep(0.02)
+
+    published = []
+
+    thread = threading.Thread(target=publish_loop)
+    thread.start()
+    try:
+        durations = []
+        for _ in range(5):
+            response, seconds = graph.call('save')
+            assert response.success, response.message
+            durations.append(seconds)
+    finally:
+        stop.set()
+        thread.join()
+    assert max(durations) < 1.0, durations
+    # every frame published meanwhile is fused (or, if fusion fell behind, counted as dropped)
+    total = frames + len(published)
+    graph.wait_for_diagnostics(
+        lambda v: int(v['frames_fused']) + int(v['dropped_queue_full']) == total, 30,
+        f'{total} frames fused or dropped')
+
+
+def test_save_restart_resumes_and_reset(node, graph, start_node, node_params, volume_path,
+                                        fused):
+    response, _ = graph.call('save')
+    assert response.success and volume_path in response.message
+    before, _ = graph.call('complete', timeout_s=60)
+    assert before.success
+    saved = json.loads(before.message)
+    assert f"saved {saved['frames_fused']} frames" in response.message
+    diag = graph.diagnostics()
+    assert node.stop() == 0
+    log = node.log()
+    assert 'Traceback' not in log and 'rror' not in log, log
+
+    graph.clear('diagnostics')
+    restarted = start_node(dict(node_params, volume_path=volume_path), name='restarted')
+    assert 'resumed from' in restarted.log()
+    after, _ = graph.call('complete', timeout_s=60)
+    assert after.success, after.message
+    resumed = json.loads(after.message)
+    # the same volume and keyframes, hence the same objects from the same (seeded) network
+    assert resumed['frames_fused'] == saved['frames_fused']
+    assert [o['class'] for o in resumed['objects']] == [o['class'] for o in saved['objects']]
+    for a, b in zip(resumed['objects'], saved['objects']):
+        assert np.allclose(a['box_min_m'], b['box_min_m'], atol=1e-3)
+        assert a['voxels'] == b['voxels']
+    values = graph.wait_for_diagnostics(lambda v: True, 10)
+    assert values['keyframes'] == diag['keyframes']
+    assert values['volume_min_m'] == diag['volume_min_m']
+
+    response, _ = graph.call('reset')
+    assert response.success
+    response, _ = graph.call('complete')
+    assert not response.success and 'empty' in response.message
+    assert restarted.stop() == 0
