@@ -1,0 +1,187 @@
+"""
+Synthetic scans: a furnished room, a scanning trajectory, RGB-D frames, TSDF fusion, ground truth.
+
+``generate_scene(seed)`` is deterministic: the room, trajectory, colours and sensor noise each
+draw from their own child of ``np.random.SeedSequence(seed)``, and the fusion is elementwise.
+
+Ground truth per object of the eight classes that the scan saw (at least
+``min_observed_fraction`` of its surface; clutter is rendered but never annotated):
+
+- ``complete``: voxels of the scene lattice that the complete object surface passes through
+  (``voxelize.voxelize_mesh``; ``SceneConfig.filled_gt`` adds enclosed interiors).
+- ``observed``: the complete voxels that contain the hit point of at least one valid depth pixel
+  on that object (noise-free hit position of a pixel that survived the sensor's dropouts and
+  range limit). This is the part of the object's own surface that the scan saw, i.e. what the
+  fused TSDF shows as surface at that object (a voxel on the object's hidden back is not
+  observed even when another surface is near).
+- ``observed_fraction``: observed voxels / complete voxels.
+- ``box_m``: tight world box of the object's mesh.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from revealnet_core.data.sample import ObjectAnnotation, SceneSample
+from revealnet_core.data.synthetic import sensor
+from revealnet_core.data.synthetic.furniture import CLUTTER, merge_parts
+from revealnet_core.data.synthetic.rooms import make_room, Room, RoomConfig
+from revealnet_core.data.synthetic.sensor import SensorConfig
+from revealnet_core.data.synthetic.trajectory import make_trajectory, TrajectoryConfig
+from revealnet_core.data.voxelize import voxelize_mesh
+from revealnet_core.geometry.grid import Grid
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Synthetic scan parameters (defaults: about 6 s per scene on one core)."""
+
+    voxel_size_m: float = 0.0469
+    truncation_voxels: float = 3.0
+    render_width: int = 320               # ray-cast resolution
+    render_height: int = 240
+    focal_scale: float = 0.9              # fx = fy = focal_scale * render_width (ScanNet-like)
+    num_frames: int = 60
+    max_keyframes: int = 40               # keyframes kept (at 160 x 120) in the sample
+    keyframe_min_translation_m: float = 0.15
+    keyframe_min_rotation_deg: float = 8.0
+    min_observed_fraction: float = 0.05   # objects seen less than this are not annotated
+    keyframe_width: int = 160
+    keyframe_height: int = 120
+    floor_voxels: int = 3                 # scene grid starts this many voxels below the floor
+    height_voxels: int = 48               # scene grid Z (48 * 4.69 cm = 2.25 m)
+    margin_voxels: int = 2                # around the walls in x and y
+    filled_gt: bool = False               # complete masks with solid interiors
+    room: RoomConfig = field(default_factory=RoomConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+
+    def __post_init__(self):
+        if self.render_width < 8 or self.render_height < 8:
+            raise ValueError(f'render size must be at least 8 x 8, got {self.render_width} x '
+                             f'{self.render_height}')
+        if self.num_frames < 1 or self.max_keyframes < 1:
+            raise ValueError(f'num_frames and max_keyframes must be >= 1, got {self.num_frames}, '
+                             f'{self.max_keyframes}')
+
+    def intrinsics(self) -> np.ndarray:
+        f = self.focal_scale * self.render_width
+        return np.array([[f, 0, (self.render_width - 1) / 2],
+                         [0, f, (self.render_height - 1) / 2], [0, 0, 1]], np.float64)
+
+
+@dataclass
+class SceneMesh:
+    """The room as one mesh with per-face owner (-1 structure, else room object index)."""
+
+    mesh: trimesh.Trimesh
+    face_owner: np.ndarray          # (F,) int64
+    face_color: np.ndarray          # (F, 3) float RGB in [0, 1]
+
+
+def scene_grid(room: Room, config: SceneConfig) -> Grid:
+    """Lattice-aligned grid around the room's walls, ``height_voxels`` tall from the floor."""
+    v = config.voxel_size_m
+    lo, hi = room.bounds_m
+    i0 = np.floor(lo[:2] / v).astype(np.int64) - config.margin_voxels
+    i1 = np.ceil(hi[:2] / v).astype(np.int64) + config.margin_voxels
+    origin = (float(i0[0] * v), float(i0[1] * v), float(-config.floor_voxels * v))
+    return Grid(origin, v, (int(i1[0] - i0[0]), int(i1[1] - i0[1]), int(config.height_voxels)))
+
+
+def build_scene_mesh(room: Room, rng: np.random.Generator) -> SceneMesh:
+    """Merge floor, walls and objects; colour them (object palettes, floor, walls)."""
+    parts = list(room.structure)
+    owner = [-1] * len(room.structure)
+    colors = [sensor.structure_colors(rng, len(room.structure))]
+    for i, o in enumerate(room.objects):
+        parts += o.model.parts
+        owner += [i] * len(o.model.parts)
+        colors.append(sensor.object_part_colors(rng, o.model))
+    vertices, faces, part_of_face = merge_parts(parts)
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    part_color = np.concatenate(colors)
+    return SceneMesh(mesh, np.asarray(owner, np.int64)[part_of_face], part_color[part_of_face])
+
+
+def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | None = None,
+                   device='cpu') -> SceneSample:
+    """Generate, scan and fuse the synthetic scene of ``seed`` (see the module docstring)."""
+    from revealnet_core.fusion import KeyframeConfig, KeyframeStore, TSDFConfig, TSDFVolume
+
+    if seed < 0:
+        raise ValueError(f'seed must be >= 0, got {seed}')
+    rng_room, rng_traj, rng_color, rng_noise = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4))
+    room = make_room(rng_room, config.room)
+    grid = scene_grid(room, config)
+    scene = build_scene_mesh(room, rng_color)
+    light = sensor.random_light(rng_color)
+    poses = make_trajectory(rng_traj, room, config.num_frames, config.trajectory)
+    K = config.intrinsics()
+    H, W = config.render_height, config.render_width
+
+    volume = TSDFVolume(TSDFConfig(
+        voxel_size_m=config.voxel_size_m, truncation_voxels=config.truncation_voxels,
+        max_depth_m=config.sensor.max_depth_m, bounds_min_m=tuple(grid.origin_m),
+        bounds_max_m=tuple(float(x) for x in grid.max_m)), device=device)
+    store = KeyframeStore(KeyframeConfig(max_keyframes=config.max_keyframes,
+                                         image_width=config.keyframe_width,
+                                         image_height=config.keyframe_height,
+                                         min_translation_m=config.keyframe_min_translation_m,
+                                         min_rotation_deg=config.keyframe_min_rotation_deg))
+    v = config.voxel_size_m
+    renderer = sensor.FrameRenderer(scene.mesh, K, H, W)
+    face_normals = renderer.face_normals
+    face_lambert = sensor.face_light(face_normals, light)
+    n_objects = len(room.objects)
+    grid_lattice = np.rint(np.asarray(grid.origin_m) / v).astype(np.int64)
+    dims = np.asarray(grid.dims, np.int64)
+    hit_keys = []   # object * (X * Y * Z) + flat scene-grid index of voxels hit on that object
+    for T in poses:
+        depth, face, dirs = renderer.render(T)
+        cos = sensor.incidence_cos(face_normals, face, dirs)
+        depth_noisy = sensor.noisy_depth(depth, cos, rng_noise, config.sensor)
+        color = sensor.shade(scene.face_color, face_lambert, face, cos, rng_noise, config.sensor)
+        volume.integrate(depth_noisy, K, T, color=None)
+        store.add(color, depth_noisy, K, T)
+        # Observed object surface: noise-free hit points of the valid pixels.
+        flat = face.reshape(-1)
+        sel = np.flatnonzero((depth_noisy.reshape(-1) > 0) & (flat >= 0))
+        owner = scene.face_owner[flat[sel]]
+        sel, owner = sel[owner >= 0], owner[owner >= 0]
+        if len(sel):
+            points = T[:3, 3] + dirs[sel] * depth.reshape(-1)[sel, None].astype(np.float64)
+            idx = np.floor(points / v).astype(np.int64) - grid_lattice
+            inside = np.all((idx >= 0) & (idx < dims), axis=1)
+            key = np.ravel_multi_index(tuple(idx[inside].T), tuple(dims))
+            hit_keys.append(np.unique(owner[inside] * int(np.prod(dims)) + key))
+    crop = volume.extract(grid)
+    keys = np.unique(np.concatenate(hit_keys + [np.zeros(0, np.int64)]))
+    hit_owner, hit_flat = np.divmod(keys, int(np.prod(dims)))
+    starts = np.searchsorted(hit_owner, np.arange(n_objects + 1))
+    objects = []
+    for i, placed in enumerate(room.objects):
+        if placed.model.class_id == CLUTTER:
+            continue
+        vertices, faces, _ = merge_parts(placed.model.parts)
+        offset, complete = voxelize_mesh(vertices, faces, v, filled=config.filled_gt)
+        observed = np.zeros_like(complete)
+        local_offset = offset - grid_lattice
+        idx = np.stack(np.unravel_index(hit_flat[starts[i]:starts[i + 1]], tuple(dims)), axis=1)
+        idx -= local_offset
+        idx = idx[np.all((idx >= 0) & (idx < complete.shape), axis=1)]
+        observed[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        observed &= complete
+        n = int(complete.sum())
+        fraction = float(observed.sum() / n) if n else 0.0
+        if fraction < config.min_observed_fraction:
+            continue
+        objects.append(ObjectAnnotation(
+            class_id=int(placed.model.class_id),
+            box_m=np.concatenate([vertices.min(0), vertices.max(0)]),
+            offset_vox=local_offset.astype(np.int64), complete=complete,
+            observed=observed, observed_fraction=fraction))
+    return SceneSample(name or f'scene_{int(seed):07d}', grid, crop.tsdf_vox.astype(np.float32),
+                       crop.known.astype(bool), store.keyframes(), objects)
