@@ -41,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--score-threshold', type=float, default=None,
                         help="predictor's minimum score (default: the InferenceConfig default; "
                              'a low value such as 0.05 gives the full precision-recall curve)')
+    parser.add_argument('--max-objects', type=int, default=None, metavar='N',
+                        help="predictor's maximum objects per scene (default: InferenceConfig's)")
     parser.add_argument('--iou-threshold', type=float, default=0.5,
                         help='IoU needed for a match (default: 0.5)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -257,6 +259,8 @@ def run(args: argparse.Namespace) -> int:
         options = {'weights_path': path, 'device': args.device}
         if args.score_threshold is not None:
             options['score_threshold'] = args.score_threshold
+        if args.max_objects is not None:
+            options['max_objects'] = args.max_objects
         try:
             predictors[label] = RevealNetPredictor(InferenceConfig(**options))
         except (OSError, ValueError, RuntimeError, KeyError) as e:

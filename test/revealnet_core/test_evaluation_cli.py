@@ -1,5 +1,6 @@
 """``revealnet evaluate``: its core with a fixed predictor, the report files, the error paths."""
 
+import argparse
 from dataclasses import dataclass
 import json
 import math
@@ -10,7 +11,8 @@ import numpy as np
 import pytest
 
 from revealnet_core.classes import CLASS_NAMES
-from revealnet_core.cli import main
+from revealnet_core.cli import SUBCOMMANDS
+from revealnet_core.evaluation import evaluate_cli
 from revealnet_core.evaluation.evaluate_cli import evaluate_predictors, find_scenes, write_report
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import CompletedObject, Keyframes
@@ -18,6 +20,13 @@ from revealnet_core.objects import CompletedObject, Keyframes
 VOXEL_M = 0.05
 CHAIR = CLASS_NAMES.index('chair')
 TABLE = CLASS_NAMES.index('table')
+
+
+def evaluate(argv: list[str]) -> int:
+    """``revealnet evaluate ARGV`` through this subcommand's own parser and ``run``."""
+    parser = argparse.ArgumentParser(prog='revealnet evaluate')
+    evaluate_cli.add_arguments(parser)
+    return evaluate_cli.run(parser.parse_args(argv))
 
 
 @dataclass
@@ -136,22 +145,26 @@ def test_find_scenes(tmp_path):
 
 def test_cli_errors_name_the_path(tmp_path, capsys):
     missing = tmp_path / 'nowhere'
-    assert main(['evaluate', '--data', str(missing), '--no-progress']) == 2
+    assert evaluate(['--data', str(missing), '--no-progress']) == 2
     assert f'data folder not found: {missing}' in capsys.readouterr().err
 
-    assert main(['evaluate', '--data-root', str(tmp_path), '--split', 'val']) == 2
+    assert evaluate(['--data-root', str(tmp_path), '--split', 'val']) == 2
     assert os.path.join(str(tmp_path), 'val') in capsys.readouterr().err
 
     (tmp_path / 'test').mkdir()
-    assert main(['evaluate', '--data-root', str(tmp_path)]) == 2
+    assert evaluate(['--data-root', str(tmp_path)]) == 2
     assert 'no scene .npz files' in capsys.readouterr().err
 
     (tmp_path / 'test' / 'scene_0.npz').write_bytes(b'not a zip')
     weights = tmp_path / 'missing.pt'
-    assert main(['evaluate', '--data-root', str(tmp_path), '--weights', str(weights)]) == 2
+    assert evaluate(['--data-root', str(tmp_path), '--weights', str(weights)]) == 2
     assert f'weights file not found: {weights}' in capsys.readouterr().err
 
     (tmp_path / 'a.pt').write_bytes(b'')
-    assert main(['evaluate', '--data-root', str(tmp_path), '--weights', str(tmp_path / 'a.pt'),
+    assert evaluate(['--data-root', str(tmp_path), '--weights', str(tmp_path / 'a.pt'),
                  '--labels', 'x', 'y']) == 2
     assert '--labels needs 1 distinct names' in capsys.readouterr().err
+
+
+def test_registered_as_revealnet_evaluate():
+    assert SUBCOMMANDS['evaluate'][0] == 'revealnet_core.evaluation.evaluate_cli'
