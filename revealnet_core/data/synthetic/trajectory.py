@@ -110,12 +110,16 @@ def make_trajectory(rng: np.random.Generator, room: Room, num_frames: int,
                        ).reshape(-1, 3)
     n_targets = max(len(waypoints), int(rng.integers(3, 6)))
     targets = []
+    unseen = np.ones(len(centres), bool)
     for i in range(n_targets):
         anchor = waypoints[int(round(i * (len(waypoints) - 1) / max(n_targets - 1, 1)))]
         if len(centres) and rng.random() < 0.85:
+            # Prefer objects near the path that no earlier target looked at.
             d = np.linalg.norm(centres[:, :2] - anchor, axis=1)
-            near = np.flatnonzero(d < max(2.5, np.sort(d)[min(2, len(d) - 1)] + 0.1))
-            c = centres[int(rng.choice(near))].copy()
+            w = np.exp(-d / 2.0) * np.where(unseen, 1.0, 0.15)
+            j = int(rng.choice(len(centres), p=w / w.sum()))
+            unseen[j] = False
+            c = centres[j].copy()
             c[2] = min(c[2], 1.0)
             targets.append(c + rng.normal(0.0, 0.15, 3))
         else:

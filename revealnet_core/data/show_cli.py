@@ -1,0 +1,95 @@
+"""``revealnet show SCENE.npz --out PNG``: a colour keyframe, the partial scan, the complete GT."""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument('scene', help='scene sample (.npz) written by revealnet generate')
+    parser.add_argument('--out', required=True, help='PNG file to write')
+    parser.add_argument('--max-points', type=int, default=20000,
+                        help='points drawn per 3D panel (subsampled)')
+
+
+def render_overview(sample, out_path: str, max_points: int = 20000) -> None:
+    """Write a three-panel PNG of ``sample`` (``SceneSample``) to ``out_path``."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from revealnet_core.classes import CLASS_COLORS, CLASS_NAMES
+    from revealnet_core.data.sample import paste_mask
+
+    rng = np.random.default_rng(0)
+    grid = sample.grid
+    v = grid.voxel_size_m
+    origin = np.asarray(grid.origin_m)
+
+    def centres(mask):
+        return origin + (np.argwhere(mask) + 0.5) * v
+
+    def thin(points, colors):
+        if len(points) > max_points:
+            keep = rng.choice(len(points), max_points, replace=False)
+            return points[keep], colors[keep]
+        return points, colors
+
+    fig = plt.figure(figsize=(18, 6))
+    ax = fig.add_subplot(1, 3, 1)
+    if len(sample.keyframes):
+        ax.imshow(sample.keyframes.images[len(sample.keyframes) // 2])
+        ax.set_title(f'keyframe {len(sample.keyframes) // 2} of {len(sample.keyframes)}')
+    else:
+        ax.set_title('no keyframes')
+    ax.axis('off')
+    surface = sample.known & (np.abs(sample.tsdf_vox) < 1.0)
+    pts = centres(surface)
+    z = pts[:, 2] if len(pts) else np.zeros(0)
+    cols = plt.cm.viridis(np.clip(z / 2.2, 0, 1))[:, :3] if len(pts) else np.zeros((0, 3))
+    pts, cols = thin(pts, cols)
+    lo, hi = origin, np.asarray(grid.max_m)
+    for k, (title, P, C) in enumerate([('fused partial surface (|tsdf| < 1 voxel)', pts, cols)]):
+        ax = fig.add_subplot(1, 3, 2 + k, projection='3d')
+        ax.scatter(P[:, 0], P[:, 1], P[:, 2], c=C, s=0.5, depthshade=False)
+        ax.set_title(title)
+    obj_pts, obj_cols = [], []
+    for o in sample.objects:
+        full = paste_mask(o.complete, o.offset_vox, grid.dims)
+        p = centres(full)
+        c = np.tile(np.asarray(CLASS_COLORS[o.class_id]), (len(p), 1))
+        observed = paste_mask(o.observed, o.offset_vox, grid.dims)[full]
+        c[~observed] *= 0.55   # unseen parts darker
+        obj_pts.append(p)
+        obj_cols.append(c)
+    P = np.concatenate(obj_pts) if obj_pts else np.zeros((0, 3))
+    C = np.concatenate(obj_cols) if obj_cols else np.zeros((0, 3))
+    P, C = thin(P, C)
+    ax3 = fig.add_subplot(1, 3, 3, projection='3d')
+    ax3.scatter(P[:, 0], P[:, 1], P[:, 2], c=C, s=0.8, depthshade=False)
+    counts = {}
+    for o in sample.objects:
+        counts[CLASS_NAMES[o.class_id]] = counts.get(CLASS_NAMES[o.class_id], 0) + 1
+    ax3.set_title('complete GT by class (unseen darker)\n'
+                  + ', '.join(f'{n} {k}' for k, n in counts.items()), fontsize=9)
+    for a in fig.axes[1:]:
+        a.set_xlim(lo[0], hi[0])
+        a.set_ylim(lo[1], hi[1])
+        a.set_zlim(lo[2], max(hi[2], lo[2] + 0.5))
+        a.set_box_aspect((hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]))
+        a.view_init(elev=55, azim=-60)
+    fig.suptitle(f'{sample.name}: {len(sample.objects)} objects, grid {grid.dims}')
+    fig.tight_layout()
+    fig.savefig(out_path, dpi=90)
+    plt.close(fig)
+
+
+def run(args) -> int:
+    from revealnet_core.data.sample import load_sample
+
+    try:
+        sample = load_sample(args.scene)
+    except ValueError as exc:
+        print(f'error: {exc}')
+        return 1
+    render_overview(sample, args.out, args.max_points)
+    print(f'wrote {args.out}')
+    return 0

@@ -1,0 +1,34 @@
+"""
+Fixed, disjoint seed ranges of the synthetic train / val / test splits.
+
+Scene ``i`` of a split has the seed ``SPLIT_SEEDS[split].start + i`` and is written as
+``DIR/<split>/scene_<seed:07d>.npz``; the ranges never overlap (test is never trained on).
+"""
+
+SPLIT_SEEDS = {
+    'train': range(0, 1_000_000),
+    'val': range(1_000_000, 1_100_000),
+    'test': range(2_000_000, 2_100_000),
+}
+
+
+def split_seeds(split: str, num_scenes: int) -> list[int]:
+    """The seeds of the first ``num_scenes`` scenes of ``split``."""
+    if split not in SPLIT_SEEDS:
+        raise ValueError(f'split must be one of {sorted(SPLIT_SEEDS)}, got {split!r}')
+    seeds = SPLIT_SEEDS[split]
+    if not 0 <= num_scenes <= len(seeds):
+        raise ValueError(f'num_scenes must be in [0, {len(seeds)}] for {split}, got {num_scenes}')
+    return list(seeds[:num_scenes])
+
+
+def scene_filename(seed: int) -> str:
+    return f'scene_{int(seed):07d}.npz'
+
+
+def split_of_seed(seed: int) -> str:
+    """The split a seed belongs to (ValueError if none)."""
+    for name, seeds in SPLIT_SEEDS.items():
+        if seed in seeds:
+            return name
+    raise ValueError(f'seed {seed} is in no split')
