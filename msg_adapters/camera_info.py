@@ -49,7 +49,7 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
 
     Raises ValueError when K is not finite, a focal length is not positive, or the size is zero.
     """
-    K = np.asarray(msg.k, np.float64).reshape(-1)
+    K = np.array(msg.k, np.float64).reshape(-1)   # own, writable copy
     if K.size != 9:
         raise ValueError(f'CameraInfo k must have 9 values, got {K.size}')
     K = K.reshape(3, 3)
@@ -59,7 +59,7 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
     width, height = int(msg.width), int(msg.height)
     if width <= 0 or height <= 0:
         raise ValueError(f'CameraInfo size must be positive, got {width} x {height}')
-    distortion = np.asarray(msg.d, np.float64).reshape(-1)
+    distortion = np.array(msg.d, np.float64).reshape(-1)
     if not np.isfinite(distortion).all():
         raise ValueError(f'CameraInfo d must be finite, got {distortion.tolist()}')
     return CameraModel(K, distortion, str(msg.distortion_model), width, height)

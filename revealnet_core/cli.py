@@ -15,6 +15,8 @@ SUBCOMMANDS = {
     'anchors': ('revealnet_core.model.anchors_cli', 'k-means anchor sizes of a training split'),
     'evaluate': ('revealnet_core.evaluation.evaluate_cli',
                  'mAP@0.5 of completion, detection and instance segmentation on a split'),
+    'replay': ('revealnet_ros.replay_cli', 'fuse and complete a recorded bag offline (no ROS)'),
+    'play': ('revealnet_ros.play_cli', 'publish a bag into a live ROS 2 graph (needs rclpy)'),
     'generate': ('revealnet_core.data.generate_cli',
                  'write a split of synthetic scanned scenes with complete ground truth'),
     'show': ('revealnet_core.data.show_cli', 'PNG overview of a scene sample'),

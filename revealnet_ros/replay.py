@@ -1,0 +1,406 @@
+"""
+Offline replay of a recorded bag: fuse, complete, export (``revealnet replay``; no ROS needed).
+
+Messages are deserialised with the rosbags ROS 2 Jazzy typestore, paired by header stamp with the
+node's :class:`FrameSynchronizer`, fused into a ``TSDFVolume`` (colour keyframes kept in a
+``KeyframeStore``) and completed with a ``RevealNetPredictor`` at the end (and every
+``complete_every`` fused frames). Results go to files through :mod:`revealnet_core.export` and,
+optionally, to an MCAP bag of the node's output topics.
+
+A bag damaged part way is not fatal: the frames read before the damage are fused and exported and
+the result carries an ``error`` naming the file and how much was read.
+"""
+
+from collections import Counter
+from dataclasses import dataclass, field
+import logging
+import os
+import time
+
+from msg_adapters.camera_info import intrinsics_from_camera_info, undistort_image
+from msg_adapters.image import depth_m_from_image, rgb_from_image
+from msg_adapters.mesh import mesh_marker_from_trimesh
+from msg_adapters.objects import marker_array_from_objects, point_cloud_from_objects
+from msg_adapters.pose import POSE_READERS
+from msg_adapters.types import header_stamp_ns
+from revealnet_ros.bag_io import BagReadError, open_bag
+from revealnet_ros.frame_sync import FrameSynchronizer, SyncConfig
+
+log = logging.getLogger('revealnet.replay')
+
+IMAGE = 'sensor_msgs/msg/Image'
+CAMERA_INFO = 'sensor_msgs/msg/CameraInfo'
+POSE_TYPES = tuple(POSE_READERS)
+OUTPUT_TOPICS = {
+    'markers': ('/revealnet/objects/markers', 'visualization_msgs/msg/MarkerArray'),
+    'points': ('/revealnet/objects/points', 'sensor_msgs/msg/PointCloud2'),
+    'mesh': ('/revealnet/scene/mesh', 'visualization_msgs/msg/Marker'),
+}
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Replay of one bag (topics None = found by type and name)."""
+
+    color_topic: str | None = None
+    depth_topic: str | None = None
+    camera_info_topic: str | None = None
+    pose_topic: str | None = None
+    voxel_size_m: float | None = None     # None: the predictor's voxel size
+    min_depth_m: float = 0.1
+    max_depth_m: float = 4.0
+    max_memory_mb: float = 4096.0
+    slop_s: float = 0.02
+    complete_every: int = 0               # also complete every N fused frames (0: only at the end)
+    max_frames: int | None = None         # stop after this many fused frames
+    undistort: bool = True
+    world_frame: str | None = None        # None: the pose messages' frame id
+    out_bag: str | None = None            # MCAP bag of the output topics
+    progress: bool = True
+
+    def __post_init__(self):
+        if self.complete_every < 0:
+            raise ValueError(f'complete_every must be >= 0, got {self.complete_every}')
+        if self.max_frames is not None and self.max_frames < 1:
+            raise ValueError(f'max_frames must be >= 1, got {self.max_frames}')
+        if self.voxel_size_m is not None and not self.voxel_size_m > 0:
+            raise ValueError(f'voxel_size_m must be positive, got {self.voxel_size_m}')
+
+
+@dataclass
+class ReplayResult:
+    objects: list
+    summary: dict                      # what objects.json holds
+    counts: Counter = field(default_factory=Counter)
+    error: str | None = None           # damage met while reading the bag
+
+
+def _has(name: str, *words: str) -> bool:
+    name = name.lower()
+    return any(word in name for word in words)
+
+
+def _pick(role: str, candidates: list, prefer) -> str | None:
+    if len(candidates) <= 1:
+        return candidates[0].name if candidates else None
+    preferred = [t for t in candidates if prefer(t.name)]
+    if len(preferred) == 1:
+        return preferred[0].name
+    listing = ', '.join(f'{t.name} ({t.msgtype})' for t in candidates)
+    raise ValueError(f'ambiguous {role} topic: candidates {listing}; choose one with '
+                     f'--{role.replace(" ", "-")}-topic')
+
+
+def _namespace(topic: str | None) -> str:
+    return topic.rsplit('/', 2)[0] if topic and topic.count('/') >= 2 else ''
+
+
+def select_topics(topics: list, config: ReplayConfig = ReplayConfig()) -> dict[str, str | None]:
+    """
+    Map roles ``color``, ``depth``, ``camera_info``, ``pose`` to topic names.
+
+    Image topics with "depth" in the name are depth candidates, the other Image topics colour
+    candidates (several: the one named "color" or "rgb"); several CameraInfo topics: the one
+    next to the depth topic, else next to the colour topic; several pose topics (PoseStamped,
+    TransformStamped, Odometry): the one named "pose". Overrides in ``config`` win. Colour may be
+    absent (geometry only); the others are required. Raises ValueError listing the candidates.
+    """
+    by_name = {t.name: t for t in topics}
+    listing = ', '.join(f'{t.name} ({t.msgtype})' for t in topics) or 'none'
+    roles = {'color': (config.color_topic, (IMAGE,)), 'depth': (config.depth_topic, (IMAGE,)),
+             'camera_info': (config.camera_info_topic, (CAMERA_INFO,)),
+             'pose': (config.pose_topic, POSE_TYPES)}
+    chosen = {}
+    for role, (override, types) in roles.items():
+        if override is None:
+            continue
+        if override not in by_name:
+            raise ValueError(f'--{role.replace("_", "-")}-topic {override} is not in the bag; '
+                             f'topics: {listing}')
+        if by_name[override].msgtype not in types:
+            raise ValueError(f'{override} has type {by_name[override].msgtype}, expected '
+                             f'{" or ".join(types)}')
+        chosen[role] = override
+    images = [t for t in topics if t.msgtype == IMAGE and t.name not in chosen.values()]
+    if 'depth' not in chosen:
+        chosen['depth'] = _pick('depth', [t for t in images if _has(t.name, 'depth')],
+                                lambda n: not _has(n, 'color', 'rgb'))
+    if 'color' not in chosen:
+        chosen['color'] = _pick('color', [t for t in images if not _has(t.name, 'depth')
+                                          and t.name != chosen['depth']],
+                                lambda n: _has(n, 'color', 'colour', 'rgb'))
+    if 'camera_info' not in chosen:
+        infos = [t for t in topics if t.msgtype == CAMERA_INFO]
+        for anchor in (chosen['depth'], chosen['color']):
+            near = [t for t in infos if _namespace(t.name) == _namespace(anchor)]
+            if len(infos) > 1 and len(near) == 1:
+                chosen['camera_info'] = near[0].name
+                break
+        else:
+            chosen['camera_info'] = _pick('camera info', infos, lambda n: False)
+    if 'pose' not in chosen:
+        chosen['pose'] = _pick('pose', [t for t in topics if t.msgtype in POSE_TYPES],
+                               lambda n: n.rstrip('/').endswith('pose'))
+    for role in ('depth', 'camera_info', 'pose'):
+        if chosen[role] is None:
+            raise ValueError(f'no {role.replace("_", " ")} topic in the bag; topics: {listing}')
+    return {role: chosen.get(role) for role in ('color', 'depth', 'camera_info', 'pose')}
+
+
+class _OutputBag:
+    """MCAP bag of the node's output topics, written with rosbags types."""
+
+    def __init__(self, path: str):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        from msg_adapters.types import rosbags_types
+        if os.path.exists(path):
+            raise ValueError(f'--out-bag {path} already exists')
+        self.types = rosbags_types()
+        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._connections = {
+            key: self._writer.add_connection(topic, msgtype, typestore=self.types.typestore)
+            for key, (topic, msgtype) in OUTPUT_TOPICS.items()}
+        self.messages = 0
+
+    def write(self, key: str, stamp_ns: int, msg) -> None:
+        msgtype = OUTPUT_TOPICS[key][1]
+        raw = self.types.typestore.serialize_cdr(msg, msgtype)
+        self._writer.write(self._connections[key], int(stamp_ns), raw)
+        self.messages += 1
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+class Replayer:
+    """Fuses synced frames of one bag; :func:`run_replay` drives it."""
+
+    def __init__(self, config: ReplayConfig, predictor):
+        import torch
+
+        from revealnet_core.fusion import KeyframeStore, TSDFConfig, TSDFVolume
+        self.config = config
+        self.predictor = predictor
+        voxel = config.voxel_size_m or float(predictor.model.config.voxel_size_m)
+        device = getattr(predictor, 'device', 'cpu')
+        self.volume = TSDFVolume(TSDFConfig(voxel_size_m=voxel, min_depth_m=config.min_depth_m,
+                                            max_depth_m=config.max_depth_m,
+                                            max_memory_mb=config.max_memory_mb),
+                                 device=torch.device(device))
+        self.keyframes = KeyframeStore()
+        self.sync = FrameSynchronizer(SyncConfig(slop_s=config.slop_s))
+        self.counts = Counter()
+        self.camera = None
+        self.world_frame = config.world_frame
+        self.last_stamp_ns = 0
+        self.completions = []
+        self.objects = []
+
+    def _drop(self, reason: str) -> None:
+        self.counts[f'dropped: {reason}'] += 1
+
+    def add(self, role: str, msg) -> list:
+        """Feed one deserialised message; returns the synced frames it completed."""
+        self.counts[f'{role} messages'] += 1
+        stamp = header_stamp_ns(msg)
+        if role == 'camera_info':
+            try:
+                self.camera = intrinsics_from_camera_info(msg)
+            except ValueError as err:
+                self._drop(f'bad camera info ({err})')
+            return []
+        if role == 'pose':
+            try:
+                T = POSE_READERS[self.pose_type](msg)
+            except ValueError:
+                self._drop('bad pose')
+                return []
+            if self.world_frame is None and msg.header.frame_id:
+                self.world_frame = str(msg.header.frame_id)
+            return self.sync.add_pose(stamp, T)
+        if role == 'color':
+            return self.sync.add_color(stamp, msg)
+        return self.sync.add_depth(stamp, msg)
+
+    def fuse(self, frame) -> bool:
+        """Integrate one synced frame; False (and counted) when it had to be dropped."""
+        from revealnet_core.fusion import VolumeMemoryError
+        camera = self.camera
+        if camera is None:
+            self._drop('camera info missing')
+            return False
+        try:
+            depth_m = depth_m_from_image(frame.depth)
+        except ValueError as err:
+            self._drop(f'bad depth image ({err})')
+            return False
+        if depth_m.shape != (camera.height, camera.width):
+            self._drop('depth size differs from camera info')
+            return False
+        rgb = None
+        if frame.color is not None:
+            try:
+                rgb = rgb_from_image(frame.color)
+            except ValueError as err:
+                self.counts[f'color ignored: {err}'] += 1
+            if rgb is not None and rgb.shape[:2] != depth_m.shape:
+                self.counts['color ignored: size differs from depth'] += 1
+                rgb = None
+        if self.config.undistort and camera.is_distorted:
+            depth_m = undistort_image(depth_m, camera, 'nearest')
+            rgb = None if rgb is None else undistort_image(rgb, camera, 'linear')
+        if not (depth_m > 0).any():
+            self._drop('no valid depth')
+            return False
+        try:
+            self.volume.integrate(depth_m, camera.K, frame.T_world_cam, color=rgb)
+        except VolumeMemoryError:
+            self._drop('volume memory limit')
+            return False
+        except ValueError as err:
+            self._drop(f'fusion rejected the frame ({err})')
+            return False
+        if rgb is not None:
+            self.keyframes.add(rgb, depth_m, camera.K, frame.T_world_cam)
+        self.counts['frames fused'] += 1
+        self.counts['frames fused without color'] += rgb is None
+        self.last_stamp_ns = max(self.last_stamp_ns, frame.stamp_ns)
+        return True
+
+    def complete(self) -> list:
+        start = time.perf_counter()
+        objects = self.predictor.predict_volume(self.volume, self.keyframes.keyframes())
+        seconds = time.perf_counter() - start
+        self.completions.append({'frames_fused': self.counts['frames fused'],
+                                 'stamp_ns': self.last_stamp_ns, 'objects': len(objects),
+                                 'seconds': round(seconds, 3)})
+        self.objects = objects
+        return objects
+
+
+def _write_outputs(out_bag: _OutputBag, replayer: Replayer, objects) -> None:
+    frame = replayer.world_frame or 'world'
+    stamp = replayer.last_stamp_ns
+    types = out_bag.types
+    out_bag.write('markers', stamp, marker_array_from_objects(objects, frame, stamp, types=types))
+    out_bag.write('points', stamp, point_cloud_from_objects(objects, frame, stamp, types=types))
+
+
+def run_replay(bag_path: str, out_dir: str, predictor, config: ReplayConfig = ReplayConfig()
+               ) -> ReplayResult:
+    """
+    Replay ``bag_path`` into ``out_dir`` (see the module docstring).
+
+    Raises ValueError (``BagReadError`` included) when the bag cannot be opened, its topics
+    cannot be chosen, or nothing could be fused; damage after some frames is returned in
+    ``ReplayResult.error`` with the outputs written from the frames read before it.
+    """
+    from rosbags.typesys import get_typestore, Stores
+    from tqdm import tqdm
+
+    from revealnet_core.export import write_results
+
+    source = open_bag(bag_path)
+    if getattr(source, 'fallback_reason', None):
+        log.warning('%s: %s; scanning the storage files directly', bag_path,
+                    source.fallback_reason)
+    try:
+        roles = select_topics(source.topics, config)
+        topic_role = {topic: role for role, topic in roles.items() if topic}
+        msgtypes = {t.name: t.msgtype for t in source.topics}
+        typestore = get_typestore(Stores.ROS2_JAZZY)
+        replayer = Replayer(config, predictor)
+        replayer.pose_type = msgtypes[roles['pose']]
+        out_bag = _OutputBag(config.out_bag) if config.out_bag else None
+        counts = {t.name: t.count for t in source.topics}
+        total = sum(counts[t] or 0 for t in topic_role) if all(
+            counts[t] is not None for t in topic_role) else None
+        read = 0
+        error = None
+        stop = False
+        messages = source.messages(list(topic_role))
+        with tqdm(total=total, unit='msg', desc='replay', disable=not config.progress) as bar:
+            while not stop:
+                try:
+                    item = next(messages)
+                except StopIteration:
+                    break
+                except Exception as err:   # damaged storage: keep what was read
+                    error = (f'{bag_path}: {err if isinstance(err, BagReadError) else repr(err)}'
+                             f'; read {read} messages and fused '
+                             f'{replayer.counts["frames fused"]} frames before the damage')
+                    log.error('%s', error)
+                    break
+                read += 1
+                bar.update(1)
+                topic, _, raw = item
+                try:
+                    msg = typestore.deserialize_cdr(raw, msgtypes[topic])
+                except Exception:
+                    replayer.counts['undecodable messages'] += 1
+                    continue
+                for frame in replayer.add(topic_role[topic], msg):
+                    stop = _fuse_one(replayer, frame, out_bag)
+                    if stop:
+                        break
+            if not stop:
+                for frame in replayer.sync.flush():
+                    if _fuse_one(replayer, frame, out_bag):
+                        break
+        replayer.counts['messages read'] = read
+        for reason, n in replayer.sync.drops.items():
+            replayer.counts[f'dropped: {reason}'] += n
+        if replayer.counts['frames fused'] == 0:
+            if out_bag is not None:
+                out_bag.close()
+            raise BagReadError(
+                f'{bag_path}: no frame could be fused (read {read} messages; '
+                f'{dict(replayer.counts)})' + (f'; {error}' if error else ''))
+        done = replayer.completions and (
+            replayer.completions[-1]['frames_fused'] == replayer.counts['frames fused'])
+        objects = replayer.objects if done else replayer.complete()
+        if out_bag is not None:
+            if not done:
+                _write_outputs(out_bag, replayer, objects)
+            mesh = replayer.volume.extract_mesh()
+            out_bag.write('mesh', replayer.last_stamp_ns, mesh_marker_from_trimesh(
+                mesh, replayer.world_frame or 'world', replayer.last_stamp_ns,
+                types=out_bag.types))
+            out_bag.close()
+        run = {'bag': os.path.abspath(bag_path), 'reader': source.method, 'topics': roles,
+               'world_frame': replayer.world_frame or 'world', 'completions': replayer.completions,
+               'error': error, 'out_bag': config.out_bag}
+        frame_counts = {k: int(v) for k, v in sorted(replayer.counts.items())}
+        summary = write_results(out_dir, objects, replayer.volume, replayer.keyframes.keyframes(),
+                                frame_counts=frame_counts, extra=run)
+        return ReplayResult(objects, summary, replayer.counts, error)
+    finally:
+        source.close()
+
+
+def _fuse_one(replayer: Replayer, frame, out_bag) -> bool:
+    """Fuse a frame, run the periodic completion; True when ``max_frames`` is reached."""
+    config = replayer.config
+    if not replayer.fuse(frame):
+        return False
+    fused = replayer.counts['frames fused']
+    if config.complete_every and fused % config.complete_every == 0:
+        objects = replayer.complete()
+        if out_bag is not None:
+            _write_outputs(out_bag, replayer, objects)
+    return config.max_frames is not None and fused >= config.max_frames
+
+
+def frame_stats(result: ReplayResult) -> str:
+    """One line for the terminal."""
+    c = result.counts
+    drops = sum(v for k, v in c.items() if k.startswith('dropped'))
+    return (f'{c["messages read"]} messages, {c["frames fused"]} frames fused '
+            f'({c["frames fused without color"]} without colour), {drops} dropped, '
+            f'{len(result.objects)} objects')
+
+
+__all__ = ['OUTPUT_TOPICS', 'ReplayConfig', 'ReplayResult', 'Replayer', 'frame_stats',
+           'run_replay', 'select_topics']
