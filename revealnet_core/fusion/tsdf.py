@@ -1,0 +1,557 @@
+"""
+Incremental projective TSDF fusion (Curless & Levoy 1996) on a growable dense voxel grid.
+
+The volume lives on the global lattice of its voxel size: the voxel with lattice index
+``g = (gx, gy, gz)`` (integers, any sign) has its centre at ``(g + 0.5) * voxel_size_m`` in the
+world frame. Storage is a dense block ``[lo, lo + dims)`` of that lattice which grows, in chunks
+aligned to multiples of ``CHUNK_VOXELS``, to cover what the camera sees: the viewing frustum up to
+the observed depths plus the truncation distance.
+
+Per frame every voxel centre in front of the camera is projected with ``K``; it takes the depth
+``d`` of the nearest pixel and its signed distance ``sdf = d - z`` (z of the voxel in the camera
+optical frame, positive in front of the surface). Voxels with ``sdf >= -trunc`` (free space in
+front of the surface and the truncation band behind it) are updated with a weighted running
+average of ``min(sdf, trunc)`` of weight 1 per frame, the weight capped at ``max_weight``. A voxel
+is *known* once updated (weight > 0); observed free space therefore reads ``+trunc``.
+"""
+
+from dataclasses import asdict, dataclass
+import json
+import math
+import os
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from revealnet_core.geometry import check_intrinsics, check_rigid, Grid
+from revealnet_core.objects import Keyframes
+
+CHUNK_VOXELS = 16           # the allocated block grows in lattice-aligned chunks of this size
+_TILE_PX = 16               # image tiles used to bound the frustum region of a frame
+_FILE_MAGIC = 'revealnet-tsdf-volume'   # also checked by volume_io.read_volume_file
+_FILE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TSDFConfig:
+    """Fusion parameters (metres; truncation in voxels)."""
+
+    voxel_size_m: float = 0.0469
+    truncation_voxels: float = 3.0
+    min_depth_m: float = 0.1
+    max_depth_m: float = 4.0
+    max_weight: float = 64.0
+    bounds_min_m: tuple[float, float, float] | None = None   # optional fixed region (world)
+    bounds_max_m: tuple[float, float, float] | None = None
+    max_memory_mb: float = 4096.0                              # cap on the volume's storage
+
+    def __post_init__(self):
+        if not self.voxel_size_m > 0:
+            raise ValueError(f'voxel_size_m must be positive, got {self.voxel_size_m}')
+        if not self.truncation_voxels > 0:
+            raise ValueError(f'truncation_voxels must be positive, got {self.truncation_voxels}')
+        if not 0 < self.min_depth_m < self.max_depth_m:
+            raise ValueError(
+                f'need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}')
+        if not self.max_weight >= 1:
+            raise ValueError(f'max_weight must be >= 1, got {self.max_weight}')
+        if not self.max_memory_mb > 0:
+            raise ValueError(f'max_memory_mb must be positive, got {self.max_memory_mb}')
+        if (self.bounds_min_m is None) != (self.bounds_max_m is None):
+            raise ValueError('bounds_min_m and bounds_max_m must be given together')
+        if self.bounds_min_m is not None:
+            lo = np.asarray(self.bounds_min_m, dtype=np.float64)
+            hi = np.asarray(self.bounds_max_m, dtype=np.float64)
+            if lo.shape != (3,) or hi.shape != (3,) or not (hi > lo).all():
+                raise ValueError(
+                    f'bounds must be two 3-vectors with max > min, got {self.bounds_min_m} '
+                    f'and {self.bounds_max_m}')
+
+    @property
+    def truncation_m(self) -> float:
+        return self.truncation_voxels * self.voxel_size_m
+
+
+class VolumeMemoryError(MemoryError):
+    """Growing the volume would exceed ``TSDFConfig.max_memory_mb``; the volume is unchanged."""
+
+
+@dataclass
+class VolumeCrop:
+    """
+    Dense copy of a volume region on ``grid``.
+
+    tsdf_vox: (X, Y, Z) float32 signed distance in voxel units, clipped to +-truncation,
+    unobserved = -truncation; weight: (X, Y, Z) float32; known: (X, Y, Z) bool (weight > 0);
+    color: (X, Y, Z, 3) uint8 RGB (0 where never coloured).
+    """
+
+    grid: Grid
+    tsdf_vox: np.ndarray
+    weight: np.ndarray
+    known: np.ndarray
+    color: np.ndarray
+
+
+@dataclass
+class IntegrationStats:
+    """What one ``integrate`` call did."""
+
+    voxels_processed: int      # voxels of the frustum box that were projected
+    voxels_updated: int        # voxels whose TSDF and weight changed (newly known or refined)
+    grew: bool                 # whether the allocated block grew
+
+
+def _as_tensor(x, name: str, device) -> torch.Tensor:
+    if isinstance(x, torch.Tensor):
+        return x.to(device)
+    if isinstance(x, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(x)).to(device)
+    raise ValueError(f'{name} must be a numpy array or torch tensor, got {type(x).__name__}')
+
+
+def _to_float64(x, name: str) -> np.ndarray:
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f'{name} must be a numeric array, got {type(x).__name__}') from e
+
+
+def _is_rigid(T: np.ndarray, atol: float = 1e-4) -> bool:
+    """Same test as ``geometry.check_rigid`` (same tolerances), without torch overhead."""
+    if not np.isfinite(T).all():
+        return False
+    R = T[:3, :3]
+    return (np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=atol)
+            and np.allclose(R @ R.T, np.eye(3), atol=atol * 10)
+            and np.linalg.det(R) > 0)
+
+
+def _lattice_index(value_m: float, voxel_size_m: float, what: str) -> int:
+    """Integer ``n`` with ``value_m == n * voxel_size_m`` (ValueError if not on the lattice)."""
+    n = value_m / voxel_size_m
+    r = round(n)
+    if abs(n - r) > 1e-3:
+        raise ValueError(
+            f'{what} {value_m} is not a multiple of voxel_size_m {voxel_size_m} '
+            '(grids must be aligned to the global lattice)')
+    return int(r)
+
+
+class TSDFVolume:
+    """
+    Growable TSDF volume; see the module docstring for the model.
+
+    Storage (on ``device``): ``tsdf`` (X, Y, Z) float32 metres in [-trunc, trunc], ``weight``
+    (X, Y, Z) float32 in [0, max_weight], ``color`` (X, Y, Z, 3) uint8 (allocated with the first
+    coloured frame). Array index ``i`` is lattice index ``lo + i``, centre
+    ``(lo + i + 0.5) * voxel_size_m``.
+    """
+
+    def __init__(self, config: TSDFConfig = TSDFConfig(), device: torch.device | str = 'cpu'):
+        if not isinstance(config, TSDFConfig):
+            raise ValueError(f'config must be a TSDFConfig, got {type(config).__name__}')
+        self.config = config
+        self.device = torch.device(device)
+        if config.bounds_min_m is not None:
+            v = config.voxel_size_m
+            lo = np.floor(np.asarray(config.bounds_min_m) / v + 1e-6).astype(np.int64)
+            hi = np.ceil(np.asarray(config.bounds_max_m) / v - 1e-6).astype(np.int64)
+            self._region = (lo, np.maximum(hi, lo + 1))
+        else:
+            self._region = None
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget everything (frees the storage)."""
+        self._lo = np.zeros(3, dtype=np.int64)
+        self._tsdf = torch.zeros((0, 0, 0), dtype=torch.float32, device=self.device)
+        self._weight = torch.zeros((0, 0, 0), dtype=torch.float32, device=self.device)
+        self._color = None
+        self._frames = 0
+        self._depth_buf = None     # padded depth image reused across frames
+
+    @property
+    def frames_integrated(self) -> int:
+        return self._frames
+
+    @property
+    def memory_bytes(self) -> int:
+        n = self._tsdf.nbytes + self._weight.nbytes
+        return int(n + (self._color.nbytes if self._color is not None else 0))
+
+    @property
+    def allocated_grid(self) -> Grid | None:
+        """Grid of the allocated block (None when nothing is allocated)."""
+        dims = tuple(int(n) for n in self._tsdf.shape)
+        if min(dims) == 0:
+            return None
+        v = self.config.voxel_size_m
+        return Grid(tuple(round(float(i * v), 10) for i in self._lo), v, dims)
+
+    def _bytes_per_voxel(self, with_color: bool) -> int:
+        return 8 + (3 if with_color else 0)
+
+    # ------------------------------------------------------------------ growth
+    def _ensure(self, lo: np.ndarray, hi: np.ndarray, with_color: bool) -> bool:
+        """
+        Make the block cover lattice box ``[lo, hi)`` (and hold colour if asked).
+
+        Raises VolumeMemoryError before changing anything if the result exceeds the cap.
+        """
+        dims = np.asarray(self._tsdf.shape, dtype=np.int64)
+        cur_lo, cur_hi = self._lo, self._lo + dims
+        empty = dims.min() == 0
+        need_grow = empty or (lo < cur_lo).any() or (hi > cur_hi).any()
+        need_color = with_color and self._color is None
+        if not need_grow and not need_color:
+            return False
+        if need_grow:
+            c = CHUNK_VOXELS
+            new_lo = np.floor_divide(lo if empty else np.minimum(lo, cur_lo), c) * c
+            new_hi = -np.floor_divide(-(hi if empty else np.maximum(hi, cur_hi)), c) * c
+            if self._region is not None:
+                new_lo = np.maximum(new_lo, self._region[0])
+                new_hi = np.minimum(new_hi, self._region[1])
+        else:
+            new_lo, new_hi = cur_lo, cur_hi
+        new_dims = new_hi - new_lo
+        color = with_color or self._color is not None
+        need_bytes = int(np.prod(new_dims)) * self._bytes_per_voxel(color)
+        cap = self.config.max_memory_mb * 2 ** 20
+        if need_bytes > cap:
+            raise VolumeMemoryError(
+                f'TSDF volume would need {need_bytes / 2 ** 20:.1f} MB for {tuple(new_dims)} '
+                f'voxels, above max_memory_mb={self.config.max_memory_mb}; fused data kept')
+        shape = tuple(int(n) for n in new_dims)
+        if need_grow:
+            tsdf = torch.zeros(shape, dtype=torch.float32, device=self.device)
+            weight = torch.zeros(shape, dtype=torch.float32, device=self.device)
+            col = (torch.zeros(shape + (3,), dtype=torch.uint8, device=self.device)
+                   if color else None)
+            if not empty:
+                a = cur_lo - new_lo
+                b = a + dims
+                sl = (slice(a[0], b[0]), slice(a[1], b[1]), slice(a[2], b[2]))
+                tsdf[sl] = self._tsdf
+                weight[sl] = self._weight
+                if self._color is not None:
+                    col[sl] = self._color
+            self._tsdf, self._weight, self._color, self._lo = tsdf, weight, col, new_lo
+        else:
+            self._color = torch.zeros(shape + (3,), dtype=torch.uint8, device=self.device)
+        return need_grow
+
+    # ------------------------------------------------------------------ integration
+    def _check_frame(self, depth_m, K, T_world_cam, color):
+        depth = _as_tensor(depth_m, 'depth_m', self.device)
+        if depth.ndim != 2 or min(depth.shape) == 0:
+            raise ValueError(f'depth_m must have shape (H, W), got {tuple(depth.shape)}')
+        if not depth.is_floating_point():
+            raise ValueError(f'depth_m must be float metres, got dtype {depth.dtype}')
+        K_np = _to_float64(K, 'K')
+        if K_np.shape != (3, 3):
+            raise ValueError(f'K must have shape (3, 3), got {K_np.shape}')
+        if not (np.isfinite(K_np).all() and K_np[0, 0] > 0 and K_np[1, 1] > 0):
+            check_intrinsics(torch.from_numpy(K_np))      # raises with the reason
+        T_np = _to_float64(T_world_cam, 'T_world_cam')
+        if T_np.shape != (4, 4):
+            raise ValueError(f'T_world_cam must have shape (4, 4), got {T_np.shape}')
+        if not _is_rigid(T_np):
+            check_rigid(torch.from_numpy(T_np))           # raises with the reason
+        col = None
+        if color is not None:
+            col = _as_tensor(color, 'color', self.device)
+            if col.ndim != 3 or col.shape[2] != 3:
+                raise ValueError(f'color must have shape (H, W, 3), got {tuple(col.shape)}')
+            if tuple(col.shape[:2]) != tuple(depth.shape):
+                raise ValueError(
+                    f'color size {tuple(col.shape[:2])} differs from depth_m size '
+                    f'{tuple(depth.shape)}')
+            if col.dtype != torch.uint8:
+                raise ValueError(f'color must be uint8 RGB, got dtype {col.dtype}')
+        return depth, K_np, T_np, col
+
+    def _padded_depth(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """
+        Depth with invalid pixels set to -inf inside a -inf border, and per-tile maxima.
+
+        Returns:
+            ``padded`` (Hp, Wp) float32 whose pixel (1 + v, 1 + u) is depth pixel (v, u) (Hp, Wp
+            are H + 2, W + 2 rounded up so tiles divide them), and ``tile_max``
+            (ceil(H / 16), ceil(W / 16)) float32, -inf for tiles without valid depth.
+        """
+        cfg = self.config
+        H, W = depth.shape
+        ty, tx = -(-H // _TILE_PX), -(-W // _TILE_PX)
+        shape = (ty * _TILE_PX + 2, tx * _TILE_PX + 2)
+        buf = self._depth_buf
+        if buf is None or tuple(buf.shape) != shape or buf.device != depth.device:
+            buf = torch.full(shape, float('-inf'), dtype=torch.float32, device=depth.device)
+            self._depth_buf = buf
+        inner = buf[1:H + 1, 1:W + 1]
+        inner.copy_(depth)
+        # Valid iff min_depth <= d <= max_depth (float32 compare); NaN/inf/out of range -> -inf.
+        lo = np.nextafter(np.float32(cfg.min_depth_m), np.float32(-np.inf))
+        hi = np.nextafter(np.float32(-cfg.max_depth_m), np.float32(-np.inf))
+        torch.nan_to_num_(inner, nan=float('-inf'), posinf=float('-inf'))
+        F.threshold_(inner, float(lo), float('-inf'))
+        inner.neg_()
+        F.threshold_(inner, float(hi), float('inf'))
+        inner.neg_()
+        rows = buf[1:1 + ty * _TILE_PX].view(ty, _TILE_PX, shape[1]).amax(dim=1)
+        tile_max = rows[:, 1:1 + tx * _TILE_PX].reshape(ty, tx, _TILE_PX).amax(dim=2)
+        return buf, tile_max
+
+    def _frustum_box(self, tile_max: torch.Tensor, K: np.ndarray, T: np.ndarray, H: int, W: int):
+        """
+        Lattice box ``[lo, hi)`` holding every voxel centre this frame may update, or None.
+
+        Each image tile contributes the pyramid from the camera to (tile's largest depth +
+        truncation) through its corner rays (pixel edges); the box bounds their union.
+        """
+        cfg = self.config
+        far = tile_max.cpu().numpy().astype(np.float64)   # (ty, tx), -inf where no valid pixel
+        ty, tx = np.nonzero(far > -np.inf)
+        if ty.size == 0:
+            return None
+        z = far[ty, tx] + cfg.truncation_m
+        x0 = (tx * _TILE_PX - 0.5 - K[0, 2]) / K[0, 0]
+        x1 = (np.minimum((tx + 1) * _TILE_PX, W) - 0.5 - K[0, 2]) / K[0, 0]
+        y0 = (ty * _TILE_PX - 0.5 - K[1, 2]) / K[1, 1]
+        y1 = (np.minimum((ty + 1) * _TILE_PX, H) - 0.5 - K[1, 2]) / K[1, 1]
+        # Far corners of every tile's pyramid plus its apex, the camera centre.
+        pts = np.stack([np.concatenate([x0 * z, x0 * z, x1 * z, x1 * z, [0.0]]),
+                        np.concatenate([y0 * z, y1 * z, y0 * z, y1 * z, [0.0]]),
+                        np.concatenate([z, z, z, z, [0.0]])], axis=1)
+        pts_w = pts @ T[:3, :3].T + T[:3, 3]
+        v = cfg.voxel_size_m
+        lo = np.floor(pts_w.min(0) / v - 0.5 - 1e-4).astype(np.int64)
+        hi = np.floor(pts_w.max(0) / v - 0.5 + 1e-4).astype(np.int64) + 1
+        if self._region is not None:
+            lo = np.maximum(lo, self._region[0])
+            hi = np.minimum(hi, self._region[1])
+        if (hi <= lo).any():
+            return None
+        return lo, hi
+
+    def integrate(self, depth_m, K, T_world_cam, color=None) -> IntegrationStats:
+        """
+        Fuse one frame.
+
+        Args:
+            depth_m: (H, W) float depth along the optical axis, metres (numpy or torch); 0, NaN,
+                inf and values outside [min_depth_m, max_depth_m] are ignored.
+            K: (3, 3) intrinsics of the depth image.
+            T_world_cam: (4, 4) rigid camera-to-world pose (optical frame).
+            color: optional (H, W, 3) uint8 RGB registered to the depth image.
+
+        Returns:
+            IntegrationStats. Raises VolumeMemoryError (volume unchanged) if covering the frame
+            would exceed the memory cap.
+        """
+        depth, K_np, T_np, col = self._check_frame(depth_m, K, T_world_cam, color)
+        H, W = depth.shape
+        padded, tile_max = self._padded_depth(depth)
+        box = self._frustum_box(tile_max, K_np, T_np, H, W)
+        if box is None:
+            self._frames += 1
+            return IntegrationStats(0, 0, False)
+        lo, hi = box
+        grew = self._ensure(lo, hi, col is not None)
+        n_upd = self._update_box(padded, K_np, T_np, lo, hi, col)
+        self._frames += 1
+        return IntegrationStats(int(np.prod(hi - lo)), n_upd, bool(grew))
+
+    def _update_box(self, padded, K, T, lo, hi, col) -> int:
+        """Project every voxel centre of lattice box ``[lo, hi)`` (inside the block) and fuse."""
+        cfg = self.config
+        dev = self.device
+        Hp, Wp = padded.shape
+        v = cfg.voxel_size_m
+        trunc = cfg.truncation_m
+        # Camera coordinates of voxel centres are affine in the local box index l:
+        #   p_cam = R^T ((lo + l + 0.5) v - t) = A l + b.
+        R, t = T[:3, :3], T[:3, 3]
+        A = R.T * v
+        b = R.T @ ((lo + 0.5) * v - t)
+        # Rows (fx x + (cx + 1.5) z, fy y + (cy + 1.5) z, z): row / z is the padded pixel
+        # coordinate + 0.5, whose floor is the nearest pixel (pixel centres at integers).
+        P = np.array([[K[0, 0], 0, K[0, 2] + 1.5], [0, K[1, 1], K[1, 2] + 1.5], [0, 0, 1.0]])
+        M = P @ A                                                # (3, 3)
+        m0 = P @ b                                               # (3,)
+        n = hi - lo
+        ii, jj, kk = (np.arange(k, dtype=np.float64) for k in n)
+        c_ij = (M[:, 0, None, None] * ii[None, :, None] + M[:, 1, None, None] * jj[None, None, :]
+                + m0[:, None, None])                             # (3, X, Y)
+        c_k = M[:, 2, None] * kk[None, :]                        # (3, Z)
+        c_ij_t = torch.from_numpy(c_ij.astype(np.float32)).to(dev)
+        c_k_t = torch.from_numpy(c_k.astype(np.float32)).to(dev)
+        cam = c_ij_t[:, :, :, None] + c_k_t[:, None, None, :]   # (3, X, Y, Z)
+        qu, qv, z = cam[0], cam[1], cam[2]
+        # Voxels with z <= min_depth are divided by 1e-30: their coordinate leaves the image (or
+        # is exactly 0, the border) and reads -inf.
+        zc = torch.threshold(z, cfg.min_depth_m, 1e-30)
+        qu.div_(zc).clamp_(0, Wp - 1).floor_()
+        qv.div_(zc).clamp_(0, Hp - 1).floor_()
+        pix = qv.mul_(Wp).add_(qu).long()                        # (X, Y, Z) flat padded index
+        sdf = padded.view(-1).take(pix).sub_(z)                  # metres, -inf where invalid
+        inc = torch.ge(sdf, -trunc, out=qu)                      # (X, Y, Z) 1.0 where updated
+        sdf.clamp_(-trunc, trunc)
+        sl = tuple(slice(int(a - o), int(b_ - o)) for a, b_, o in zip(lo, hi, self._lo))
+        tsdf = self._tsdf[sl]
+        weight = self._weight[sl]
+        w1 = weight + 1
+        if col is not None:
+            self._update_color(col, pix, sdf, inc, weight, w1, sl, trunc)
+        # Curless-Levoy running average, weight 1 per observation: t += (s - t) / (w + 1).
+        tsdf.add_(sdf.sub_(tsdf).mul_(inc).div_(w1))
+        weight.add_(inc).clamp_max_(cfg.max_weight)
+        return int(inc.sum())
+
+    def _update_color(self, col, pix, sdf, inc, weight, w1, sl, trunc) -> None:
+        """Running average of colour on updated voxels inside the truncation band."""
+        Hp, Wp = self._depth_buf.shape
+        H, W = col.shape[:2]
+        cbuf = torch.zeros((Hp, Wp, 3), dtype=torch.float32, device=self.device)
+        cbuf[1:H + 1, 1:W + 1] = col
+        obs = cbuf.view(-1, 3)[pix]                              # (X, Y, Z, 3)
+        band = inc * (sdf < trunc)                               # observed near the surface
+        cur = self._color[sl]
+        curf = cur.float()
+        curf.add_((obs - curf).mul_((band / w1)[..., None]))
+        cur.copy_(curf.round_().clamp_(0, 255).to(torch.uint8))
+
+    # ------------------------------------------------------------------ queries
+    def observed_grid(self, margin_voxels: int = 0) -> Grid | None:
+        """Lattice-aligned bounding grid of the known voxels, grown by ``margin_voxels``."""
+        if margin_voxels < 0:
+            raise ValueError(f'margin_voxels must be >= 0, got {margin_voxels}')
+        if self._weight.numel() == 0:
+            return None
+        known = self._weight > 0
+        ranges = []
+        for axis in range(3):
+            other = tuple(a for a in range(3) if a != axis)
+            idx = torch.nonzero(known.any(dim=other[1]).any(dim=other[0])).flatten()
+            if idx.numel() == 0:
+                return None
+            ranges.append((int(idx[0]), int(idx[-1]) + 1))
+        lo = np.array([r[0] for r in ranges]) + self._lo - margin_voxels
+        hi = np.array([r[1] for r in ranges]) + self._lo + margin_voxels
+        v = self.config.voxel_size_m
+        return Grid(tuple(round(float(i * v), 10) for i in lo), v, tuple(int(k) for k in hi - lo))
+
+    def _grid_box(self, grid: Grid) -> tuple[np.ndarray, np.ndarray]:
+        if not isinstance(grid, Grid):
+            raise ValueError(f'grid must be a Grid, got {type(grid).__name__}')
+        v = self.config.voxel_size_m
+        if not math.isclose(grid.voxel_size_m, v, rel_tol=1e-6):
+            raise ValueError(f'grid voxel_size_m {grid.voxel_size_m} differs from the volume {v}')
+        lo = np.array([_lattice_index(o, v, 'grid origin_m') for o in grid.origin_m])
+        return lo, lo + np.asarray(grid.dims, dtype=np.int64)
+
+    def _extract_tensors(self, grid: Grid):
+        """(tsdf_m, weight, color or None) tensors on ``grid``; outside the block is zero."""
+        lo, hi = self._grid_box(grid)
+        dims = tuple(int(k) for k in hi - lo)
+        tsdf = torch.zeros(dims, dtype=torch.float32, device=self.device)
+        weight = torch.zeros(dims, dtype=torch.float32, device=self.device)
+        color = (torch.zeros(dims + (3,), dtype=torch.uint8, device=self.device)
+                 if self._color is not None else None)
+        a = np.maximum(lo, self._lo)
+        b = np.minimum(hi, self._lo + np.asarray(self._tsdf.shape))
+        if (b > a).all():
+            src = tuple(slice(int(x - self._lo[i]), int(y - self._lo[i]))
+                        for i, (x, y) in enumerate(zip(a, b)))
+            dst = tuple(slice(int(x - lo[i]), int(y - lo[i]))
+                        for i, (x, y) in enumerate(zip(a, b)))
+            tsdf[dst] = self._tsdf[src]
+            weight[dst] = self._weight[src]
+            if color is not None:
+                color[dst] = self._color[src]
+        return tsdf, weight, color
+
+    def extract(self, grid: Grid) -> VolumeCrop:
+        """Dense copy on any lattice-aligned ``grid``; voxels outside the volume are unobserved."""
+        tsdf, weight, color = self._extract_tensors(grid)
+        tv = self.config.truncation_voxels
+        known = weight > 0
+        tsdf_vox = torch.where(known, tsdf / self.config.voxel_size_m, -tv).clamp_(-tv, tv)
+        if color is None:
+            color = torch.zeros(tuple(grid.dims) + (3,), dtype=torch.uint8)
+        return VolumeCrop(grid, tsdf_vox.cpu().numpy(), weight.cpu().numpy(),
+                          known.cpu().numpy(), color.cpu().numpy())
+
+    def network_input(self, grid: Grid) -> torch.Tensor:
+        """
+        Network input ``(2, X, Y, Z)`` float32 on the volume's device.
+
+        Channel 0: TSDF in voxel units clipped to [-3, 3] (unobserved = -3); channel 1: known flag.
+        """
+        tsdf, weight, _ = self._extract_tensors(grid)
+        known = weight > 0
+        sdf_vox = torch.where(known, tsdf / self.config.voxel_size_m, -3.0).clamp_(-3.0, 3.0)
+        return torch.stack([sdf_vox, known.float()], dim=0)
+
+    def extract_mesh(self, grid: Grid | None = None):
+        """
+        Surface mesh (world frame, metres) at the TSDF zero crossing, vertex colours if fused.
+
+        Marching cubes runs only between observed voxels: a face is kept only if every voxel pair
+        its vertices interpolate between has weight > 0. Vertex ``p`` in array index space maps
+        to ``origin_m + (p + 0.5) * voxel_size_m``.
+        """
+        from revealnet_core.fusion.mesh import mesh_from_tsdf
+
+        if grid is None:
+            grid = self.observed_grid(margin_voxels=1)
+            if grid is None:
+                return mesh_from_tsdf(np.zeros((0, 0, 0), np.float32),
+                                      np.zeros((0, 0, 0), bool), None, (0.0, 0.0, 0.0), 1.0)
+        tsdf, weight, color = self._extract_tensors(grid)
+        return mesh_from_tsdf(tsdf.cpu().numpy(), (weight > 0).cpu().numpy(),
+                              None if color is None else color.cpu().numpy(),
+                              grid.origin_m, grid.voxel_size_m)
+
+    # ------------------------------------------------------------------ files
+    def save(self, path, keyframes: Keyframes | None = None) -> None:
+        """Write the volume (and optional keyframes) to one ``.npz`` file (arrays only)."""
+        arrays = {
+            'magic': np.array(_FILE_MAGIC),
+            'version': np.array(_FILE_VERSION, dtype=np.int64),
+            'config_json': np.array(json.dumps(asdict(self.config))),
+            'lo_index': self._lo.astype(np.int64),
+            'frames_integrated': np.array(self._frames, dtype=np.int64),
+            'tsdf_m': self._tsdf.cpu().numpy(),
+            'weight': self._weight.cpu().numpy(),
+            'has_color': np.array(self._color is not None),
+            'color': (self._color.cpu().numpy() if self._color is not None
+                      else np.zeros((0, 0, 0, 3), np.uint8)),
+            'has_keyframes': np.array(keyframes is not None),
+        }
+        if keyframes is not None:
+            arrays.update({'kf_images': keyframes.images, 'kf_depths_m': keyframes.depths_m,
+                           'kf_K': keyframes.K, 'kf_T_world_cam': keyframes.T_world_cam})
+        with open(os.fspath(path), 'wb') as f:
+            np.savez_compressed(f, **arrays)
+
+    @classmethod
+    def load(cls, path, device: torch.device | str = 'cpu'
+             ) -> tuple['TSDFVolume', Keyframes | None]:
+        """Read a file written by ``save``; ValueError naming the file if it is not one."""
+        from revealnet_core.fusion.volume_io import read_volume_file
+
+        fields = read_volume_file(path)
+        vol = cls(TSDFConfig(**fields['config']), device=device)
+        vol._lo = fields['lo_index']
+        vol._tsdf = torch.from_numpy(fields['tsdf_m']).to(vol.device)
+        vol._weight = torch.from_numpy(fields['weight']).to(vol.device)
+        vol._color = (torch.from_numpy(fields['color']).to(vol.device)
+                      if fields['color'] is not None else None)
+        vol._frames = fields['frames_integrated']
+        return vol, fields['keyframes']
