@@ -94,8 +94,9 @@ class KeyframeStore:
             K: (3, 3) intrinsics at (H, W). T_world_cam: (4, 4) rigid pose.
 
         A frame is kept when it is at least ``min_translation_m`` away or ``min_rotation_deg``
-        rotated from every kept frame. When the store is full, the frame whose nearest other
-        frame is closest (the most redundant one, possibly the new one) is dropped.
+        rotated from every kept frame. When the store is full, the most redundant frame is dropped
+        (possibly the new one): of the closest pair, the one whose second-nearest frame is closer
+        (pose separation in units of the thresholds).
         """
         import cv2
 
@@ -143,7 +144,10 @@ class KeyframeStore:
             dt, angle = pose_distances(poses, poses)
             sep = self._separation(dt, angle)
             np.fill_diagonal(sep, np.inf)
-            drop = int(np.argmin(sep.min(axis=1)))
+            near = np.sort(sep, axis=1)
+            second = near[:, 1] if near.shape[1] > 2 else np.zeros(len(near))
+            # Most redundant: closest nearest neighbour, then closest second neighbour, newest.
+            drop = int(np.lexsort((-np.arange(len(near)), second, near[:, 0]))[0])
             for lst in (self._images, self._depths, self._K, self._T):
                 del lst[drop]
             return drop != len(self._T)

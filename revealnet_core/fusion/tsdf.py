@@ -547,7 +547,11 @@ class TSDFVolume:
         from revealnet_core.fusion.volume_io import read_volume_file
 
         fields = read_volume_file(path)
-        vol = cls(TSDFConfig(**fields['config']), device=device)
+        try:
+            config = TSDFConfig(**fields['config'])
+        except (TypeError, ValueError) as e:
+            raise ValueError(f'{os.fspath(path)}: invalid TSDF config in file ({e})') from e
+        vol = cls(config, device=device)
         vol._lo = fields['lo_index']
         vol._tsdf = torch.from_numpy(fields['tsdf_m']).to(vol.device)
         vol._weight = torch.from_numpy(fields['weight']).to(vol.device)
