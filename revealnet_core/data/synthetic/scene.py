@@ -11,9 +11,9 @@ Ground truth per object of the eight classes that the scan saw (at least
   (``voxelize.voxelize_mesh``; ``SceneConfig.filled_gt`` adds enclosed interiors).
 - ``observed``: the complete voxels that contain the hit point of at least one valid depth pixel
   on that object (noise-free hit position of a pixel that survived the sensor's dropouts and
-  range limit). This is the part of the object's own surface that the scan saw, i.e. what the
-  fused TSDF shows as surface at that object (a voxel on the object's hidden back is not
-  observed even when another surface is near).
+  range limit) and that the fused volume marks as known. This is the part of the object's own
+  surface that the scan saw, i.e. what the fused TSDF shows as surface at that object (a voxel
+  on the object's hidden back is not observed even when another surface is near).
 - ``observed_fraction``: observed voxels / complete voxels.
 - ``box_m``: tight world box of the object's mesh.
 """
@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from revealnet_core.data.sample import ObjectAnnotation, SceneSample
+from revealnet_core.data.sample import ObjectAnnotation, paste_mask, SceneSample
 from revealnet_core.data.synthetic import sensor
 from revealnet_core.data.synthetic.furniture import CLUTTER, merge_parts
 from revealnet_core.data.synthetic.rooms import make_room, Room, RoomConfig
@@ -173,6 +173,7 @@ def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | N
         idx -= local_offset
         idx = idx[np.all((idx >= 0) & (idx < complete.shape), axis=1)]
         observed[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+        observed &= paste_mask(crop.known, -local_offset, complete.shape)   # fused as known
         observed &= complete
         n = int(complete.sum())
         fraction = float(observed.sum() / n) if n else 0.0
