@@ -22,7 +22,7 @@
     # Largest stamp difference between paired depth, colour and pose messages.
     sync_slop_s: 0.02
     # Synchronised frames waiting for fusion; when full the oldest frame is dropped.
-    queue_size: 8
+    queue_size: 15
     # Reliability of the input subscriptions: best_effort (sensor data) or reliable.
     input_qos_reliability: 'best_effort'
     # History depth of the input subscriptions.
@@ -49,8 +49,12 @@
     max_views: 20
     # Run completion periodically at this rate; 0 = only on ~/complete.
     complete_rate_hz: 0.0
-    # Publish the fused surface on ~/scene/mesh at this rate; 0 = never.
-    mesh_rate_hz: 0.2
+    # Also publish the fused surface on ~/scene/mesh at this rate (it is always published after
+    # a completion); 0 = only after completions. Building the marker costs about 1 s per 25k
+    # triangles on a small CPU.
+    mesh_rate_hz: 0.0
+    # Most triangles in the ~/scene/mesh marker (evenly thinned).
+    mesh_max_triangles: 20000
     # Publish /diagnostics at this rate.
     diagnostics_rate_hz: 1.0
     # Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none.

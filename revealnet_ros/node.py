@@ -65,6 +65,7 @@ from revealnet_core.fusion import (
     TSDFVolume,
     VolumeMemoryError,
 )
+from revealnet_core.fusion.mesh import mesh_from_tsdf
 from revealnet_ros.diagnostics import (
     diagnostic_array_from_snapshot,
     NodeStats,
@@ -177,7 +178,7 @@ class RevealNetNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self.config = cfg = declare_config(self)
-        self.stats = NodeStats()
+        self.stats = NodeStats(latency_window=4096)
         self._throttle = WarnThrottle(cfg.warn_throttle_s)
         self._volume_lock = threading.Lock()       # volume + keyframe store
         self._input_lock = threading.Lock()        # synchroniser, camera infos, queue
@@ -226,14 +227,16 @@ class RevealNetNode(Node):
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         pose_msg_type, self._pose_reader = pose_reader(cfg.pose_type)
+        # Creation order is the executor's order within one wait: poses and camera infos are
+        # taken before the images of the same instant when callbacks lag behind.
         sub = self.create_subscription
-        sub(Image, 'depth/image', self._on_depth, input_qos, callback_group=input_group)
-        sub(Image, 'color/image', self._on_color, input_qos, callback_group=input_group)
+        sub(pose_msg_type, 'pose', self._on_pose, input_qos, callback_group=input_group)
         sub(CameraInfo, 'color/camera_info', lambda m: self._on_camera_info(m, 'color'),
             input_qos, callback_group=input_group)
         sub(CameraInfo, 'depth/camera_info', lambda m: self._on_camera_info(m, 'depth'),
             input_qos, callback_group=input_group)
-        sub(pose_msg_type, 'pose', self._on_pose, input_qos, callback_group=input_group)
+        sub(Image, 'color/image', self._on_color, input_qos, callback_group=input_group)
+        sub(Image, 'depth/image', self._on_depth, input_qos, callback_group=input_group)
 
         self._markers_pub = self.create_publisher(MarkerArray, '~/objects/markers', latched)
         self._points_pub = self.create_publisher(PointCloud2, '~/objects/points', latched)
@@ -250,6 +253,8 @@ class RevealNetNode(Node):
         if cfg.complete_rate_hz > 0:
             self.create_timer(1.0 / cfg.complete_rate_hz, self._on_complete_timer,
                               callback_group=completion_group)
+        self._mesh_wakeup = self.create_guard_condition(self.publish_mesh,
+                                                        callback_group=completion_group)
         if cfg.mesh_rate_hz > 0:
             self.create_timer(1.0 / cfg.mesh_rate_hz, self.publish_mesh,
                               callback_group=completion_group)
@@ -463,6 +468,7 @@ class RevealNetNode(Node):
                 return False, f'completion failed: {type(e).__name__}: {e}'
             self._last_objects = objects
             self.publish_objects(objects)
+            self._mesh_wakeup.trigger()   # the surface follows, outside this call
             duration_s = time.monotonic() - t0
             self.stats.completed(duration_s, len(objects))
         summary = {
@@ -490,14 +496,19 @@ class RevealNetNode(Node):
             self.complete()
 
     def publish_mesh(self) -> None:
+        """Publish the fused surface; the volume is copied under the lock, meshed outside it."""
         with self._volume_lock:
-            if self.volume.frames_integrated == 0:
-                return
-            mesh = self.volume.extract_mesh()
+            grid = self.volume.observed_grid(margin_voxels=1)
+            crop = self.volume.extract(grid) if grid is not None else None
+        if crop is None:
+            return
+        color = crop.color if crop.color.any() else None
+        mesh = mesh_from_tsdf(crop.tsdf_vox, crop.known, color, grid.origin_m, grid.voxel_size_m)
         if len(mesh.faces) == 0:
             return
         self._mesh_pub.publish(mesh_marker_from_trimesh(
-            mesh, self.config.world_frame, self.get_clock().now().nanoseconds))
+            mesh, self.config.world_frame, self.get_clock().now().nanoseconds,
+            max_triangles=self.config.mesh_max_triangles))
 
     # ---------------------------------------------------------------- services
     def _on_reset(self, request, response):

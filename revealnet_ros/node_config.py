@@ -31,7 +31,7 @@ PARAMETERS: tuple[tuple[str, object, str], ...] = (
      'Fuse every n-th depth pixel in each direction (1 = full resolution).'),
     ('sync_slop_s', 0.02,
      'Largest stamp difference between paired depth, colour and pose messages.'),
-    ('queue_size', 8,
+    ('queue_size', 15,
      'Synchronised frames waiting for fusion; when full the oldest frame is dropped.'),
     ('input_qos_reliability', 'best_effort',
      'Reliability of the input subscriptions: best_effort (sensor data) or reliable.'),
@@ -49,7 +49,11 @@ PARAMETERS: tuple[tuple[str, object, str], ...] = (
     ('score_threshold', 0.5, 'Detections scoring below this are not reported.'),
     ('max_views', 20, 'Keyframes the network back-projects colour features from.'),
     ('complete_rate_hz', 0.0, 'Run completion periodically at this rate; 0 = only on ~/complete.'),
-    ('mesh_rate_hz', 0.2, 'Publish the fused surface on ~/scene/mesh at this rate; 0 = never.'),
+    ('mesh_rate_hz', 0.0,
+     'Also publish the fused surface on ~/scene/mesh at this rate (it is always published after '
+     'a completion); 0 = only after completions. Building the marker costs about 1 s per 25k '
+     'triangles on a small CPU.'),
+    ('mesh_max_triangles', 20000, 'Most triangles in the ~/scene/mesh marker (evenly thinned).'),
     ('diagnostics_rate_hz', 1.0, 'Publish /diagnostics at this rate.'),
     ('volume_path', '',
      "Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none."),
@@ -74,7 +78,7 @@ class NodeConfig:
     max_memory_mb: float = 4096.0
     integrate_stride_px: int = 1
     sync_slop_s: float = 0.02
-    queue_size: int = 8
+    queue_size: int = 15
     input_qos_reliability: str = 'best_effort'
     input_qos_depth: int = 5
     max_keyframes: int = 60
@@ -88,7 +92,8 @@ class NodeConfig:
     score_threshold: float = 0.5
     max_views: int = 20
     complete_rate_hz: float = 0.0
-    mesh_rate_hz: float = 0.2
+    mesh_rate_hz: float = 0.0
+    mesh_max_triangles: int = 20000
     diagnostics_rate_hz: float = 1.0
     volume_path: str = ''
     warn_throttle_s: float = 10.0
@@ -108,7 +113,7 @@ class NodeConfig:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)!r}')
         non_negative = ('min_depth_m', 'sync_slop_s', 'keyframe_min_translation_m',
                         'keyframe_min_rotation_deg', 'complete_rate_hz', 'mesh_rate_hz',
-                        'warn_throttle_s')
+                        'warn_throttle_s', 'mesh_max_triangles')
         for name in non_negative:
             if getattr(self, name) < 0:
                 raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')

@@ -121,7 +121,7 @@ TEST_NODE_PARAMS = {
     'queue_size': 50,
     'voxel_size_m': 0.0469,
     'max_depth_m': 5.0,
-    'mesh_rate_hz': 2.0,
+    'mesh_rate_hz': 0.0,
     'diagnostics_rate_hz': 4.0,
     'score_threshold': 0.0,
     'keyframe_min_translation_m': 0.1,
