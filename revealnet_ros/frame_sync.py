@@ -8,8 +8,9 @@ are opaque (arrays or messages); poses are ``T_world_cam`` (4, 4) float64.
 Rules, with ``slop = SyncConfig.slop_s`` and ``now`` = the newest stamp seen on any stream:
 
 - colour: the colour nearest in time within the slop. A depth frame stops waiting for colour and
-  goes out depth-only (geometry is still fused) when no colour has ever arrived, a colour newer
-  than ``t + slop`` has arrived, or ``now > t + color_timeout_s``.
+  goes out depth-only (geometry is still fused) when no colour has ever arrived (unless
+  ``expect_color``: a bag known to have colour), a colour newer than ``t + slop`` has arrived, or
+  ``now > t + color_timeout_s``.
 - pose: interpolated between the two poses bracketing ``t`` when both are within the slop
   (``interpolate_poses``), else the nearest pose within the slop. The frame waits while there is
   no pose on one side of ``t`` (at or before, at or after) and ``now <= t + pose_timeout_s`` (pose
@@ -43,6 +44,7 @@ class SyncConfig:
     color_timeout_s: float = 0.2      # stream time a depth frame waits for a late colour
     pose_timeout_s: float = 0.5       # stream time a depth frame waits for a late pose
     interpolate_poses: bool = True
+    expect_color: bool = False        # wait for colour even before the first colour arrived
 
     def __post_init__(self):
         if not self.slop_s >= 0:
@@ -174,7 +176,8 @@ class FrameSynchronizer:
         near = [c for c in self._colors if abs(c[0] - t) <= slop]
         if near:
             color_t, _, color = min(near, key=lambda c: abs(c[0] - t))
-        elif not (final or not self._colors or self._colors[-1][0] > t + slop
+        elif not (final or (not self._colors and not self.config.expect_color)
+                  or (self._colors and self._colors[-1][0] > t + slop)
                   or now > t + self._color_timeout_ns):
             return None
         # pose

@@ -92,7 +92,7 @@ def _pick(role: str, candidates: list, prefer) -> str | None:
 
 
 def _namespace(topic: str | None) -> str:
-    return topic.rsplit('/', 2)[0] if topic and topic.count('/') >= 2 else ''
+    return topic.rsplit('/', 1)[0] if topic else ''
 
 
 def select_topics(topics: list, config: ReplayConfig = ReplayConfig()) -> dict[str, str | None]:
@@ -177,7 +177,7 @@ class _OutputBag:
 class Replayer:
     """Fuses synced frames of one bag; :func:`run_replay` drives it."""
 
-    def __init__(self, config: ReplayConfig, predictor):
+    def __init__(self, config: ReplayConfig, predictor, expect_color: bool = True):
         import torch
 
         from revealnet_core.fusion import KeyframeStore, TSDFConfig, TSDFVolume
@@ -190,7 +190,7 @@ class Replayer:
                                             max_memory_mb=config.max_memory_mb),
                                  device=torch.device(device))
         self.keyframes = KeyframeStore()
-        self.sync = FrameSynchronizer(SyncConfig(slop_s=config.slop_s))
+        self.sync = FrameSynchronizer(SyncConfig(slop_s=config.slop_s, expect_color=expect_color))
         self.counts = Counter()
         self.camera = None
         self.world_frame = config.world_frame
@@ -311,7 +311,7 @@ def run_replay(bag_path: str, out_dir: str, predictor, config: ReplayConfig = Re
         topic_role = {topic: role for role, topic in roles.items() if topic}
         msgtypes = {t.name: t.msgtype for t in source.topics}
         typestore = get_typestore(Stores.ROS2_JAZZY)
-        replayer = Replayer(config, predictor)
+        replayer = Replayer(config, predictor, expect_color=roles['color'] is not None)
         replayer.pose_type = msgtypes[roles['pose']]
         out_bag = _OutputBag(config.out_bag) if config.out_bag else None
         counts = {t.name: t.count for t in source.topics}
@@ -358,7 +358,7 @@ def run_replay(bag_path: str, out_dir: str, predictor, config: ReplayConfig = Re
             raise BagReadError(
                 f'{bag_path}: no frame could be fused (read {read} messages; '
                 f'{dict(replayer.counts)})' + (f'; {error}' if error else ''))
-        done = replayer.completions and (
+        done = bool(replayer.completions) and (
             replayer.completions[-1]['frames_fused'] == replayer.counts['frames fused'])
         objects = replayer.objects if done else replayer.complete()
         if out_bag is not None:

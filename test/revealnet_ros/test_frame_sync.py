@@ -115,6 +115,14 @@ def test_depth_only_when_color_never_arrives_or_is_newer():
     assert sync.counts['emitted without color'] == 2
 
 
+def test_expect_color_waits_for_the_first_color():
+    sync = _sync(expect_color=True)
+    sync.add_pose(0, _pose(0))
+    assert sync.add_depth(0, 'd0') == []          # colour expected though none came yet
+    out = sync.add_color(1 * MS, 'c0')
+    assert [(f.depth, f.color) for f in out] == [('d0', 'c0')]
+
+
 def test_color_timeout_releases_a_frame_whose_color_is_lost():
     sync = _sync(color_timeout_s=0.05)
     sync.add_color(0, 'c0')
