@@ -6,7 +6,7 @@ A synthetic 5 x 5 x 3 m room with furniture-sized boxes is ray-cast into 100 dep
 Frames/s is the median of 3 runs over all frames (CPU, 2 threads). Accuracy is the mean distance
 of the extracted mesh's vertices to the true surface (exact, from the boxes' signed distances).
 
-    .venv/bin/python bench/tsdf.py [--frames 100] [--frames-1cm 20]
+    .venv/bin/python bench/tsdf.py [--frames 100] [--frames-1cm 10]
 
 The last line printed is ``tsdf_vs_open3d_fps_ratio: <number>`` (nan without Open3D), the ratio
 at 4.69 cm.
@@ -146,11 +146,12 @@ def run_open3d(o3d, depths, poses, voxel_m: float, repeats: int):
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--frames', type=int, default=100)
-    parser.add_argument('--frames-1cm', type=int, default=20,
+    parser.add_argument('--frames-1cm', type=int, default=10,
                         help='frames fused at 1 cm (the first N of the path; 100 takes minutes)')
     parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     args = parser.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     try:
         import open3d as o3d
     except ImportError as e:     # bench-only extra: requirements/bench.txt + libusb-1.0-0
