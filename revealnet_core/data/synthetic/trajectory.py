@@ -26,7 +26,8 @@ class TrajectoryConfig:
     max_step_m: float = 2.5
     clearance_m: float = 0.25          # from walls and object footprints
     max_roll_deg: float = 3.0
-    min_target_distance_m: float = 0.7
+    min_target_distance_m: float = 1.2
+    max_pitch_down_deg: float = 35.0   # people scanning a room rarely look down more steeply
 
 
 def look_at(position_m: np.ndarray, target_m: np.ndarray, roll_rad: float = 0.0) -> np.ndarray:
@@ -155,5 +156,8 @@ def make_trajectory(rng: np.random.Generator, room: Room, num_frames: int,
             dxy = d[:2] if np.linalg.norm(d[:2]) > 1e-3 else np.array([1.0, 0.0])
             t = np.array([*(p[:2] + dxy / np.linalg.norm(dxy) * config.min_target_distance_m),
                           t[2]])
+        horizontal = np.linalg.norm(t[:2] - p[:2])
+        t = t.copy()
+        t[2] = max(t[2], p[2] - horizontal * np.tan(np.radians(config.max_pitch_down_deg)))
         poses[i] = look_at(p, t, roll[i])
     return poses
