@@ -19,6 +19,7 @@ Ground truth per object of the eight classes that the scan saw (at least
 """
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import trimesh
@@ -106,19 +107,28 @@ def build_scene_mesh(room: Room, rng: np.random.Generator) -> SceneMesh:
 
 
 def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | None = None,
-                   device='cpu') -> SceneSample:
-    """Generate, scan and fuse the synthetic scene of ``seed`` (see the module docstring)."""
+                   device='cpu', room_type: str | None = None, trajectory=None,
+                   on_frame=None) -> SceneSample:
+    """
+    Generate, scan and fuse the synthetic scene of ``seed`` (see the module docstring).
+
+    ``room_type`` fixes the room type (default: drawn from the seed). ``trajectory(rng, room,
+    num_frames) -> (N, 4, 4)`` replaces the default scanning path, and ``on_frame(color_rgb,
+    depth_m, K, T_world_cam)`` receives every rendered frame (noisy depth, render resolution),
+    e.g. to record the scan as a bag.
+    """
     from revealnet_core.fusion import KeyframeConfig, KeyframeStore, TSDFConfig, TSDFVolume
 
     if seed < 0:
         raise ValueError(f'seed must be >= 0, got {seed}')
     rng_room, rng_traj, rng_color, rng_noise = (
         np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4))
-    room = make_room(rng_room, config.room)
+    room = make_room(rng_room, config.room, room_type=room_type)
     grid = scene_grid(room, config)
     scene = build_scene_mesh(room, rng_color)
     light = sensor.random_light(rng_color)
-    poses = make_trajectory(rng_traj, room, config.num_frames, config.trajectory)
+    poses = (trajectory or partial(make_trajectory, config=config.trajectory))(
+        rng_traj, room, config.num_frames)
     K = config.intrinsics()
     H, W = config.render_height, config.render_width
 
@@ -145,6 +155,8 @@ def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | N
         depth_noisy = sensor.noisy_depth(depth, cos, rng_noise, config.sensor)
         color = sensor.shade(scene.face_color, face_lambert, face, cos, rng_noise, config.sensor)
         volume.integrate(depth_noisy, K, T, color=None)
+        if on_frame is not None:
+            on_frame(color, depth_noisy, K, T)
         store.add(color, depth_noisy, K, T)
         # Observed object surface: noise-free hit points of the valid pixels.
         flat = face.reshape(-1)
