@@ -15,7 +15,9 @@ average of ``min(sdf, trunc)`` of weight 1 per frame, the weight capped at ``max
 is *known* once updated (weight > 0); observed free space therefore reads ``+trunc``.
 """
 
+import contextlib
 from dataclasses import asdict, dataclass
+import functools
 import json
 import math
 import os
@@ -24,11 +26,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from revealnet_core.fusion.culling import select_blocks, tile_max_pyramid, TILE_PX
 from revealnet_core.geometry import check_intrinsics, check_rigid, Grid
 from revealnet_core.objects import Keyframes
 
 CHUNK_VOXELS = 16           # the allocated block grows in lattice-aligned chunks of this size
-_TILE_PX = 16               # image tiles used to bound the frustum region of a frame
+_TILE_PX = TILE_PX          # image tiles used to bound the frustum region of a frame
+BLOCK_VOXELS = 4            # frames are culled and processed in blocks of BLOCK_VOXELS^3 voxels
 _FILE_MAGIC = 'revealnet-tsdf-volume'   # also checked by volume_io.read_volume_file
 _FILE_VERSION = 1
 
@@ -130,6 +134,27 @@ def _is_rigid(T: np.ndarray, atol: float = 1e-4) -> bool:
             and np.linalg.det(R) > 0)
 
 
+@functools.cache
+def _block_offsets() -> np.ndarray:
+    """(B^3, 3) int64 voxel offsets inside a block, x slowest, z fastest."""
+    r = np.arange(BLOCK_VOXELS, dtype=np.int64)
+    return np.stack(np.meshgrid(r, r, r, indexing='ij'), axis=-1).reshape(-1, 3)
+
+
+@contextlib.contextmanager
+def _cpu_threads(device: torch.device, n: int | None):
+    """Run the block with ``n`` intra-op threads on CPU (None: leave torch's setting)."""
+    prev = torch.get_num_threads()
+    if device.type != 'cpu' or n is None or n == prev:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(prev)
+
+
 def _lattice_index(value_m: float, voxel_size_m: float, what: str) -> int:
     """Integer ``n`` with ``value_m == n * voxel_size_m`` (ValueError if not on the lattice)."""
     n = value_m / voxel_size_m
@@ -151,11 +176,15 @@ class TSDFVolume:
     ``(lo + i + 0.5) * voxel_size_m``.
     """
 
-    def __init__(self, config: TSDFConfig = TSDFConfig(), device: torch.device | str = 'cpu'):
+    def __init__(self, config: TSDFConfig = TSDFConfig(), device: torch.device | str = 'cpu',
+                 cpu_threads: int | None = 1):
         if not isinstance(config, TSDFConfig):
             raise ValueError(f'config must be a TSDFConfig, got {type(config).__name__}')
+        if cpu_threads is not None and not (isinstance(cpu_threads, int) and cpu_threads >= 1):
+            raise ValueError(f'cpu_threads must be None or an int >= 1, got {cpu_threads!r}')
         self.config = config
         self.device = torch.device(device)
+        self.cpu_threads = cpu_threads
         if config.bounds_min_m is not None:
             v = config.voxel_size_m
             lo = np.floor(np.asarray(config.bounds_min_m) / v + 1e-6).astype(np.int64)
@@ -276,14 +305,14 @@ class TSDFVolume:
                 raise ValueError(f'color must be uint8 RGB, got dtype {col.dtype}')
         return depth, K_np, T_np, col
 
-    def _padded_depth(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _padded_depth(self, depth: torch.Tensor) -> tuple[torch.Tensor, np.ndarray]:
         """
         Depth with invalid pixels set to -inf inside a -inf border, and per-tile maxima.
 
         Returns:
             ``padded`` (Hp, Wp) float32 whose pixel (1 + v, 1 + u) is depth pixel (v, u) (Hp, Wp
             are H + 2, W + 2 rounded up so tiles divide them), and ``tile_max``
-            (ceil(H / 16), ceil(W / 16)) float32, -inf for tiles without valid depth.
+            (ceil(H / 16), ceil(W / 16)) float64 numpy, -inf for tiles without valid depth.
         """
         cfg = self.config
         H, W = depth.shape
@@ -294,18 +323,28 @@ class TSDFVolume:
             buf = torch.full(shape, float('-inf'), dtype=torch.float32, device=depth.device)
             self._depth_buf = buf
         inner = buf[1:H + 1, 1:W + 1]
-        inner.copy_(depth)
-        # Valid iff min_depth <= d <= max_depth (float32 compare); NaN/inf/out of range -> -inf.
-        lo = np.nextafter(np.float32(cfg.min_depth_m), np.float32(-np.inf))
-        hi = np.nextafter(np.float32(-cfg.max_depth_m), np.float32(-np.inf))
-        torch.nan_to_num_(inner, nan=float('-inf'), posinf=float('-inf'))
-        F.threshold_(inner, float(lo), float('-inf'))
-        inner.neg_()
-        F.threshold_(inner, float(hi), float('inf'))
-        inner.neg_()
-        rows = buf[1:1 + ty * _TILE_PX].view(ty, _TILE_PX, shape[1]).amax(dim=1)
-        tile_max = rows[:, 1:1 + tx * _TILE_PX].reshape(ty, tx, _TILE_PX).amax(dim=2)
+        # Valid iff min_depth <= d <= max_depth (float32 compare). One pass sets -inf and
+        # d < min_depth to -inf; frames with NaN or d > max_depth (or +inf) take one to three more.
+        lo = float(np.nextafter(np.float32(cfg.min_depth_m), np.float32(-np.inf)))
+        torch.ops.aten.threshold.out(depth.to(torch.float32), lo, float('-inf'), out=inner)
+        tile_max = self._tile_max(buf, ty, tx)
+        has_nan = bool(np.isnan(tile_max).any())
+        if has_nan:
+            torch.nan_to_num_(inner, nan=float('-inf'), posinf=float('-inf'))
+        if has_nan or tile_max.max() > np.float32(cfg.max_depth_m):
+            hi = float(np.nextafter(np.float32(-cfg.max_depth_m), np.float32(-np.inf)))
+            inner.neg_()
+            F.threshold_(inner, hi, float('inf'))
+            inner.neg_()
+            tile_max = self._tile_max(buf, ty, tx)
         return buf, tile_max
+
+    @staticmethod
+    def _tile_max(buf: torch.Tensor, ty: int, tx: int) -> np.ndarray:
+        """(ty, tx) float64 maxima of the padded depth's tiles (-inf where none is valid)."""
+        rows = buf[1:1 + ty * _TILE_PX].view(ty, _TILE_PX, buf.shape[1]).amax(dim=1)
+        tile_max = rows[:, 1:1 + tx * _TILE_PX].reshape(ty, tx, _TILE_PX).amax(dim=2)
+        return tile_max.cpu().numpy().astype(np.float64)
 
     def _frustum_box(self, tile_max: torch.Tensor, K: np.ndarray, T: np.ndarray, H: int, W: int):
         """
@@ -315,7 +354,7 @@ class TSDFVolume:
         truncation) through its corner rays (pixel edges); the box bounds their union.
         """
         cfg = self.config
-        far = tile_max.cpu().numpy().astype(np.float64)   # (ty, tx), -inf where no valid pixel
+        far = tile_max                                    # (ty, tx), -inf where no valid pixel
         ty, tx = np.nonzero(far > -np.inf)
         if ty.size == 0:
             return None
@@ -355,76 +394,141 @@ class TSDFVolume:
             would exceed the memory cap.
         """
         depth, K_np, T_np, col = self._check_frame(depth_m, K, T_world_cam, color)
-        H, W = depth.shape
-        padded, tile_max = self._padded_depth(depth)
-        box = self._frustum_box(tile_max, K_np, T_np, H, W)
-        if box is None:
-            self._frames += 1
-            return IntegrationStats(0, 0, False)
-        lo, hi = box
-        grew = self._ensure(lo, hi, col is not None)
-        n_upd = self._update_box(padded, K_np, T_np, lo, hi, col)
+        with _cpu_threads(self.device, self.cpu_threads):
+            H, W = depth.shape
+            padded, tile_max = self._padded_depth(depth)
+            box = self._frustum_box(tile_max, K_np, T_np, H, W)
+            if box is None:
+                self._frames += 1
+                return IntegrationStats(0, 0, False)
+            lo, hi = box
+            grew = self._ensure(lo, hi, col is not None)
+            n_proc, n_upd = self._update_blocks(padded, tile_max, K_np, T_np, lo, hi, col, H, W)
         self._frames += 1
-        return IntegrationStats(int(np.prod(hi - lo)), n_upd, bool(grew))
+        return IntegrationStats(n_proc, n_upd, bool(grew))
 
-    def _update_box(self, padded, K, T, lo, hi, col) -> int:
-        """Project every voxel centre of lattice box ``[lo, hi)`` (inside the block) and fuse."""
+    def _candidate_blocks(self, tile_max, K, T, lo, hi, H, W) -> np.ndarray:
+        """(nb, 3) int64 indices of the storage blocks (B = BLOCK_VOXELS) the frame may update."""
+        cfg = self.config
+        B = BLOCK_VOXELS
+        v = cfg.voxel_size_m
+        dims = np.asarray(self._tsdf.shape, dtype=np.int64)
+        b_lo = np.maximum((lo - self._lo) // B, 0)
+        b_hi = np.minimum(-((self._lo - hi) // B), -(-dims // B))
+        if (b_hi <= b_lo).any():
+            return np.zeros((0, 3), dtype=np.int64)
+        axes = [np.arange(a, b, dtype=np.int64) for a, b in zip(b_lo, b_hi)]
+        blocks = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
+        R, t = T[:3, :3], T[:3, 3]
+        # Camera coordinates of block centres (the centre of their voxel centres).
+        centre_m = (self._lo + blocks * B + B / 2) * v
+        cam = (centre_m - t) @ R
+        radius = (B - 1) / 2 * math.sqrt(3) * v * (1 + 1e-6) + 1e-4
+        pyramid = tile_max_pyramid(tile_max)
+        keep = select_blocks(cam, radius, K, H, W, cfg.min_depth_m, cfg.truncation_m, pyramid)
+        return blocks[keep]
+
+    def _update_blocks(self, padded, tile_max, K, T, lo, hi, col, H, W) -> tuple[int, int]:
+        """
+        Project the voxel centres of the frame's candidate blocks and fuse them.
+
+        Returns (voxels projected, voxels updated).
+        """
         cfg = self.config
         dev = self.device
+        B = BLOCK_VOXELS
+        blocks = self._candidate_blocks(tile_max, K, T, lo, hi, H, W)
+        if len(blocks) == 0:
+            return 0, 0
         Hp, Wp = padded.shape
         v = cfg.voxel_size_m
         trunc = cfg.truncation_m
-        # Camera coordinates of voxel centres are affine in the local box index l:
+        dims = np.asarray(self._tsdf.shape, dtype=np.int64)
+        X, Y, Z = (int(n) for n in dims)
+        offs = _block_offsets()
+        # Camera coordinates of voxel centres are affine in the local storage index l:
         #   p_cam = R^T ((lo + l + 0.5) v - t) = A l + b.
         R, t = T[:3, :3], T[:3, 3]
         A = R.T * v
-        b = R.T @ ((lo + 0.5) * v - t)
+        b = R.T @ ((self._lo + 0.5) * v - t)
         # Rows (fx x + (cx + 1.5) z, fy y + (cy + 1.5) z, z): row / z is the padded pixel
         # coordinate + 0.5, whose floor is the nearest pixel (pixel centres at integers).
         P = np.array([[K[0, 0], 0, K[0, 2] + 1.5], [0, K[1, 1], K[1, 2] + 1.5], [0, 0, 1.0]])
         M = P @ A                                                # (3, 3)
-        m0 = P @ b                                               # (3,)
-        n = hi - lo
-        ii, jj, kk = (np.arange(k, dtype=np.float64) for k in n)
-        c_ij = (M[:, 0, None, None] * ii[None, :, None] + M[:, 1, None, None] * jj[None, None, :]
-                + m0[:, None, None])                             # (3, X, Y)
-        c_k = M[:, 2, None] * kk[None, :]                        # (3, Z)
-        c_ij_t = torch.from_numpy(c_ij.astype(np.float32)).to(dev)
-        c_k_t = torch.from_numpy(c_k.astype(np.float32)).to(dev)
-        cam = c_ij_t[:, :, :, None] + c_k_t[:, None, None, :]   # (3, X, Y, Z)
-        qu, qv, z = cam[0], cam[1], cam[2]
+        c_block = (blocks * B) @ M.T + P @ b                     # (nb, 3)
+        c_off = offs @ M.T                                       # (B^3, 3)
+        cam = (torch.from_numpy(np.ascontiguousarray(c_block.T, np.float32)).to(dev)[:, :, None]
+               + torch.from_numpy(np.ascontiguousarray(c_off.T, np.float32)).to(dev)[:, None, :])
+        flat_block = ((blocks[:, 0] * B) * Y + blocks[:, 1] * B) * Z + blocks[:, 2] * B
+        flat_off = (offs[:, 0] * Y + offs[:, 1]) * Z + offs[:, 2]
+        cam = cam.view(3, -1)                                    # (3, N)
+        # Storage runs of B voxels along z (one per block row) are gathered and written whole
+        # when the storage divides into blocks (always, unless a fixed region does not).
+        rows = not (dims % B).any()
+        if rows:
+            row_off = flat_off[::B] // B                         # (B^2,) z-run index in a block
+            index = (torch.from_numpy(flat_block // B).to(dev)[:, None]
+                     + torch.from_numpy(row_off).to(dev)[None, :]).view(-1)   # (N / B,)
+            n_proc = int(index.numel()) * B
+        else:                      # drop the block overhang beyond the storage
+            index = (torch.from_numpy(flat_block).to(dev)[:, None]
+                     + torch.from_numpy(flat_off).to(dev)[None, :]).view(-1)  # (N,)
+            local = blocks[:, None, :] * B + offs[None, :, :]
+            inside = torch.from_numpy((local < dims).all(axis=-1).reshape(-1)).to(dev)
+            index, cam = index[inside], cam[:, inside]
+            n_proc = int(index.numel())
+        z = cam[2]
+        uv = cam[:2]
         # Voxels with z <= min_depth are divided by 1e-30: their coordinate leaves the image (or
         # is exactly 0, the border) and reads -inf.
-        zc = torch.threshold(z, cfg.min_depth_m, 1e-30)
-        qu.div_(zc).clamp_(0, Wp - 1).floor_()
-        qv.div_(zc).clamp_(0, Hp - 1).floor_()
-        pix = qv.mul_(Wp).add_(qu).long()                        # (X, Y, Z) flat padded index
-        sdf = padded.view(-1).take(pix).sub_(z)                  # metres, -inf where invalid
-        inc = torch.ge(sdf, -trunc, out=qu)                      # (X, Y, Z) 1.0 where updated
+        uv.div_(torch.threshold(z, cfg.min_depth_m, 1e-30))
+        qu, qv = uv[0], uv[1]
+        qu.clamp_(0, Wp - 1)
+        qv.clamp_(0, Hp - 1)
+        uv.floor_()
+        if Hp * Wp < 2 ** 24:                                   # exact in float32
+            pix = qu.add_(qv, alpha=Wp).long()
+        else:
+            pix = qv.long().mul_(Wp).add_(qu.long())
+        sdf = padded.view(-1).index_select(0, pix).sub_(z)      # metres, -inf where invalid
+        upd = sdf >= -trunc                                      # (N,) bool
+        n_upd = int(upd.count_nonzero())
+        if n_upd == 0:
+            return n_proc, 0
         sdf.clamp_(-trunc, trunc)
-        sl = tuple(slice(int(a - o), int(b_ - o)) for a, b_, o in zip(lo, hi, self._lo))
-        tsdf = self._tsdf[sl]
-        weight = self._weight[sl]
+        if rows:
+            tsdf_st = self._tsdf.view(-1, B)
+            weight_st = self._weight.view(-1, B)
+        else:
+            tsdf_st = self._tsdf.view(-1)
+            weight_st = self._weight.view(-1)
+        tsdf = tsdf_st.index_select(0, index).view(-1)
+        weight = weight_st.index_select(0, index).view(-1)
         w1 = weight + 1
         if col is not None:
-            self._update_color(col, pix, sdf, inc, weight, w1, sl, trunc)
+            flat = (index[:, None] * B + torch.arange(B, device=dev)).view(-1) if rows else index
+            self._update_color(col, pix, flat, sdf, upd, w1, trunc)
         # Curless-Levoy running average, weight 1 per observation: t += (s - t) / (w + 1).
-        tsdf.add_(sdf.sub_(tsdf).mul_(inc).div_(w1))
-        weight.add_(inc).clamp_max_(cfg.max_weight)
-        return int(inc.sum())
+        updf = upd.to(torch.float32)
+        tsdf.addcdiv_(sdf.sub_(tsdf).mul_(updf), w1)
+        weight.add_(updf).clamp_max_(cfg.max_weight)
+        shape = (-1, B) if rows else (-1,)
+        tsdf_st.index_copy_(0, index, tsdf.view(shape))
+        weight_st.index_copy_(0, index, weight.view(shape))
+        return n_proc, n_upd
 
-    def _update_color(self, col, pix, sdf, inc, weight, w1, sl, trunc) -> None:
+    def _update_color(self, col, pix, flat, sdf, upd, w1, trunc) -> None:
         """Running average of colour on updated voxels inside the truncation band."""
         Hp, Wp = self._depth_buf.shape
         H, W = col.shape[:2]
         cbuf = torch.zeros((Hp, Wp, 3), dtype=torch.float32, device=self.device)
         cbuf[1:H + 1, 1:W + 1] = col
-        obs = cbuf.view(-1, 3)[pix]                              # (X, Y, Z, 3)
-        band = inc * (sdf < trunc)                               # observed near the surface
-        cur = self._color[sl]
-        curf = cur.float()
-        curf.add_((obs - curf).mul_((band / w1)[..., None]))
-        cur.copy_(curf.round_().clamp_(0, 255).to(torch.uint8))
+        obs = cbuf.view(-1, 3)[pix]                              # (N, 3)
+        band = upd & (sdf < trunc)                               # observed near the surface
+        color_flat = self._color.view(-1, 3)
+        curf = color_flat[flat].float()
+        curf.add_((obs - curf).mul_((band / w1)[:, None]))
+        color_flat[flat] = curf.round_().clamp_(0, 255).to(torch.uint8)
 
     # ------------------------------------------------------------------ queries
     def observed_grid(self, margin_voxels: int = 0) -> Grid | None:

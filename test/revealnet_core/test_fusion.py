@@ -269,3 +269,35 @@ def test_torch_inputs_and_reset():
     b.reset()
     assert b.observed_grid() is None and b.memory_bytes == 0 and b.frames_integrated == 0
     assert len(b.extract_mesh().faces) == 0
+
+
+def test_unbounded_volume_equals_naive_reference():
+    # Growable storage divides into blocks, so fusion takes the z-run gather path (a fixed
+    # region of 10^3 voxels, as above, takes the per-voxel one); both must match the loop.
+    frames = _random_frames(np.random.default_rng(6), 3)
+    cfg = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25, max_weight=2.0)
+    vol = TSDFVolume(cfg)
+    for f in frames:
+        vol.integrate(*f)
+    assert all(n % 4 == 0 for n in vol.allocated_grid.dims)
+    grid = vol.observed_grid(margin_voxels=1)
+    ref_tsdf, ref_w = naive_fuse(cfg, grid, frames)
+    crop = vol.extract(grid)
+    assert (ref_w > 0).sum() > 300 and (ref_w == 2).sum() > 50
+    np.testing.assert_array_equal(crop.weight, ref_w.astype(np.float32))
+    np.testing.assert_allclose(crop.tsdf_vox, np.where(ref_w > 0, ref_tsdf / 0.1, -2.0),
+                               atol=1e-5)
+
+
+def test_cpu_threads_setting_is_restored():
+    frames = _random_frames(np.random.default_rng(7), 2)
+    before = torch.get_num_threads()
+    one, default = TSDFVolume(CFG_TINY), TSDFVolume(CFG_TINY, cpu_threads=None)
+    for f in frames:
+        one.integrate(*f)
+        default.integrate(*f)
+    assert torch.get_num_threads() == before
+    np.testing.assert_array_equal(one.extract(GRID_TINY).tsdf_vox,
+                                  default.extract(GRID_TINY).tsdf_vox)
+    with pytest.raises(ValueError, match='cpu_threads'):
+        TSDFVolume(CFG_TINY, cpu_threads=0)
