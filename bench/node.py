@@ -101,6 +101,13 @@ def rss_mb(pid: int) -> float:
     return float('nan')
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds a process has used (from /proc)."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--duration-s', type=float, default=60.0)
@@ -216,6 +223,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
     info_msg = camera_info_from_intrinsics(K, args.width, args.height, frame_id='camera')
 
     rss = {'start': rss_mb(node.pid)}
+    cpu_node0, cpu_self0 = cpu_s(node.pid), time.process_time()
     period = 1.0 / args.rate_hz
     n_frames = int(round(args.duration_s * args.rate_hz))
     late = []
@@ -241,6 +249,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
         if i % int(args.rate_hz) == 0:
             samples.append((round(time.monotonic() - start, 1), round(rss_mb(node.pid), 1)))
     publish_s = time.monotonic() - start
+    cpu_node, cpu_self = cpu_s(node.pid) - cpu_node0, time.process_time() - cpu_self0
 
     # let the queue drain: wait until the fused count stops changing
     previous, stable_since = None, time.monotonic()
@@ -283,6 +292,8 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
         'keyframes': int(values['keyframes']),
         'node_rss_mb': {k: round(v, 1) for k, v in rss.items()},
         'node_rss_samples_s_mb': samples,
+        'node_cpu_ms_per_frame': round(cpu_node / n_frames * 1e3, 1),
+        'publisher_cpu_ms_per_frame': round(cpu_self / n_frames * 1e3, 1),
         'complete_s': round(complete_s, 3), 'complete_success': bool(response.success),
         'complete_message': response.message if not response.success else '',
         'complete_network_s': summary.get('completion_s'),

@@ -26,7 +26,7 @@
     # Reliability of the input subscriptions: best_effort (sensor data) or reliable.
     input_qos_reliability: 'best_effort'
     # History depth of the input subscriptions.
-    input_qos_depth: 5
+    input_qos_depth: 10
     # Colour keyframes kept for the network colour stream.
     max_keyframes: 60
     # Keyframes are stored resized to this width.
@@ -43,6 +43,9 @@
     untrained_model: false
     # Torch device for fusion and inference (cpu, cuda, cuda:0, ...).
     device: 'cpu'
+    # Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared CPU:
+    # with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.
+    torch_threads: 1
     # Detections scoring below this are not reported.
     score_threshold: 0.5
     # Keyframes the network back-projects colour features from.

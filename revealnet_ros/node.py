@@ -43,6 +43,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
+import torch
 from visualization_msgs.msg import Marker, MarkerArray
 
 from msg_adapters import (
@@ -178,12 +179,15 @@ class RevealNetNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self.config = cfg = declare_config(self)
+        if cfg.torch_threads > 0:
+            torch.set_num_threads(cfg.torch_threads)
         self.stats = NodeStats(latency_window=4096)
         self._throttle = WarnThrottle(cfg.warn_throttle_s)
         self._volume_lock = threading.Lock()       # volume + keyframe store
         self._input_lock = threading.Lock()        # synchroniser, camera infos, queue
         self._completion_lock = threading.Lock()   # one completion at a time
         self._queue: deque[FusionFrame] = deque()
+        self._fusion_idle = True                   # the fusion worker waits for a wake-up
         self._camera_info = {}                     # 'color'/'depth' -> (K, (H, W))
         self._last_snapshot: StatsSnapshot | None = None
         self._last_objects = []
@@ -368,18 +372,24 @@ class RevealNetNode(Node):
                 self._drop('queue_full', 'fusion is behind; dropped the oldest frame')
             self._queue.append(FusionFrame(depth.stamp_ns, depth.depth_m, synced.T_world_cam,
                                            synced.color, depth.arrival_s))
-        if frames:
+        if frames and self._fusion_idle:   # a busy worker drains the queue by itself
+            self._fusion_idle = False
             self._fusion_wakeup.trigger()
 
     # ---------------------------------------------------------------- fusion
     def _fuse_pending(self) -> None:
+        """The fusion worker: fuse queued frames until the queue is empty."""
         while True:
             with self._input_lock:
                 if not self._queue:
+                    self._fusion_idle = True
                     return
                 frame = self._queue.popleft()
                 infos = dict(self._camera_info)
-            self._fuse(frame, infos)
+            try:
+                self._fuse(frame, infos)
+            except Exception as e:  # noqa: BLE001 - a bad frame must not stop fusion
+                self._drop('fusion_error', f'{type(e).__name__}: {e}')
 
     @staticmethod
     def _depth_camera(depth_m: np.ndarray, infos: dict):

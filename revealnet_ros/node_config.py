@@ -35,7 +35,7 @@ PARAMETERS: tuple[tuple[str, object, str], ...] = (
      'Synchronised frames waiting for fusion; when full the oldest frame is dropped.'),
     ('input_qos_reliability', 'best_effort',
      'Reliability of the input subscriptions: best_effort (sensor data) or reliable.'),
-    ('input_qos_depth', 5, 'History depth of the input subscriptions.'),
+    ('input_qos_depth', 10, 'History depth of the input subscriptions.'),
     ('max_keyframes', 60, 'Colour keyframes kept for the network colour stream.'),
     ('keyframe_width_px', 160, 'Keyframes are stored resized to this width.'),
     ('keyframe_height_px', 120, 'Keyframes are stored resized to this height.'),
@@ -46,6 +46,9 @@ PARAMETERS: tuple[tuple[str, object, str], ...] = (
     ('untrained_model', False,
      'Use a small randomly initialised network instead of weights (tests, no weights).'),
     ('device', 'cpu', 'Torch device for fusion and inference (cpu, cuda, cuda:0, ...).'),
+    ('torch_threads', 1,
+     'Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared CPU: '
+     'with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.'),
     ('score_threshold', 0.5, 'Detections scoring below this are not reported.'),
     ('max_views', 20, 'Keyframes the network back-projects colour features from.'),
     ('complete_rate_hz', 0.0, 'Run completion periodically at this rate; 0 = only on ~/complete.'),
@@ -80,7 +83,7 @@ class NodeConfig:
     sync_slop_s: float = 0.02
     queue_size: int = 15
     input_qos_reliability: str = 'best_effort'
-    input_qos_depth: int = 5
+    input_qos_depth: int = 10
     max_keyframes: int = 60
     keyframe_width_px: int = 160
     keyframe_height_px: int = 120
@@ -89,6 +92,7 @@ class NodeConfig:
     weights_path: str = ''
     untrained_model: bool = False
     device: str = 'cpu'
+    torch_threads: int = 1
     score_threshold: float = 0.5
     max_views: int = 20
     complete_rate_hz: float = 0.0
@@ -113,7 +117,7 @@ class NodeConfig:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)!r}')
         non_negative = ('min_depth_m', 'sync_slop_s', 'keyframe_min_translation_m',
                         'keyframe_min_rotation_deg', 'complete_rate_hz', 'mesh_rate_hz',
-                        'warn_throttle_s', 'mesh_max_triangles')
+                        'warn_throttle_s', 'mesh_max_triangles', 'torch_threads')
         for name in non_negative:
             if getattr(self, name) < 0:
                 raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')

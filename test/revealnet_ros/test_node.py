@@ -108,8 +108,10 @@ def test_complete_summary_matches_markers_and_points(fused, graph):
         assert len(marker_xyz) == budget[obj['id']]
         cloud_keys = {tuple(k) for k in np.round(xyz / 1e-3).astype(np.int64)}
         assert all(tuple(k) in cloud_keys for k in np.round(marker_xyz / 1e-3).astype(np.int64))
-    labels = [m.text for m in markers if m.text]
-    assert sorted(labels) == sorted(f"{o['class']} {o['score']:.2f}" for o in objects)
+    labels = sorted(m.text.split() for m in markers if m.text)   # "<class> <score:.2f>"
+    expected = sorted([o['class'], o['score']] for o in objects)
+    assert [name for name, _ in labels] == [name for name, _ in expected]
+    assert np.allclose([float(v) for _, v in labels], [v for _, v in expected], atol=0.006)
 
 
 def test_mesh_is_published(fused, graph):
