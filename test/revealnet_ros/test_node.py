@@ -170,8 +170,13 @@ def test_save_restart_resumes_and_reset(node, graph, start_node, node_params, vo
     assert 'Traceback' not in log and 'rror' not in log, log
 
     graph.clear('diagnostics')
-    restarted = start_node(dict(node_params, volume_path=volume_path), name='restarted')
+    restarted = start_node(dict(node_params, volume_path=volume_path, complete_rate_hz=2.0),
+                           name='restarted')
     assert 'resumed from' in restarted.log()
+    # complete_rate_hz: completions run and publish by themselves on the resumed volume
+    graph.clear('markers')
+    graph.wait_for_diagnostics(lambda v: int(v['completions']) >= 1, 30, 'a periodic completion')
+    graph.wait_for(lambda: graph.messages('markers'), 10, 'markers of a periodic completion')
     after, _ = graph.call('complete', timeout_s=60)
     assert after.success, after.message
     resumed = json.loads(after.message)
