@@ -3,8 +3,11 @@ TSDF fusion benchmark: frames/s, peak memory and mesh accuracy, against Open3D w
 
 A synthetic 5 x 5 x 3 m room with furniture-sized boxes is ray-cast into 100 depth frames
 (640 x 480, fx = fy = 525) along a loop inside it; the frames are fused at 4.69 cm and 1 cm.
-Frames/s is the median of 3 runs over all frames (CPU, 2 threads). Accuracy is the mean distance
-of the extracted mesh's vertices to the true surface (exact, from the boxes' signed distances).
+Frames/s is the median of 3 runs over all frames (CPU). Ours fuses with ``TSDFVolume``'s default
+of one intra-op thread (``--ours-threads`` to change it); Open3D uses its default threads
+(``--threads`` also sets torch's global count). Accuracy is the mean distance of the extracted
+mesh's vertices to the true surface (exact, from the boxes' signed distances). The machine's load
+average is printed before and after, since it matters on shared machines.
 
     .venv/bin/python bench/tsdf.py [--frames 100] [--frames-1cm 10]
 
@@ -14,6 +17,7 @@ at 4.69 cm.
 
 import argparse
 import math
+import os
 import resource
 import statistics
 import time
@@ -100,13 +104,13 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_ours(depths, poses, voxel_m: float, repeats: int):
+def run_ours(depths, poses, voxel_m: float, repeats: int, cpu_threads: int | None = 1):
     K = intrinsics()
     cfg = TSDFConfig(voxel_size_m=voxel_m, max_depth_m=8.0, max_memory_mb=8192)
     depth_t = [torch.from_numpy(d) for d in depths]
     times = []
     for _ in range(repeats):
-        vol = TSDFVolume(cfg)
+        vol = TSDFVolume(cfg, cpu_threads=cpu_threads)
         t0 = time.perf_counter()
         for d, T in zip(depth_t, poses):
             vol.integrate(d, K, T)
@@ -149,8 +153,11 @@ def main() -> int:
     parser.add_argument('--frames-1cm', type=int, default=10,
                         help='frames fused at 1 cm (the first N of the path; 100 takes minutes)')
     parser.add_argument('--repeats', type=int, default=3)
-    parser.add_argument('--threads', type=int, default=2, help='torch CPU threads')
+    parser.add_argument('--threads', type=int, default=2, help='torch global CPU threads')
+    parser.add_argument('--ours-threads', type=int, default=1,
+                        help='TSDFVolume cpu_threads (0: torch global setting)')
     args = parser.parse_args()
+    ours_threads = args.ours_threads or None
     torch.set_num_threads(args.threads)
     try:
         import open3d as o3d
@@ -161,12 +168,14 @@ def main() -> int:
     t0 = time.perf_counter()
     depths, poses = render_frames(args.frames)
     print(f'rendered {len(depths)} frames {WIDTH}x{HEIGHT} in {time.perf_counter() - t0:.1f} s')
+    print('load average (1, 5, 15 min): %.2f %.2f %.2f on %d CPUs'
+          % (*os.getloadavg(), os.cpu_count()))
     ratio = float('nan')
     for voxel_m, n in ((0.0469, args.frames), (0.01, min(args.frames_1cm, args.frames))):
         tag = f'{voxel_m * 100:g}cm'
         reps = args.repeats if voxel_m > 0.02 else 1
         note = '' if n == args.frames else f' (first {n} of {args.frames} frames, 1 run)'
-        fps, acc, mem_mb, nv = run_ours(depths[:n], poses[:n], voxel_m, reps)
+        fps, acc, mem_mb, nv = run_ours(depths[:n], poses[:n], voxel_m, reps, ours_threads)
         print(f'[{tag}]{note} ours:   {fps:8.1f} frames/s  accuracy {acc * 1000:.2f} mm '
               f'({nv} vertices)  volume {mem_mb:.0f} MB  peak RSS {peak_rss_mb():.0f} MB')
         if o3d is not None:
@@ -176,6 +185,7 @@ def main() -> int:
             print(f'[{tag}] ratio ours/open3d: {fps / o_fps:.2f}')
             if voxel_m > 0.02:
                 ratio = fps / o_fps
+    print('load average (1, 5, 15 min): %.2f %.2f %.2f' % os.getloadavg())
     if o3d is None:
         print('note: install requirements/bench.txt (and Debian libusb-1.0-0) for the ratio')
     print(f'tsdf_vs_open3d_fps_ratio: {ratio:.3f}')

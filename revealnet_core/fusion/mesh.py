@@ -5,7 +5,8 @@ import trimesh
 
 
 def mesh_from_tsdf(tsdf_m: np.ndarray, known: np.ndarray, color: np.ndarray | None,
-                   origin_m, voxel_size_m: float) -> trimesh.Trimesh:
+                   origin_m, voxel_size_m: float, max_step: float | None = None
+                   ) -> trimesh.Trimesh:
     """
     Triangle mesh of the zero crossing of ``tsdf_m`` between observed voxels.
 
@@ -15,6 +16,10 @@ def mesh_from_tsdf(tsdf_m: np.ndarray, known: np.ndarray, color: np.ndarray | No
         known: (X, Y, Z) bool, voxels observed at least once (weight > 0).
         color: optional (X, Y, Z, 3) uint8 per-voxel RGB, sampled at the nearest voxel.
         origin_m, voxel_size_m: the grid; array index ``p`` maps to ``origin + (p + 0.5) * voxel``.
+        max_step: optional, in the unit of ``tsdf_m``: faces with a vertex on a lattice edge whose
+            two TSDF values differ by more than this are dropped. A signed distance changes by
+            about one voxel per voxel; much larger steps are the false crossings fusion leaves
+            behind occluding edges and in narrow gaps, not surfaces.
 
     Returns:
         World-frame mesh (metres). Faces with a vertex interpolated from an unobserved voxel are
@@ -48,6 +53,9 @@ def mesh_from_tsdf(tsdf_m: np.ndarray, known: np.ndarray, color: np.ndarray | No
     np.clip(lo, 0, dims, out=lo)
     np.clip(hi, 0, dims, out=hi)
     ok_vert = known[lo[:, 0], lo[:, 1], lo[:, 2]] & known[hi[:, 0], hi[:, 1], hi[:, 2]]
+    if max_step is not None:
+        step = np.abs(vol[lo[:, 0], lo[:, 1], lo[:, 2]] - vol[hi[:, 0], hi[:, 1], hi[:, 2]])
+        ok_vert &= step <= max_step
     faces = faces[ok_vert[faces].all(axis=1)]
     used = np.unique(faces)
     remap = np.full(len(verts), -1, dtype=np.int64)

@@ -32,6 +32,7 @@ from revealnet_core.objects import Keyframes
 
 CHUNK_VOXELS = 16           # the allocated block grows in lattice-aligned chunks of this size
 _TILE_PX = TILE_PX          # image tiles used to bound the frustum region of a frame
+MESH_MAX_STEP_VOXELS = 2.5  # extract_mesh drops crossings between voxels differing by more
 BLOCK_VOXELS = 4            # frames are culled and processed in blocks of BLOCK_VOXELS^3 voxels
 _FILE_MAGIC = 'revealnet-tsdf-volume'   # also checked by volume_io.read_volume_file
 _FILE_VERSION = 1
@@ -607,8 +608,10 @@ class TSDFVolume:
         Surface mesh (world frame, metres) at the TSDF zero crossing, vertex colours if fused.
 
         Marching cubes runs only between observed voxels: a face is kept only if every voxel pair
-        its vertices interpolate between has weight > 0. Vertex ``p`` in array index space maps
-        to ``origin_m + (p + 0.5) * voxel_size_m``.
+        its vertices interpolate between has weight > 0 and TSDF values that differ by at most
+        ``MESH_MAX_STEP_VOXELS`` voxels (larger steps are false crossings behind occluding edges
+        and in narrow gaps). Vertex ``p`` in array index space maps to
+        ``origin_m + (p + 0.5) * voxel_size_m``.
         """
         from revealnet_core.fusion.mesh import mesh_from_tsdf
 
@@ -620,7 +623,8 @@ class TSDFVolume:
         tsdf, weight, color = self._extract_tensors(grid)
         return mesh_from_tsdf(tsdf.cpu().numpy(), (weight > 0).cpu().numpy(),
                               None if color is None else color.cpu().numpy(),
-                              grid.origin_m, grid.voxel_size_m)
+                              grid.origin_m, grid.voxel_size_m,
+                              max_step=MESH_MAX_STEP_VOXELS * grid.voxel_size_m)
 
     # ------------------------------------------------------------------ files
     def save(self, path, keyframes: Keyframes | None = None) -> None:

@@ -101,3 +101,17 @@ def test_box():
 
     _check_near_surface(vol := _fuse(box, poses), sdf, faces_seen)
     _check_mesh(vol, sdf)
+
+
+def test_mesh_drops_false_crossings_but_keeps_ramps():
+    from revealnet_core.fusion.mesh import mesh_from_tsdf
+
+    x = np.arange(10, dtype=np.float32)[:, None, None] * np.ones((1, 6, 6), np.float32)
+    known = np.ones((10, 6, 6), bool)
+    ramp = 4.5 - x                                   # unit-slope SDF, surface at x = 4.5
+    jump = np.where(x < 5, 3.0, -3.0).astype(np.float32)   # +trunc next to -trunc: no surface
+    kept = mesh_from_tsdf(ramp, known, None, (0.0, 0.0, 0.0), 1.0, max_step=2.5)
+    assert len(kept.faces) > 0
+    np.testing.assert_allclose(kept.vertices[:, 0], 5.0)     # index 4.5 -> centre 4.5 + 0.5
+    assert len(mesh_from_tsdf(jump, known, None, (0.0, 0.0, 0.0), 1.0, max_step=2.5).faces) == 0
+    assert len(mesh_from_tsdf(jump, known, None, (0.0, 0.0, 0.0), 1.0).faces) > 0
