@@ -326,7 +326,7 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
             scheduler.step()
             step = step_id + 1
             step_times.append(time.time() - t0)
-            last_losses = {k: float(v) for k, v in out.items()}
+            last_losses = {k: float(v.detach()) for k, v in out.items()}
             for k in ('objectness', 'box', 'class', 'completion', 'proxy', 'total'):
                 v = last_losses[k]
                 running[k] = v if k not in running else 0.95 * running[k] + 0.05 * v

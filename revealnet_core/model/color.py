@@ -17,8 +17,8 @@ from torch import nn
 
 from revealnet_core.objects import Keyframes
 
-# Upper bound on (view, voxel) pairs processed per chunk (bounds peak memory, ~200 MB).
-_MAX_PAIRS_PER_CHUNK = 8_000_000
+# Upper bound on (view, voxel) pairs processed per chunk (bounds peak memory, ~50 MB).
+_MAX_PAIRS_PER_CHUNK = 2_000_000
 
 
 @dataclass
@@ -129,36 +129,36 @@ def back_project(features: torch.Tensor, views: ColorViews, candidates: torch.Te
     # offset is folded into the translation in float64).
     T_cam_world = torch.linalg.inv(views.T_world_cam.to(device).double())   # (V, 4, 4)
     R = T_cam_world[:, :3, :3]
-    t = (T_cam_world[:, :3, 3] + (R @ origin[:, None])[..., 0]).float()     # (V, 3)
-    R = R.float()
+    t = T_cam_world[:, :3, 3] + (R @ origin[:, None])[..., 0]                # (V, 3)
+    # Projection matrices P = K [R | t] (grid-relative), so one product gives (u z, v z, z).
+    K = views.K.to(device).double()
+    P_rot = (K @ R).float()                                                 # (V, 3, 3)
+    P_t = (K @ t[..., None])[..., 0].float()                                # (V, 3)
     centers = (torch.stack([ix, iy, iz], dim=-1).float() + 0.5) * vs        # (M, 3)
-    K = views.K.to(device).float()
     depth_flat = views.depths_m.to(device).float().reshape(-1)
     tol_m = depth_tolerance_vox * vs
     pair_voxel, pair_cell = [], []
-    chunk = max(1, _MAX_PAIRS_PER_CHUNK // M)
-    for v0 in range(0, V, chunk):
-        v1 = min(V, v0 + chunk)
-        p = torch.einsum('vij,mj->vmi', R[v0:v1], centers) + t[v0:v1, None, :]  # (Vc, M, 3)
-        z = p[..., 2]
-        zs = torch.where(z > 1e-6, z, torch.ones_like(z))
-        Kc = K[v0:v1]
-        u = Kc[:, 0, 0, None] * p[..., 0] / zs + Kc[:, 0, 2, None]
-        v = Kc[:, 1, 1, None] * p[..., 1] / zs + Kc[:, 1, 2, None]
-        ui = torch.floor(u + 0.5)
-        vi = torch.floor(v + 0.5)
-        ok = (z > 1e-6) & (ui >= 0) & (ui <= W - 1) & (vi >= 0) & (vi <= H - 1)
-        ui = torch.where(ok, ui, torch.zeros_like(ui)).long()
-        vi = torch.where(ok, vi, torch.zeros_like(vi)).long()
-        view_ids = torch.arange(v0, v1, device=device)[:, None]
-        d = depth_flat[(view_ids * H + vi) * W + ui]
-        ok &= (d > 0) & ((z - d).abs() <= tol_m)
-        vv, mm = torch.nonzero(ok, as_tuple=True)
-        uu, vvi = ui[vv, mm], vi[vv, mm]
-        view = vv + v0
-        cell = (view * h + vvi * h // H) * w + uu * w // W
+    chunk = max(1, _MAX_PAIRS_PER_CHUNK // V)
+    for m0 in range(0, M, chunk):
+        m1 = min(M, m0 + chunk)
+        Mc = m1 - m0
+        # (Mc, 3 V): for each voxel and view (u z, v z, z), one matrix product.
+        uvz = torch.addmm(P_t.reshape(1, 3 * V), centers[m0:m1], P_rot.reshape(3 * V, 3).t())
+        uvz = uvz.reshape(Mc, V, 3)
+        z = uvz[..., 2]
+        front = z > 1e-6
+        inv_z = torch.where(front, z, torch.ones_like(z)).reciprocal_()
+        ui = torch.floor(uvz[..., 0] * inv_z + 0.5)
+        vi = torch.floor(uvz[..., 1] * inv_z + 0.5)
+        ok = front & (ui >= 0) & (ui <= W - 1) & (vi >= 0) & (vi <= H - 1)
+        flat = torch.nonzero(ok.reshape(-1), as_tuple=False)[:, 0]         # in-image pairs
+        mm, view = flat // V, flat % V
+        uu, vvi, zz = ui.reshape(-1)[flat].long(), vi.reshape(-1)[flat].long(), z.reshape(-1)[flat]
+        d = depth_flat[(view * H + vvi) * W + uu]
+        good = (d > 0) & ((zz - d).abs() <= tol_m)
+        mm, uu, vvi, view = mm[good] + m0, uu[good], vvi[good], view[good]
         pair_voxel.append(mm)
-        pair_cell.append(cell)
+        pair_cell.append((view * h + vvi * h // H) * w + uu * w // W)
     pair_voxel = torch.cat(pair_voxel)
     pair_cell = torch.cat(pair_cell)
     if pair_voxel.numel() == 0:

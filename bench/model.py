@@ -1,0 +1,221 @@
+"""
+Timing of the RevealNet network on whole synthetic scenes (numbers, not tests).
+
+Scenes have the paper's appendix footprints (124 x 136, 176 x 296, 232 x 428 voxels, 48 high):
+a room (floor, walls) with random boxes as furniture, TSDF from a Euclidean distance transform,
+and keyframes rendered as z-buffers of the surface voxels from cameras around the room. For both
+configurations it measures the 2D encoder and the back-projection of 49, 107 and 121 images,
+the forward pass (backbone, RPN, classification, completion of up to 20 objects; random
+weights) and the peak memory (process RSS on CPU, allocator peak on CUDA). Every case runs in a
+fresh process so peaks do not mix.
+
+    .venv/bin/python bench/model.py [--device cpu|cuda|auto] [--threads 2]
+"""
+
+import argparse
+import multiprocessing as mp
+import os
+import resource
+import time
+
+import numpy as np
+
+SCENES = [(124, 136), (176, 296), (232, 428)]
+VIEW_COUNTS = [49, 107, 121]
+HEIGHT_VOX = 48
+VOXEL_M = 0.0469
+
+
+def make_scene(footprint, seed=0):
+    """``(tsdf_vox (X, Y, Z) float32, known (X, Y, Z) bool)`` of a furnished box room."""
+    from scipy import ndimage
+    X, Y = footprint
+    Z = HEIGHT_VOX
+    rng = np.random.default_rng(seed)
+    solid = np.zeros((X, Y, Z), bool)
+    solid[:, :, :2] = True                                # floor
+    solid[:2], solid[-2:], solid[:, :2], solid[:, -2:] = True, True, True, True   # walls
+    n_objects = int(X * Y / 900)
+    for _ in range(n_objects):
+        size = rng.integers([8, 8, 8], [40, 30, 24])
+        lo = rng.integers([3, 3, 2], [max(4, X - size[0] - 3), max(4, Y - size[1] - 3), 3])
+        solid[lo[0]:lo[0] + size[0], lo[1]:lo[1] + size[1], lo[2]:lo[2] + size[2]] = True
+    outside = ndimage.distance_transform_edt(~solid)
+    inside = ndimage.distance_transform_edt(solid)
+    tsdf = np.where(solid, -inside + 0.5, outside - 0.5).astype(np.float32)
+    known = inside <= 3.0
+    return np.clip(tsdf, -3, 3), known
+
+
+def render_views(tsdf, known, n_views, H=120, W=160, seed=0):
+    """Keyframes with z-buffer depth of the surface voxels from cameras inside the room."""
+    import torch
+
+    from revealnet_core.objects import Keyframes
+    X, Y, Z = tsdf.shape
+    rng = np.random.default_rng(seed)
+    surf = np.argwhere(known & (np.abs(tsdf) < 1.0))
+    pts = torch.from_numpy((surf + 0.5) * VOXEL_M).float()
+    K = np.array([[130.0, 0, 79.5], [0, 130.0, 59.5], [0, 0, 1]], np.float32)
+    poses, depths = [], []
+    for _ in range(n_views):
+        eye = np.array([rng.uniform(0.2, 0.8) * X, rng.uniform(0.2, 0.8) * Y, 32.0]) * VOXEL_M
+        target = np.array([rng.uniform(0.1, 0.9) * X, rng.uniform(0.1, 0.9) * Y, 8.0]) * VOXEL_M
+        z = (target - eye) / np.linalg.norm(target - eye)
+        x = np.cross(z, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        T = np.eye(4)
+        T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, eye
+        Tcw = torch.from_numpy(np.linalg.inv(T)).float()
+        p = pts @ Tcw[:3, :3].T + Tcw[:3, 3]
+        ok = p[:, 2] > 0.1
+        p = p[ok]
+        u = torch.floor(130.0 * p[:, 0] / p[:, 2] + 79.5 + 0.5).long()
+        v = torch.floor(130.0 * p[:, 1] / p[:, 2] + 59.5 + 0.5).long()
+        ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        zbuf = torch.full((H * W,), float('inf')).scatter_reduce(
+            0, (v[ok] * W + u[ok]), p[ok, 2], reduce='amin')
+        depth = torch.where(torch.isfinite(zbuf), zbuf, torch.zeros_like(zbuf)).reshape(H, W)
+        poses.append(T)
+        depths.append(depth.numpy())
+    images = rng.integers(0, 255, size=(n_views, H, W, 3), dtype=np.uint8)
+    return Keyframes(images, np.stack(depths).astype(np.float32),
+                     np.repeat(K[None], n_views, 0), np.stack(poses))
+
+
+def _peak_mb(device) -> float:
+    import torch
+    if device.startswith('cuda'):
+        return torch.cuda.max_memory_allocated() / 2 ** 20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _sync(device):
+    import torch
+    if device.startswith('cuda'):
+        torch.cuda.synchronize()
+
+
+def run_case(config_name, footprint, device, threads, queue):
+    import torch
+
+    from revealnet_core.inference import network_input
+    from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
+    from revealnet_core.model.color import back_project, ColorViews, surface_candidates
+    from revealnet_core.model.config import get_config
+    from revealnet_core.model.revealnet import build_model
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    tsdf, known = make_scene(footprint)
+    model = build_model(get_config(config_name), DEFAULT_ANCHORS_VOX).to(device).eval()
+    x = torch.from_numpy(network_input(tsdf, known))[None].to(device)
+    result = {'config': config_name, 'scene': f'{footprint[0]}x{footprint[1]}x{HEIGHT_VOX}'}
+    cand = surface_candidates(x[0, 0], x[0, 1] > 0.5, model.config.surface_band_vox)
+    result['surface_voxels'] = int(cand.sum())
+    with torch.no_grad():
+        for n in VIEW_COUNTS:
+            kf = render_views(tsdf, known, n)
+            views = ColorViews.from_keyframes(kf, (0.0, 0.0, 0.0), VOXEL_M, device)
+            for _ in range(2):                              # first run warms up
+                _sync(device)
+                t0 = time.perf_counter()
+                feats = model.color_encoder(views.images)
+                _sync(device)
+                t1 = time.perf_counter()
+                vol = back_project(feats, views, cand, model.config.depth_tolerance_vox)
+                _sync(device)
+                t2 = time.perf_counter()
+            result[f'encode_{n}_s'] = t1 - t0
+            result[f'project_{n}_s'] = t2 - t1
+            result[f'hit_{n}'] = float((vol.abs().sum(0) > 0).sum() / max(1, int(cand.sum())))
+            del vol, feats
+        times = []
+        for _ in range(2):
+            _sync(device)
+            t0 = time.perf_counter()
+            det = model.detect(x, None, score_threshold=0.0, max_detections=20)
+            _sync(device)
+            times.append(time.perf_counter() - t0)
+        result['forward_s'] = min(times)
+        result['objects'] = int(det.boxes_vox.shape[0])
+    result['peak_mb'] = _peak_mb(device)
+    queue.put(result)
+
+
+def estimated_mb(config_name, footprint) -> float:
+    """Rough peak of the paper-style dense full-resolution tensors (colour volume + F5 stage)."""
+    from revealnet_core.model.config import get_config
+    cfg = get_config(config_name)
+    voxels = footprint[0] * footprint[1] * HEIGHT_VOX
+    return voxels * 4 * (2 * cfg.color_feature_channels + 6 * cfg.f5_channels) / 2 ** 20 + 500
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--device', default='auto', help="'cpu', 'cuda' or 'auto' (both)")
+    parser.add_argument('--threads', type=int, default=os.cpu_count() or 1)
+    parser.add_argument('--configs', nargs='+', default=['lite', 'paper'])
+    parser.add_argument('--max-mb', type=float, default=None,
+                        help='skip cases whose estimated peak exceeds this (default: 60%% of RAM)')
+    args = parser.parse_args(argv)
+    import torch
+    devices = ['cpu'] + (['cuda'] if torch.cuda.is_available() else [])
+    if args.device != 'auto':
+        devices = [args.device]
+    avail = os.sysconf('SC_AVPHYS_PAGES') * os.sysconf('SC_PAGE_SIZE') / 2 ** 20
+    max_mb = args.max_mb or 0.6 * avail
+    ctx = mp.get_context('spawn')
+    rows = []
+    for device in devices:
+        for name in args.configs:
+            for fp in SCENES:
+                est = estimated_mb(name, fp)
+                if device == 'cpu' and est > max_mb:
+                    print(f'skip {name} {fp} on {device}: estimated {est:.0f} MB '
+                          f'> {max_mb:.0f} MB')
+                    continue
+                if device == 'cpu' and name == 'paper' and fp == SCENES[-1] and args.threads < 8:
+                    print(f'skip {name} {fp} on cpu: the full paper network on the largest scene '
+                          f'takes minutes with {args.threads} threads (run it on a GPU)')
+                    continue
+                q = ctx.Queue()
+                proc = ctx.Process(target=run_case, args=(name, fp, device, args.threads, q))
+                proc.start()
+                proc.join()
+                if proc.exitcode != 0 or q.empty():
+                    print(f'{name} {fp} on {device}: failed (exit code {proc.exitcode})')
+                    continue
+                row = q.get()
+                row['device'] = device
+                rows.append(row)
+                print(_format_row(row), flush=True)
+    print()
+    print(_table(rows))
+    return 0
+
+
+_HEADER = ('device', 'config', 'scene', 'surface', 'enc49', 'proj49', 'proj107', 'proj121',
+           'hit49', 'forward', 'objects', 'peak MB')
+
+
+def _format_row(r) -> str:
+    return (f"{r['device']:6s} {r['config']:6s} {r['scene']:12s} surface {r['surface_voxels']} "
+            f"enc49 {r['encode_49_s']:.3f}s proj49 {r['project_49_s']:.3f}s "
+            f"proj107 {r['project_107_s']:.3f}s proj121 {r['project_121_s']:.3f}s "
+            f"forward {r['forward_s']:.2f}s peak {r['peak_mb']:.0f} MB")
+
+
+def _table(rows) -> str:
+    lines = ['| ' + ' | '.join(_HEADER) + ' |', '|' + '---|' * len(_HEADER)]
+    for r in rows:
+        vals = [r['device'], r['config'], r['scene'], str(r['surface_voxels']),
+                f"{r['encode_49_s']:.3f}", f"{r['project_49_s']:.3f}",
+                f"{r['project_107_s']:.3f}", f"{r['project_121_s']:.3f}",
+                f"{r['hit_49']:.2f}", f"{r['forward_s']:.2f}", str(r['objects']),
+                f"{r['peak_mb']:.0f}"]
+        lines.append('| ' + ' | '.join(vals) + ' |')
+    return '\n'.join(lines)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
