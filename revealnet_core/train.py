@@ -189,13 +189,15 @@ def validation_loss(model, batches: list[dict], device) -> float:
 
 def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, out_dir: str,
           device: str = 'cpu', resume: bool = False, val_dir: str | None = None,
-          anchors_path: str | None = None, crop_config=None, progress: bool = True) -> dict:
+          anchors_path: str | None = None, crop_config=None, progress: bool = True,
+          threads: int | None = None) -> dict:
     """
     Train (or resume) and return ``{'step', 'last_losses', 'checkpoint', 'seconds_per_step'}``.
 
     ``resume`` continues from ``out_dir/last.pt`` (model, optimizer, scheduler, step, anchors,
     configuration of that checkpoint); without it an existing ``last.pt`` is an error, so a run
-    is never overwritten by accident.
+    is never overwritten by accident. ``threads``: CPU threads (default all cores; on a machine
+    shared with other jobs, fewer threads avoid OpenMP oversubscription, which is much slower).
     """
     from tqdm import tqdm
 
@@ -219,7 +221,7 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
     if device.startswith('cuda'):
         torch.cuda.set_device(torch.device(device))
     elif world == 1:
-        torch.set_num_threads(max(1, os.cpu_count() or 1))
+        torch.set_num_threads(threads or max(1, os.cpu_count() or 1))
     crop_config = crop_config or CropConfig()
     paths = scene_paths(data_dir)
     os.makedirs(out_dir, exist_ok=True)

@@ -20,6 +20,8 @@ def add_arguments(parser) -> None:
     parser.add_argument('--val-every', type=int, default=500)
     parser.add_argument('--workers', type=int, default=1, help='DataLoader workers for crops')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--threads', type=int, default=None,
+                        help='CPU threads (default: all cores)')
     parser.add_argument('--no-color', action='store_true', help="ablation 'no color'")
     parser.add_argument('--no-proxy', action='store_true', help="ablation 'no proxy'")
     parser.add_argument('--no-completion', action='store_true', help="ablation 'no completion'")
@@ -36,7 +38,8 @@ def run(args) -> int:
         lr_decay_steps=args.lr_decay_steps, checkpoint_every_s=args.checkpoint_every_s,
         val_every=args.val_every, seed=args.seed, num_workers=args.workers)
     result = train(model_config, train_config, args.data, args.out, device=args.device,
-                   resume=args.resume, val_dir=args.val, anchors_path=args.anchors)
+                   resume=args.resume, val_dir=args.val, anchors_path=args.anchors,
+                   threads=args.threads)
     losses = ' '.join(f'{k}={v:.4f}' for k, v in result['last_losses'].items())
     print(f'step {result["step"]}: {losses}')
     print(f'seconds_per_step: {result["seconds_per_step"]:.3f}')
