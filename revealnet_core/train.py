@@ -216,6 +216,7 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
     from revealnet_core.model.revealnet import build_model
 
     rank, world, local_rank = _distributed()
+    previous_threads = torch.get_num_threads()
     if device.startswith('cuda') and world > 1:
         device = f'cuda:{local_rank}'
     if device.startswith('cuda'):
@@ -360,6 +361,7 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
         checkpoint(step)
         for sig, handler in old_handlers.items():
             signal.signal(sig, handler)
+        torch.set_num_threads(previous_threads)
     if last_losses and not math.isfinite(last_losses['total']):
         raise FloatingPointError(f'loss became {last_losses["total"]} at step {step}')
     return {'step': step, 'last_losses': last_losses, 'checkpoint': last_path,

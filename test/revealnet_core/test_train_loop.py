@@ -31,7 +31,7 @@ def data_dir(tmp_path_factory):
 def _train(data_dir, out, steps, resume=False):
     config = TrainConfig(steps=steps, num_workers=0, log_every=1, checkpoint_every_s=1e9)
     return train(get_config('lite'), config, data_dir, str(out), resume=resume,
-                 crop_config=CROPS, progress=False)
+                 crop_config=CROPS, progress=False, threads=1)
 
 
 def test_resume_continues_exactly(data_dir, tmp_path):
@@ -68,7 +68,7 @@ def test_train_and_anchors_commands(data_dir, tmp_path):
     out = tmp_path / 'run'
     assert cli_main(['train', '--data', data_dir, '--out', str(out), '--steps', '1',
                      '--workers', '1', '--anchors', str(anchors), '--no-color',
-                     '--optimizer', 'sgd']) == 0
+                     '--optimizer', 'sgd', '--threads', '1']) == 0
     state = load_checkpoint(str(out / 'last.pt'))
     assert state['step'] == 1 and state['config']['use_color'] is False
     assert state['train_config']['optimizer'] == 'sgd' and state['train_config']['lr'] == 0.005
