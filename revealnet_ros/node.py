@@ -67,6 +67,7 @@ from revealnet_core.fusion import (
     VolumeMemoryError,
 )
 from revealnet_core.fusion.mesh import mesh_from_tsdf
+from revealnet_core.fusion.tsdf import MESH_MAX_STEP_VOXELS
 from revealnet_ros.diagnostics import (
     diagnostic_array_from_snapshot,
     NodeStats,
@@ -513,7 +514,8 @@ class RevealNetNode(Node):
         if crop is None:
             return
         color = crop.color if crop.color.any() else None
-        mesh = mesh_from_tsdf(crop.tsdf_vox, crop.known, color, grid.origin_m, grid.voxel_size_m)
+        mesh = mesh_from_tsdf(crop.tsdf_vox, crop.known, color, grid.origin_m, grid.voxel_size_m,
+                              max_step=MESH_MAX_STEP_VOXELS)
         if len(mesh.faces) == 0:
             return
         self._mesh_pub.publish(mesh_marker_from_trimesh(
