@@ -38,6 +38,8 @@ class ExportConfig:
     preview_max_points: int = 40000       # fused-scan points drawn in the preview
     preview_dpi: int = 110
     predicted_lighten: float = 0.5        # predicted voxels: class colour blended to white
+    preview_elev_deg: float = 35.0        # viewpoint of the preview's 3D panels
+    preview_azim_deg: float = -60.0
 
     def __post_init__(self):
         if self.object_mesh not in ('marching_cubes', 'cubes'):
@@ -188,11 +190,20 @@ def write_results(out_dir: str, objects: list[CompletedObject], volume, keyframe
     return summary
 
 
+def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    """The 12 edges ``(2, 3)`` of an axis-aligned box."""
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    return [corners[[i, j]] for i in range(8) for j in range(i + 1, 8)
+            if np.count_nonzero(corners[i] != corners[j]) == 1]
+
+
 def write_preview(path: str, objects: list[CompletedObject], scene_mesh,
                   config: ExportConfig = ExportConfig()) -> None:
     """
-    Top (x-y) and side (x-z) orthographic views: fused scan points (vertex colours or grey),
-    completed voxels (class colour, lighter where predicted), boxes and "class score" labels.
+    Two 3D views from the same viewpoint: left the fused partial scan (mesh vertices, vertex
+    colours or grey), right the completed objects (voxels in class colour, lighter where
+    predicted, darker where observed) with their boxes and "class score" labels.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -208,32 +219,55 @@ def write_preview(path: str, objects: list[CompletedObject], scene_mesh,
     scan_colors = np.full((len(scan), 3), 0.55)
     visual = getattr(scene_mesh, 'visual', None)
     if getattr(visual, 'kind', None) == 'vertex' and len(vertices):
-        scan_colors = np.asarray(visual.vertex_colors)[pick, :3] / 255.0
+        rgb = np.asarray(visual.vertex_colors)[pick, :3] / 255.0
+        if rgb.std() > 0.01:   # a mesh without fused colour comes back uniform
+            scan_colors = rgb
+    if len(scan):   # shade by height so that the grey surface reads as 3D
+        z = scan[:, 2]
+        shade = 0.55 + 0.45 * (z - z.min()) / max(float(np.ptp(z)), 1e-6)
+        scan_colors = scan_colors * shade[:, None]
 
-    figure = Figure(figsize=(12, 6), dpi=config.preview_dpi)
+    everything = [scan] + [obj.voxel_centers_m()[0] for obj in objects]
+    points = np.concatenate([p for p in everything if len(p)] or [np.zeros((1, 3))])
+    lo_all, hi_all = points.min(0), points.max(0)
+    half = max(float((hi_all - lo_all).max()) / 2, 0.5)
+    mid = (lo_all + hi_all) / 2
+
+    figure = Figure(figsize=(14, 7), dpi=config.preview_dpi)
     FigureCanvasAgg(figure)
-    views = (('top view (x, y)', 0, 1), ('side view (x, z)', 0, 2))
-    for panel, (title, a, b) in enumerate(views):
-        ax = figure.add_subplot(1, 2, panel + 1)
+    titles = ('fused partial scan', f'completed objects ({len(objects)})')
+    for panel, title in enumerate(titles):
+        ax = figure.add_subplot(1, 2, panel + 1, projection='3d')
         ax.set_title(title)
-        ax.set_aspect('equal')
-        ax.set_xlabel('xyz'[a] + ' (m)')
-        ax.set_ylabel('xyz'[b] + ' (m)')
-        order = np.argsort(scan[:, 3 - a - b]) if len(scan) else pick[:0]
-        ax.scatter(scan[order, a], scan[order, b], s=0.5, c=scan_colors[order], alpha=0.35,
-                   linewidths=0)
+        ax.view_init(elev=config.preview_elev_deg, azim=config.preview_azim_deg)
+        for axis, set_lim in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
+            set_lim(mid[axis] - half, mid[axis] + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.set_xlabel('x (m)')
+        ax.set_ylabel('y (m)')
+        ax.set_zlabel('z (m)')
+        if panel == 0:
+            ax.scatter(scan[:, 0], scan[:, 1], scan[:, 2], s=0.6, c=scan_colors, alpha=0.6,
+                       linewidths=0, depthshade=False)
+            continue
+        floor = scan[scan[:, 2] < lo_all[2] + 0.1] if len(scan) else scan
+        ax.scatter(floor[:, 0], floor[:, 1], floor[:, 2], s=0.3, c='0.8', alpha=0.3,
+                   linewidths=0, depthshade=False)
         for obj in objects:
             base = np.asarray(CLASS_COLORS[obj.class_id])
             light = base + (1 - base) * config.predicted_lighten
+            dark = base * 0.6
             centers, observed = obj.voxel_centers_m()
-            colors = np.where(observed[:, None], base[None], light[None])
-            ax.scatter(centers[:, a], centers[:, b], s=4, c=colors, marker='s', linewidths=0)
+            colors = np.where(observed[:, None], dark[None], light[None])
+            ax.scatter(centers[:, 0], centers[:, 1], centers[:, 2], s=5, c=colors, marker='s',
+                       linewidths=0, depthshade=True)
             lo, hi = np.asarray(obj.box_min_m), np.asarray(obj.box_max_m)
-            ax.add_patch(Rectangle((lo[a], lo[b]), hi[a] - lo[a], hi[b] - lo[b], fill=False,
-                                   edgecolor=base, linewidth=1.5))
-            ax.text(lo[a], hi[b], f'{obj.class_name} {obj.score:.2f}', color=base, fontsize=8,
-                    va='bottom')
+            for edge in _box_edges(lo, hi):
+                ax.plot(edge[:, 0], edge[:, 1], edge[:, 2], color=base, linewidth=1.2)
+            ax.text(lo[0], lo[1], hi[2] + 0.05, f'{obj.class_name} {obj.score:.2f}',
+                    color=base * 0.8, fontsize=8)
     handles = [Rectangle((0, 0), 1, 1, color=CLASS_COLORS[i]) for i in range(len(CLASS_NAMES))]
-    figure.legend(handles, CLASS_NAMES, loc='lower center', ncol=len(CLASS_NAMES), fontsize=8)
-    figure.suptitle(f'RevealNet: {len(objects)} objects (light = predicted, dark = observed)')
+    figure.legend(handles, CLASS_NAMES, loc='lower center', ncol=len(CLASS_NAMES), fontsize=9)
+    figure.suptitle('RevealNet: dark voxels were observed, light voxels are predicted '
+                    '(hidden parts)')
     figure.savefig(path)

@@ -40,6 +40,8 @@ class DemoConfig:
         room=RoomConfig(min_size_m=4.0, max_size_m=5.5, min_objects=6, max_objects=9,
                         max_clutter=1)))
     camera_height_m: float = 1.5
+    preview_elev_deg: float = 40.0        # the preview looks from the far (+y) side
+    preview_azim_deg: float = 70.0
     frame_rate_hz: float = 15.0
     camera_frame: str = 'camera_color_optical_frame'
     world_frame: str = 'map'
@@ -204,6 +206,14 @@ def run_demo(out_dir: str, predictor, config: DemoConfig = DemoConfig(),
     print(f'[2/3] replaying {bag_path} through fusion + RevealNet', flush=True)
     result = run_replay(bag_path, out_dir, predictor, replace(
         ReplayConfig(), progress=progress, world_frame=config.world_frame))
+    # Redraw the preview from behind the objects, where the scan never looked.
+    import trimesh
+
+    from revealnet_core.export import ExportConfig, write_preview
+    scene_mesh = trimesh.load(os.path.join(out_dir, 'scene_mesh.ply'), process=False)
+    write_preview(os.path.join(out_dir, 'preview.png'), result.objects, scene_mesh,
+                  ExportConfig(preview_elev_deg=config.preview_elev_deg,
+                               preview_azim_deg=config.preview_azim_deg))
     print('[3/3] comparing with the ground truth', flush=True)
     comparison = compare_with_ground_truth(result.objects, sample)
     comparison['scene'] = sample.name
