@@ -38,7 +38,7 @@ def mesh_from_tsdf(tsdf_m: np.ndarray, known: np.ndarray, color: np.ndarray | No
     empty = trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), process=False)
     if min(tsdf_m.shape, default=0) < 2 or not known.any():
         return empty
-    # Unobserved voxels get a placeholder; faces touching them are removed below.
+    # Unobserved voxels get a fill value; faces touching them are removed below.
     vol = np.where(known, tsdf_m, 1.0).astype(np.float32)
     if vol.min() > 0 or vol.max() < 0:
         return empty
