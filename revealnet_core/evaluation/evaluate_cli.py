@@ -38,9 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='output folder (default: eval_out/<split or data folder name>)')
     parser.add_argument('--max-scenes', type=int, default=None, metavar='N',
                         help='evaluate only the first N scenes (sorted by file name)')
-    parser.add_argument('--score-threshold', type=float, default=None,
-                        help="predictor's minimum score (default: the InferenceConfig default; "
-                             'a low value such as 0.05 gives the full precision-recall curve)')
+    parser.add_argument('--score-threshold', type=float, default=0.05,
+                        help="predictor's minimum score (default 0.05: mAP needs the full "
+                             'precision-recall curve; the node and replay report at 0.5)')
     parser.add_argument('--max-objects', type=int, default=None, metavar='N',
                         help="predictor's maximum objects per scene (default: InferenceConfig's)")
     parser.add_argument('--iou-threshold', type=float, default=0.5,
