@@ -1,12 +1,12 @@
 """The scene accumulator, the observed-fraction split and the markdown tables."""
 
-from dataclasses import dataclass
 import math
 
 import numpy as np
 import pytest
 
 from revealnet_core.classes import CLASS_NAMES
+from revealnet_core.data.sample import ObjectAnnotation
 from revealnet_core.evaluation.accumulator import EvaluationAccumulator, EvaluationConfig
 from revealnet_core.evaluation.metrics import (
     bin_labels,
@@ -29,18 +29,6 @@ CHAIR = CLASS_NAMES.index('chair')
 SOFA = CLASS_NAMES.index('sofa')
 
 
-@dataclass
-class Annotation:
-    """The fields of ``revealnet_core.data.sample.ObjectAnnotation`` (the contract)."""
-
-    class_id: int
-    box_m: np.ndarray
-    offset_vox: np.ndarray
-    complete: np.ndarray
-    observed: np.ndarray
-    observed_fraction: float
-
-
 def cube_prediction(class_id, score, corner_vox, size=3):
     origin_m = np.asarray(corner_vox, np.float64) * VOXEL_M
     occupancy = np.ones((size,) * 3, bool)
@@ -51,8 +39,8 @@ def cube_prediction(class_id, score, corner_vox, size=3):
 def cube_annotation(class_id, corner_vox, size=3, fraction=1.0):
     lo = np.asarray(corner_vox, np.float64) * VOXEL_M
     mask = np.ones((size,) * 3, bool)
-    return Annotation(class_id, np.concatenate([lo, lo + size * VOXEL_M]),
-                      np.asarray(corner_vox, np.int64), mask, mask.copy(), fraction)
+    return ObjectAnnotation(class_id, np.concatenate([lo, lo + size * VOXEL_M]),
+                            np.asarray(corner_vox, np.int64), mask, mask.copy(), fraction)
 
 
 GRID = Grid((0.0, 0.0, 0.0), VOXEL_M, (40, 40, 20))

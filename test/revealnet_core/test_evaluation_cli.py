@@ -1,7 +1,6 @@
 """``revealnet evaluate``: its core with a fixed predictor, the report files, the error paths."""
 
 import argparse
-from dataclasses import dataclass
 import json
 import math
 import os
@@ -12,6 +11,7 @@ import pytest
 
 from revealnet_core.classes import CLASS_NAMES
 from revealnet_core.cli import SUBCOMMANDS
+from revealnet_core.data.sample import ObjectAnnotation
 from revealnet_core.evaluation import evaluate_cli
 from revealnet_core.evaluation.evaluate_cli import evaluate_predictors, find_scenes, write_report
 from revealnet_core.geometry.grid import Grid
@@ -29,18 +29,6 @@ def evaluate(argv: list[str]) -> int:
     return evaluate_cli.run(parser.parse_args(argv))
 
 
-@dataclass
-class Annotation:
-    """The fields of ``revealnet_core.data.sample.ObjectAnnotation`` (the contract)."""
-
-    class_id: int
-    box_m: np.ndarray
-    offset_vox: np.ndarray
-    complete: np.ndarray
-    observed: np.ndarray
-    observed_fraction: float
-
-
 def scene(name, objects_vox, grid_origin_vox=(-4, 2, 0)):
     """A scene sample with cubes ``(class_id, corner_vox, size, fraction)`` in its grid."""
     grid = Grid(tuple(np.asarray(grid_origin_vox, np.float64) * VOXEL_M), VOXEL_M, (32, 32, 16))
@@ -50,8 +38,9 @@ def scene(name, objects_vox, grid_origin_vox=(-4, 2, 0)):
         observed = complete.copy()
         observed[:, :, size // 2:] = False
         lo = (np.asarray(grid_origin_vox) + np.asarray(corner)) * VOXEL_M
-        objects.append(Annotation(class_id, np.concatenate([lo, lo + size * VOXEL_M]),
-                                  np.asarray(corner, np.int64), complete, observed, fraction))
+        objects.append(ObjectAnnotation(class_id, np.concatenate([lo, lo + size * VOXEL_M]),
+                                        np.asarray(corner, np.int64), complete, observed,
+                                        fraction))
     return SimpleNamespace(name=name, grid=grid, tsdf_vox=np.full(grid.dims, -3.0, np.float32),
                            known=np.zeros(grid.dims, bool), keyframes=Keyframes.empty(12, 16),
                            objects=objects)

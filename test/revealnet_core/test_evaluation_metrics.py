@@ -1,6 +1,5 @@
 """Metric functions against hand-computed AP, IoU against naive loops on tiny grids."""
 
-from dataclasses import dataclass
 import itertools
 import math
 
@@ -8,6 +7,7 @@ import numpy as np
 import pytest
 
 from revealnet_core.classes import CLASS_NAMES
+from revealnet_core.data.sample import ObjectAnnotation
 from revealnet_core.evaluation.metrics import (
     average_precision,
     box_iou_m,
@@ -30,18 +30,6 @@ CHAIR = CLASS_NAMES.index('chair')
 TABLE = CLASS_NAMES.index('table')
 
 
-@dataclass
-class Annotation:
-    """The fields of ``revealnet_core.data.sample.ObjectAnnotation`` (the contract)."""
-
-    class_id: int
-    box_m: np.ndarray
-    offset_vox: np.ndarray
-    complete: np.ndarray
-    observed: np.ndarray
-    observed_fraction: float
-
-
 def make_prediction(class_id, score, origin_vox, occupancy, observed=None, box_m=None, oid=0):
     origin_m = np.asarray(origin_vox, np.float64) * VOXEL_M
     occupancy = np.asarray(occupancy, bool)
@@ -60,8 +48,8 @@ def make_annotation(class_id, offset_vox, complete, observed=None, fraction=0.5,
     if box_m is None:
         lo = (np.asarray(grid_origin_vox) + np.asarray(offset_vox)) * VOXEL_M
         box_m = np.concatenate([lo, lo + np.array(complete.shape) * VOXEL_M])
-    return Annotation(class_id, np.asarray(box_m, np.float64), np.asarray(offset_vox, np.int64),
-                      complete, observed, fraction)
+    return ObjectAnnotation(class_id, np.asarray(box_m, np.float64),
+                            np.asarray(offset_vox, np.int64), complete, observed, fraction)
 
 
 def cube(size, fill=True):
