@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 from revealnet_core.classes import CLASS_NAMES
+from revealnet_core.data.synthetic.trajectory import look_at
 from revealnet_core.export import (
     ExportConfig,
     load_object_grid,
@@ -16,16 +17,6 @@ from revealnet_core.export import (
 )
 from revealnet_core.fusion import KeyframeStore, TSDFConfig, TSDFVolume
 from revealnet_core.objects import CompletedObject
-
-
-def _look_at(position, target):
-    z = np.asarray(target, float) - position
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0, 0, 1.0])
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, position
-    return T
 
 
 def _volume():
@@ -39,7 +30,7 @@ def _volume():
     volume = TSDFVolume(TSDFConfig(voxel_size_m=0.05, max_depth_m=4.0))
     for angle in (-0.4, 0.0, 0.4):
         position = np.array([2.0 * np.cos(angle), 2.0 * np.sin(angle), 1.2])
-        T = _look_at(position, [0, 0, 0.3])
+        T = look_at(position, [0, 0, 0.3])
         depth, _ = render_depth(scene, K, T, 48, 64)
         volume.integrate(depth, K, T, color=np.full((48, 64, 3), 120, np.uint8))
     return volume

@@ -6,23 +6,12 @@ import numpy as np
 import pytest
 import torch
 
+from revealnet_core.data.synthetic.trajectory import look_at
 from revealnet_core.fusion import TSDFConfig, TSDFVolume, VolumeMemoryError
 from revealnet_core.fusion.tsdf import CHUNK_VOXELS
 from revealnet_core.geometry import Grid
 
 K_SMALL = np.array([[14.0, 0, 9.5], [0, 14.0, 7.5], [0, 0, 1.0]])
-
-
-def _look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    fwd = target - eye
-    fwd /= np.linalg.norm(fwd)
-    right = np.cross(fwd, up)
-    right /= np.linalg.norm(right)
-    down = np.cross(fwd, right)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = right, down, fwd, eye
-    return T
 
 
 def naive_fuse(cfg: TSDFConfig, grid: Grid, frames) -> tuple[np.ndarray, np.ndarray]:
@@ -62,7 +51,7 @@ def _random_frames(rng, n, H=16, W=20):
     frames = []
     for _ in range(n):
         eye = rng.uniform([-0.2, -0.9, 0.3], [0.2, -0.7, 0.7])
-        T = _look_at(eye, rng.uniform([-0.1, 0.0, 0.4], [0.1, 0.2, 0.6]))
+        T = look_at(eye, rng.uniform([-0.1, 0.0, 0.4], [0.1, 0.2, 0.6]))
         depth = rng.uniform(0.4, 1.3, (H, W)).astype(np.float32)
         depth[rng.random((H, W)) < 0.1] = 0.0
         depth[0, 0], depth[1, 1], depth[2, 2], depth[3, 3] = np.nan, np.inf, 5.0, 0.05
@@ -151,7 +140,7 @@ def test_invalid_pixels_change_nothing():
 def test_growth_matches_fixed_region_and_is_chunked():
     rng = np.random.default_rng(3)
     frames = _random_frames(rng, 3)
-    T_far = _look_at((3.0, -0.8, 0.5), (3.0, 0.2, 0.5))   # a second, far-away view
+    T_far = look_at((3.0, -0.8, 0.5), (3.0, 0.2, 0.5))   # a second, far-away view
     frames.append((frames[0][0], K_SMALL, T_far))
     cfg_free = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25)
     cfg_fixed = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25,
@@ -195,7 +184,7 @@ def test_memory_cap_error_leaves_volume_intact():
     vol.integrate(*frames[0])
     before = vol.extract(vol.allocated_grid)
     mem = vol.memory_bytes
-    T_far = _look_at((30.0, -0.8, 0.5), (30.0, 0.2, 0.5))
+    T_far = look_at((30.0, -0.8, 0.5), (30.0, 0.2, 0.5))
     with pytest.raises(VolumeMemoryError, match='max_memory_mb'):
         vol.integrate(frames[0][0], K_SMALL, T_far)
     after = vol.extract(before.grid)

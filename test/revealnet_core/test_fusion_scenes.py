@@ -4,21 +4,12 @@ import numpy as np
 import trimesh
 
 from revealnet_core.data.synthetic.render import render_depth
+from revealnet_core.data.synthetic.trajectory import look_at
 from revealnet_core.fusion import TSDFConfig, TSDFVolume
 
 H, W = 120, 160
 K = np.array([[150.0, 0, (W - 1) / 2], [0, 150.0, (H - 1) / 2], [0, 0, 1.0]])
 VOX = 0.02
-
-
-def _look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    fwd = (target - eye) / np.linalg.norm(target - eye)
-    right = np.cross(fwd, up)
-    right /= np.linalg.norm(right)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = right, np.cross(fwd, right), fwd, eye
-    return T
 
 
 def _fuse(mesh, poses):
@@ -53,7 +44,7 @@ def test_plane(tmp_path):
     # Floor z = 0 seen from about 1 m above, looking nearly straight down (two views).
     floor = trimesh.creation.box(extents=(20, 20, 0.2))
     floor.apply_translation([0, 0, -0.1])
-    poses = [_look_at((0, 0, 1.0), (0, 0.1, 0)), _look_at((0.1, -0.1, 0.9), (0.1, 0.0, 0))]
+    poses = [look_at((0, 0, 1.0), (0, 0.1, 0)), look_at((0.1, -0.1, 0.9), (0.1, 0.0, 0))]
     vol = _fuse(floor, poses)
     sdf = lambda p: p[:, 2]                                    # noqa: E731
     _check_near_surface(vol, sdf, lambda p: np.ones(len(p), bool))
@@ -70,7 +61,7 @@ def test_sphere():
     sphere = trimesh.creation.icosphere(subdivisions=6, radius=r)
     sphere.apply_translation(c)
     eye = np.array([0.0, -1.2, 0.5])
-    vol = _fuse(sphere, [_look_at(eye, c)])
+    vol = _fuse(sphere, [look_at(eye, c)])
     sdf = lambda p: np.linalg.norm(p - c, axis=1) - r          # noqa: E731
     # Judge the cap facing the camera (within 35 degrees of the view axis).
     to_cam = (eye - c) / np.linalg.norm(eye - c)
@@ -86,8 +77,8 @@ def test_box():
     lo, hi = np.array([-0.25, -0.2, 0.0]), np.array([0.25, 0.2, 0.4])
     box = trimesh.creation.box(extents=hi - lo)
     box.apply_translation((lo + hi) / 2)
-    poses = [_look_at((0.0, -1.0, 0.2), (0, 0, 0.2)), _look_at((0.9, 0.0, 0.2), (0, 0, 0.2)),
-             _look_at((0.0, 0.0, 1.2), (0.0, 0.05, 0.2))]
+    poses = [look_at((0.0, -1.0, 0.2), (0, 0, 0.2)), look_at((0.9, 0.0, 0.2), (0, 0, 0.2)),
+             look_at((0.0, 0.0, 1.2), (0.0, 0.05, 0.2))]
 
     def sdf(p):
         q = np.abs(p - (lo + hi) / 2) - (hi - lo) / 2

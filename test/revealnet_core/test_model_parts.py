@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from revealnet_core.data.synthetic.trajectory import look_at
 from revealnet_core.model import losses as L
 from revealnet_core.model.anchors import (
     DEFAULT_ANCHORS_VOX,
@@ -27,23 +28,10 @@ from revealnet_core.model.rpn import (
 )
 
 
-def _look_at(eye, target):
-    """Camera-to-world pose of an optical-frame camera at ``eye`` looking at ``target``."""
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
-    return T
-
-
 def _tiny_views(V=3, H=12, W=16, seed=0):
     rng = np.random.default_rng(seed)
     K = np.array([[12.0, 0, 7.5], [0, 12.0, 5.5], [0, 0, 1]], np.float32)
-    T = np.stack([_look_at([0.2 + 0.3 * v - 1.0, -1.2, 0.5 + 0.1 * v], [0.1, 0.1, 0.1])
+    T = np.stack([look_at([0.2 + 0.3 * v - 1.0, -1.2, 0.5 + 0.1 * v], [0.1, 0.1, 0.1])
                   for v in range(V)])
     depth = rng.uniform(1.0, 1.8, size=(V, H, W)).astype(np.float32)
     depth[:, 0, 0] = 0.0
@@ -233,7 +221,7 @@ def _views_for(dims, origin=(0.0, 0.0, 0.0), vs=0.0469, V=3):
     H, W = 120, 160
     K = np.array([[120.0, 0, 79.5], [0, 120.0, 59.5], [0, 0, 1]], np.float32)
     center = np.asarray(origin) + np.asarray(dims) * vs / 2
-    T = np.stack([_look_at(center + [2.0 * math.cos(a), 2.0 * math.sin(a), 1.0], center)
+    T = np.stack([look_at(center + [2.0 * math.cos(a), 2.0 * math.sin(a), 1.0], center)
                   for a in np.linspace(0, 2, V)])
     depth = np.full((V, H, W), 1.5, np.float32)
     return ColorViews(torch.rand(V, 3, H, W), torch.from_numpy(depth),

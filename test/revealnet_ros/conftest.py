@@ -18,6 +18,8 @@ import time
 import numpy as np
 import pytest
 
+from revealnet_core.data.synthetic.trajectory import look_at
+
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 if REPO not in sys.path:   # packages added after the editable install are found from the repo
     sys.path.insert(0, REPO)
@@ -298,19 +300,6 @@ def graph(ros_env):
     client = GraphClient()
     yield client
     client.close()
-
-
-def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """``T_world_cam`` (4, 4) of an optical-frame camera at ``eye`` looking at ``target``."""
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
-    return T
 
 
 def scene_mesh():

@@ -13,22 +13,13 @@ from msg_adapters.image import image_from_array, image_from_depth_m
 from msg_adapters.objects import points_from_point_cloud
 from msg_adapters.pose import pose_stamped_from_matrix, transform_stamped_from_matrix
 from msg_adapters.types import rosbags_types
+from revealnet_core.data.synthetic.trajectory import look_at
 from revealnet_ros.bag_io import BagReadError, BagTopic, open_bag
 from revealnet_ros.replay import OUTPUT_TOPICS, ReplayConfig, run_replay, select_topics
 
 K = np.array([[40.0, 0, 31.5], [0, 40.0, 23.5], [0, 0, 1]])
 H, W = 48, 64
 FRAMES = 5
-
-
-def _look_at(position, target):
-    z = np.asarray(target, float) - position
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0, 0, 1.0])
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, position
-    return T
 
 
 def _scene():
@@ -60,7 +51,7 @@ def write_bag(path, storage='mcap', color='rgb8', depth='16UC1', pose='PoseStamp
     scene = _scene()
     for i in range(frames):
         angle = -0.6 + 1.2 * i / max(frames - 1, 1)
-        T = _look_at(np.array([1.6 * np.cos(angle), 1.6 * np.sin(angle), 1.1]), [0, 0, 0.3])
+        T = look_at(np.array([1.6 * np.cos(angle), 1.6 * np.sin(angle), 1.1]), [0, 0, 0.3])
         depth_m, face = render_depth(scene, K, T, H, W)
         rgb = np.where(face[..., None] >= 0, (face[..., None] * [37, 91, 53]) % 200 + 40, 0)
         rgb = rgb.astype(np.uint8)
