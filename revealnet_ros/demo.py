@@ -17,8 +17,8 @@ import numpy as np
 
 from revealnet_core.classes import CLASS_NAMES
 from revealnet_core.data.sample import SceneSample
-from revealnet_core.data.synthetic.rooms import make_room, RoomConfig
-from revealnet_core.data.synthetic.scene import SceneConfig
+from revealnet_core.data.synthetic.rooms import RoomConfig
+from revealnet_core.data.synthetic.scene import scene_room, SceneConfig
 from revealnet_core.data.synthetic.trajectory import free_mask, look_at
 
 DEMO_TOPICS = {
@@ -73,8 +73,7 @@ def pick_demo_seed(config: DemoConfig) -> int:
     from revealnet_core.data.synthetic.furniture import CLUTTER
 
     for seed in range(config.seed, config.seed + 1000):
-        rng_room = np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[0])
-        room = make_room(rng_room, config.scene.room)
+        room = scene_room(seed, config.scene)
         classes = {o.model.class_id for o in room.objects} - {CLUTTER}
         if len(classes) >= config.min_classes:
             return seed

@@ -106,6 +106,17 @@ def build_scene_mesh(room: Room, rng: np.random.Generator) -> SceneMesh:
     return SceneMesh(mesh, np.asarray(owner, np.int64)[part_of_face], part_color[part_of_face])
 
 
+def _scene_rngs(seed: int) -> list[np.random.Generator]:
+    """The independent generators (room, trajectory, colour, noise) of scene ``seed``."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4)]
+
+
+def scene_room(seed: int, config: SceneConfig = SceneConfig(),
+               room_type: str | None = None) -> Room:
+    """The furnished room of scene ``seed``, without scanning it (cheap)."""
+    return make_room(_scene_rngs(seed)[0], config.room, room_type=room_type)
+
+
 def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | None = None,
                    device='cpu', room_type: str | None = None, trajectory=None,
                    on_frame=None) -> SceneSample:
@@ -121,8 +132,7 @@ def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | N
 
     if seed < 0:
         raise ValueError(f'seed must be >= 0, got {seed}')
-    rng_room, rng_traj, rng_color, rng_noise = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4))
+    rng_room, rng_traj, rng_color, rng_noise = _scene_rngs(seed)
     room = make_room(rng_room, config.room, room_type=room_type)
     grid = scene_grid(room, config)
     scene = build_scene_mesh(room, rng_color)
