@@ -3,11 +3,13 @@ TSDF fusion benchmark: frames/s, peak memory and mesh accuracy, against Open3D w
 
 A synthetic 5 x 5 x 3 m room with furniture-sized boxes is ray-cast into 100 depth frames
 (640 x 480, fx = fy = 525) along a loop inside it; the frames are fused at 4.69 cm and 1 cm.
-Frames/s is the median of 3 runs over all frames (CPU). Ours fuses with ``TSDFVolume``'s default
-of one intra-op thread (``--ours-threads`` to change it); Open3D uses its default threads
-(``--threads`` also sets torch's global count). Accuracy is the mean distance of the extracted
-mesh's vertices to the true surface (exact, from the boxes' signed distances). The machine's load
-average is printed before and after, since it matters on shared machines.
+Frames/s is the median of 5 runs over all frames (CPU), ours and Open3D alternating so that
+both see the same machine load, after one warm-up each (numba loads its compiled kernels). Ours
+fuses with ``TSDFVolume``'s default kernel (numba, one thread; ``--kernel torch`` and
+``--ours-threads`` for the torch path); Open3D uses its default threads (``--threads`` also sets
+torch's global count). Accuracy is the mean distance of the extracted mesh's vertices to the true
+surface (exact, from the boxes' signed distances). The machine's load average is printed before
+and after, since it matters on shared machines.
 
     .venv/bin/python bench/tsdf.py [--frames 100] [--frames-1cm 10]
 
@@ -16,6 +18,7 @@ at 4.69 cm.
 """
 
 import argparse
+import functools
 import math
 import os
 import resource
@@ -104,47 +107,71 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_ours(depths, poses, voxel_m: float, repeats: int, cpu_threads: int | None = 1):
-    K = intrinsics()
-    cfg = TSDFConfig(voxel_size_m=voxel_m, max_depth_m=8.0, max_memory_mb=8192)
-    depth_t = [torch.from_numpy(d) for d in depths]
-    times = []
-    for _ in range(repeats):
-        vol = TSDFVolume(cfg, cpu_threads=cpu_threads)
+class OursRun:
+    """Fuses the frames with ``TSDFVolume``; ``once()`` times one pass, ``result()`` scores it."""
+
+    def __init__(self, depths, poses, voxel_m: float, cpu_threads: int | None = 1,
+                 kernel: str = 'auto'):
+        self.K = intrinsics()
+        cfg = TSDFConfig(voxel_size_m=voxel_m, max_depth_m=8.0, max_memory_mb=8192)
+        self.depths = [torch.from_numpy(d) for d in depths]
+        self.poses = poses
+        self.make = functools.partial(TSDFVolume, cfg, cpu_threads=cpu_threads, kernel=kernel)
+        self.make().integrate(self.depths[0], self.K, poses[0])        # warm-up
+        self.vol = None
+
+    def once(self) -> float:
+        vol = self.make()
         t0 = time.perf_counter()
-        for d, T in zip(depth_t, poses):
-            vol.integrate(d, K, T)
-        times.append(time.perf_counter() - t0)
-    fps = len(depths) / statistics.median(times)
-    mesh = vol.extract_mesh()
-    acc = float(surface_distance_m(np.asarray(mesh.vertices)).mean()) if len(mesh.vertices) \
-        else float('nan')
-    return fps, acc, vol.memory_bytes / 2 ** 20, len(mesh.vertices)
+        for d, T in zip(self.depths, self.poses):
+            vol.integrate(d, self.K, T)
+        self.vol = vol
+        return time.perf_counter() - t0
+
+    def result(self):
+        """(accuracy m, volume MB, vertices) of the last pass."""
+        mesh = self.vol.extract_mesh()
+        acc = float(surface_distance_m(np.asarray(mesh.vertices)).mean()) \
+            if len(mesh.vertices) else float('nan')
+        return acc, self.vol.memory_bytes / 2 ** 20, len(mesh.vertices)
 
 
-def run_open3d(o3d, depths, poses, voxel_m: float, repeats: int):
+class Open3DRun:
     """Open3D tensor VoxelBlockGrid, the pipeline of its integration tutorial (CPU)."""
-    dev = o3d.core.Device('CPU:0')
-    K = o3d.core.Tensor(intrinsics(), o3d.core.Dtype.Float64)
-    depth_imgs = [o3d.t.geometry.Image(o3d.core.Tensor(d)) for d in depths]
-    extrinsics = [o3d.core.Tensor(np.linalg.inv(T), o3d.core.Dtype.Float64) for T in poses]
-    block_count = 40000 if voxel_m > 0.02 else 400000
-    times = []
-    for _ in range(repeats):
+
+    def __init__(self, o3d, depths, poses, voxel_m: float):
+        self.o3d = o3d
+        self.dev = o3d.core.Device('CPU:0')
+        self.K = o3d.core.Tensor(intrinsics(), o3d.core.Dtype.Float64)
+        self.images = [o3d.t.geometry.Image(o3d.core.Tensor(d)) for d in depths]
+        self.extrinsics = [o3d.core.Tensor(np.linalg.inv(T), o3d.core.Dtype.Float64)
+                           for T in poses]
+        self.voxel_m = voxel_m
+        self.vbg = None
+        self.once()                                                     # warm-up
+
+    def once(self) -> float:
+        o3d = self.o3d
         vbg = o3d.t.geometry.VoxelBlockGrid(
             attr_names=('tsdf', 'weight'), attr_dtypes=(o3d.core.float32, o3d.core.float32),
-            attr_channels=((1), (1)), voxel_size=voxel_m, block_resolution=8,
-            block_count=block_count, device=dev)
+            attr_channels=((1), (1)), voxel_size=self.voxel_m, block_resolution=8,
+            block_count=40000 if self.voxel_m > 0.02 else 400000, device=self.dev)
         t0 = time.perf_counter()
-        for img, ext in zip(depth_imgs, extrinsics):
-            blocks = vbg.compute_unique_block_coordinates(img, K, ext, 1.0, 8.0, 3.0)
-            vbg.integrate(blocks, img, K, ext, 1.0, 8.0, 3.0)
-        times.append(time.perf_counter() - t0)
-    fps = len(depths) / statistics.median(times)
-    mesh = vbg.extract_triangle_mesh().to_legacy()
-    verts = np.asarray(mesh.vertices)
-    acc = float(surface_distance_m(verts).mean()) if len(verts) else float('nan')
-    return fps, acc, len(verts)
+        for img, ext in zip(self.images, self.extrinsics):
+            blocks = vbg.compute_unique_block_coordinates(img, self.K, ext, 1.0, 8.0, 3.0)
+            vbg.integrate(blocks, img, self.K, ext, 1.0, 8.0, 3.0)
+        self.vbg = vbg
+        return time.perf_counter() - t0
+
+    def result(self):
+        """(accuracy m, vertices) of the last pass."""
+        verts = np.asarray(self.vbg.extract_triangle_mesh().to_legacy().vertices)
+        acc = float(surface_distance_m(verts).mean()) if len(verts) else float('nan')
+        return acc, len(verts)
+
+
+def median_fps(n_frames: int, times: list[float]) -> float:
+    return n_frames / statistics.median(times)
 
 
 def main() -> int:
@@ -152,10 +179,12 @@ def main() -> int:
     parser.add_argument('--frames', type=int, default=100)
     parser.add_argument('--frames-1cm', type=int, default=10,
                         help='frames fused at 1 cm (the first N of the path; 100 takes minutes)')
-    parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--repeats', type=int, default=5)
     parser.add_argument('--threads', type=int, default=2, help='torch global CPU threads')
     parser.add_argument('--ours-threads', type=int, default=1,
-                        help='TSDFVolume cpu_threads (0: torch global setting)')
+                        help='TSDFVolume cpu_threads, torch kernel only (0: torch global setting)')
+    parser.add_argument('--kernel', choices=('auto', 'numba', 'torch'), default='auto',
+                        help="TSDFVolume kernel ('auto': numba on the CPU)")
     args = parser.parse_args()
     ours_threads = args.ours_threads or None
     torch.set_num_threads(args.threads)
@@ -172,14 +201,25 @@ def main() -> int:
           % (*os.getloadavg(), os.cpu_count()))
     ratio = float('nan')
     for voxel_m, n in ((0.0469, args.frames), (0.01, min(args.frames_1cm, args.frames))):
+        if n == 0:
+            continue
         tag = f'{voxel_m * 100:g}cm'
         reps = args.repeats if voxel_m > 0.02 else 1
         note = '' if n == args.frames else f' (first {n} of {args.frames} frames, 1 run)'
-        fps, acc, mem_mb, nv = run_ours(depths[:n], poses[:n], voxel_m, reps, ours_threads)
+        ours = OursRun(depths[:n], poses[:n], voxel_m, ours_threads, args.kernel)
+        theirs = Open3DRun(o3d, depths[:n], poses[:n], voxel_m) if o3d is not None else None
+        ours_t, theirs_t = [], []
+        for _ in range(reps):          # alternate, so that both see the same machine load
+            ours_t.append(ours.once())
+            if theirs is not None:
+                theirs_t.append(theirs.once())
+        fps = median_fps(n, ours_t)
+        acc, mem_mb, nv = ours.result()
         print(f'[{tag}]{note} ours:   {fps:8.1f} frames/s  accuracy {acc * 1000:.2f} mm '
               f'({nv} vertices)  volume {mem_mb:.0f} MB  peak RSS {peak_rss_mb():.0f} MB')
-        if o3d is not None:
-            o_fps, o_acc, o_nv = run_open3d(o3d, depths[:n], poses[:n], voxel_m, reps)
+        if theirs is not None:
+            o_fps = median_fps(n, theirs_t)
+            o_acc, o_nv = theirs.result()
             print(f'[{tag}]{note} open3d: {o_fps:8.1f} frames/s  accuracy {o_acc * 1000:.2f} mm '
                   f'({o_nv} vertices)  peak RSS {peak_rss_mb():.0f} MB')
             print(f'[{tag}] ratio ours/open3d: {fps / o_fps:.2f}')

@@ -263,6 +263,9 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
             optimizer.load_state_dict(state['optimizer'])
         if 'scheduler' in state:
             scheduler.load_state_dict(state['scheduler'])
+            # The decay schedule given now wins over the one saved (a resumed run may shorten it).
+            scheduler.step_size = train_config.lr_decay_steps
+            scheduler.gamma = train_config.lr_decay_gamma
         start = int(state['step'])
         best_val = float(state.get('extra', {}).get('best_val', float('inf')))
     net = model

@@ -26,7 +26,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from revealnet_core.fusion.culling import select_blocks, tile_max_pyramid, TILE_PX
+from revealnet_core.fusion import cpu_kernels
+from revealnet_core.fusion.culling import frustum_box, select_blocks, tile_max_pyramid, TILE_PX
 from revealnet_core.geometry import check_intrinsics, check_rigid, Grid
 from revealnet_core.objects import Keyframes
 
@@ -125,14 +126,19 @@ def _to_float64(x, name: str) -> np.ndarray:
         raise ValueError(f'{name} must be a numeric array, got {type(x).__name__}') from e
 
 
+_BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
+
+
 def _is_rigid(T: np.ndarray, atol: float = 1e-4) -> bool:
-    """Same test as ``geometry.check_rigid`` (same tolerances), without torch overhead."""
+    """Same test as ``geometry.check_rigid`` (``np.allclose`` tolerances), without its overhead."""
     if not np.isfinite(T).all():
         return False
     R = T[:3, :3]
-    return (np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=atol)
-            and np.allclose(R @ R.T, np.eye(3), atol=atol * 10)
-            and np.linalg.det(R) > 0)
+    # np.allclose(a, b, atol) is all(|a - b| <= atol + 1e-5 |b|).
+    return bool((np.abs(T[3] - _BOTTOM_ROW) <= atol + 1e-5 * _BOTTOM_ROW).all()
+                and (np.abs(R @ R.T - _EYE3) <= atol * 10 + 1e-5 * _EYE3).all()
+                and np.linalg.det(R) > 0)
 
 
 @functools.cache
@@ -175,16 +181,26 @@ class TSDFVolume:
     (X, Y, Z) float32 in [0, max_weight], ``color`` (X, Y, Z, 3) uint8 (allocated with the first
     coloured frame). Array index ``i`` is lattice index ``lo + i``, centre
     ``(lo + i + 0.5) * voxel_size_m``.
+
+    ``kernel`` picks how frames are fused: ``'numba'`` (compiled loops, one thread; CPU only),
+    ``'torch'`` (tensor operations on ``device``, ``cpu_threads`` intra-op threads on CPU) or
+    ``'auto'`` (numba on CPU, torch on CUDA). Both compute the same values.
     """
 
     def __init__(self, config: TSDFConfig = TSDFConfig(), device: torch.device | str = 'cpu',
-                 cpu_threads: int | None = 1):
+                 cpu_threads: int | None = 1, kernel: str = 'auto'):
         if not isinstance(config, TSDFConfig):
             raise ValueError(f'config must be a TSDFConfig, got {type(config).__name__}')
         if cpu_threads is not None and not (isinstance(cpu_threads, int) and cpu_threads >= 1):
             raise ValueError(f'cpu_threads must be None or an int >= 1, got {cpu_threads!r}')
+        if kernel not in ('auto', 'numba', 'torch'):
+            raise ValueError(f"kernel must be 'auto', 'numba' or 'torch', got {kernel!r}")
         self.config = config
         self.device = torch.device(device)
+        if kernel == 'numba' and self.device.type != 'cpu':
+            raise ValueError(f"kernel 'numba' runs on the CPU only, not on {self.device}")
+        self.kernel = ('numba' if self.device.type == 'cpu' else 'torch') if kernel == 'auto' \
+            else kernel
         self.cpu_threads = cpu_threads
         if config.bounds_min_m is not None:
             v = config.voxel_size_m
@@ -355,23 +371,12 @@ class TSDFVolume:
         truncation) through its corner rays (pixel edges); the box bounds their union.
         """
         cfg = self.config
-        far = tile_max                                    # (ty, tx), -inf where no valid pixel
-        ty, tx = np.nonzero(far > -np.inf)
-        if ty.size == 0:
+        box = frustum_box(tile_max, K, np.ascontiguousarray(T[:3, :3]),
+                          np.ascontiguousarray(T[:3, 3]), H, W, float(cfg.truncation_m),
+                          float(cfg.voxel_size_m))
+        if len(box) == 0:
             return None
-        z = far[ty, tx] + cfg.truncation_m
-        x0 = (tx * _TILE_PX - 0.5 - K[0, 2]) / K[0, 0]
-        x1 = (np.minimum((tx + 1) * _TILE_PX, W) - 0.5 - K[0, 2]) / K[0, 0]
-        y0 = (ty * _TILE_PX - 0.5 - K[1, 2]) / K[1, 1]
-        y1 = (np.minimum((ty + 1) * _TILE_PX, H) - 0.5 - K[1, 2]) / K[1, 1]
-        # Far corners of every tile's pyramid plus its apex, the camera centre.
-        pts = np.stack([np.concatenate([x0 * z, x0 * z, x1 * z, x1 * z, [0.0]]),
-                        np.concatenate([y0 * z, y1 * z, y0 * z, y1 * z, [0.0]]),
-                        np.concatenate([z, z, z, z, [0.0]])], axis=1)
-        pts_w = pts @ T[:3, :3].T + T[:3, 3]
-        v = cfg.voxel_size_m
-        lo = np.floor(pts_w.min(0) / v - 0.5 - 1e-4).astype(np.int64)
-        hi = np.floor(pts_w.max(0) / v - 0.5 + 1e-4).astype(np.int64) + 1
+        lo, hi = box
         if self._region is not None:
             lo = np.maximum(lo, self._region[0])
             hi = np.minimum(hi, self._region[1])
@@ -395,6 +400,8 @@ class TSDFVolume:
             would exceed the memory cap.
         """
         depth, K_np, T_np, col = self._check_frame(depth_m, K, T_world_cam, color)
+        if self.kernel == 'numba':
+            return self._integrate_numba(depth, K_np, T_np, col)
         with _cpu_threads(self.device, self.cpu_threads):
             H, W = depth.shape
             padded, tile_max = self._padded_depth(depth)
@@ -408,6 +415,48 @@ class TSDFVolume:
         self._frames += 1
         return IntegrationStats(n_proc, n_upd, bool(grew))
 
+    def _integrate_numba(self, depth: torch.Tensor, K: np.ndarray, T: np.ndarray,
+                         col: torch.Tensor | None) -> IntegrationStats:
+        """``integrate`` with the compiled CPU kernels (same values as the torch path)."""
+        cfg = self.config
+        H, W = depth.shape
+        depth_np = np.ascontiguousarray(depth.to(torch.float32).numpy())
+        clean = self._depth_buf
+        if clean is None or clean.shape != (H, W) or not isinstance(clean, np.ndarray):
+            clean = self._depth_buf = np.empty((H, W), dtype=np.float32)
+        tile_max = np.empty((-(-H // _TILE_PX), -(-W // _TILE_PX)), dtype=np.float64)
+        cpu_kernels.clean_depth(depth_np, np.float32(cfg.min_depth_m),
+                                np.float32(cfg.max_depth_m), _TILE_PX, clean, tile_max)
+        box = self._frustum_box(tile_max, K, T, H, W)
+        if box is None:
+            self._frames += 1
+            return IntegrationStats(0, 0, False)
+        lo, hi = box
+        # Growth copies with torch: on cpu_threads (as the torch path), so that no OpenMP
+        # workers are left spinning beside the kernels.
+        with _cpu_threads(self.device, self.cpu_threads):
+            grew = self._ensure(lo, hi, col is not None)
+        blocks = self._candidate_blocks(tile_max, K, T, lo, hi, H, W)
+        n_proc = n_upd = 0
+        if len(blocks):
+            # Optical-frame centre of storage voxel l: R^T ((lo + l + 0.5) v - t) = A l + b.
+            R, t, v = T[:3, :3], T[:3, 3], cfg.voxel_size_m
+            P = np.array([[K[0, 0], 0, K[0, 2] + 0.5], [0, K[1, 1], K[1, 2] + 0.5], [0, 0, 1.0]])
+            M = P @ (R.T * v)
+            c = P @ (R.T @ ((self._lo + 0.5) * v - t))
+            if col is None:
+                color = np.zeros((0, 0, 0, 3), np.uint8)
+                rgb = np.zeros((0, 0, 3), np.uint8)
+            else:
+                color = cpu_kernels.as_array(self._color)
+                rgb = np.ascontiguousarray(col.numpy())
+            n_proc, n_upd = cpu_kernels.fuse_blocks(
+                cpu_kernels.as_array(self._tsdf), cpu_kernels.as_array(self._weight), color, rgb,
+                clean, blocks, BLOCK_VOXELS, M, c, float(cfg.min_depth_m),
+                float(cfg.truncation_m), float(cfg.max_weight))
+        self._frames += 1
+        return IntegrationStats(int(n_proc), int(n_upd), bool(grew))
+
     def _candidate_blocks(self, tile_max, K, T, lo, hi, H, W) -> np.ndarray:
         """(nb, 3) int64 indices of the storage blocks (B = BLOCK_VOXELS) the frame may update."""
         cfg = self.config
@@ -418,16 +467,14 @@ class TSDFVolume:
         b_hi = np.minimum(-((self._lo - hi) // B), -(-dims // B))
         if (b_hi <= b_lo).any():
             return np.zeros((0, 3), dtype=np.int64)
-        axes = [np.arange(a, b, dtype=np.int64) for a, b in zip(b_lo, b_hi)]
-        blocks = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, 3)
-        R, t = T[:3, :3], T[:3, 3]
-        # Camera coordinates of block centres (the centre of their voxel centres).
-        centre_m = (self._lo + blocks * B + B / 2) * v
-        cam = (centre_m - t) @ R
+        # World centre of block 0 (the centre of its voxel centres); blocks step by B voxels.
+        centre0 = (self._lo + B / 2) * v
         radius = (B - 1) / 2 * math.sqrt(3) * v * (1 + 1e-6) + 1e-4
         pyramid = tile_max_pyramid(tile_max)
-        keep = select_blocks(cam, radius, K, H, W, cfg.min_depth_m, cfg.truncation_m, pyramid)
-        return blocks[keep]
+        return select_blocks(b_lo, b_hi, centre0.astype(np.float64), float(B * v), radius,
+                             np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
+                             np.ascontiguousarray(K), H, W, float(cfg.min_depth_m),
+                             float(cfg.truncation_m), pyramid)
 
     def _update_blocks(self, padded, tile_max, K, T, lo, hi, col, H, W) -> tuple[int, int]:
         """

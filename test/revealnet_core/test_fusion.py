@@ -64,9 +64,13 @@ CFG_TINY = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25,
 GRID_TINY = Grid((-0.5, -0.3, 0.0), 0.1, (10, 10, 10))
 
 
-def test_fast_path_equals_naive_reference():
+KERNELS = ('numba', 'torch')     # the CPU kernel and the CUDA one, both run here on the CPU
+
+
+@pytest.mark.parametrize('kernel', KERNELS)
+def test_fast_path_equals_naive_reference(kernel):
     frames = _random_frames(np.random.default_rng(0), 3)
-    vol = TSDFVolume(CFG_TINY)
+    vol = TSDFVolume(CFG_TINY, kernel=kernel)
     for f in frames:
         vol.integrate(*f)
     ref_tsdf, ref_w = naive_fuse(CFG_TINY, GRID_TINY, frames)
@@ -111,9 +115,10 @@ def test_frame_order_does_not_matter():
     np.testing.assert_allclose(ca.tsdf_vox, cb.tsdf_vox, atol=1e-5)
 
 
-def test_invalid_pixels_change_nothing():
+@pytest.mark.parametrize('kernel', KERNELS)
+def test_invalid_pixels_change_nothing(kernel):
     frames = _random_frames(np.random.default_rng(2), 2)
-    vol = TSDFVolume(CFG_TINY)
+    vol = TSDFVolume(CFG_TINY, kernel=kernel)
     vol.integrate(*frames[0])
     before = vol.extract(GRID_TINY)
     mem = vol.memory_bytes
@@ -129,7 +134,7 @@ def test_invalid_pixels_change_nothing():
     np.testing.assert_array_equal(before.weight, after.weight)
     assert vol.memory_bytes == mem and vol.frames_integrated == 2
     # A frame whose pixels are partly invalid equals the reference that skips them.
-    vol2 = TSDFVolume(CFG_TINY)
+    vol2 = TSDFVolume(CFG_TINY, kernel=kernel)
     depth = frames[1][0].copy()
     depth[:, :10] = np.nan
     vol2.integrate(depth, K_SMALL, frames[1][2])
@@ -194,9 +199,10 @@ def test_memory_cap_error_leaves_volume_intact():
     assert issubclass(VolumeMemoryError, MemoryError)
 
 
-def test_color_is_fused_near_the_surface():
+@pytest.mark.parametrize('kernel', KERNELS)
+def test_color_is_fused_near_the_surface(kernel):
     cfg = TSDFConfig(voxel_size_m=0.05)
-    vol = TSDFVolume(cfg)
+    vol = TSDFVolume(cfg, kernel=kernel)
     depth = np.full((16, 20), 1.0, np.float32)
     red = np.zeros((16, 20, 3), np.uint8)
     red[..., 0] = 200
@@ -260,12 +266,13 @@ def test_torch_inputs_and_reset():
     assert len(b.extract_mesh().faces) == 0
 
 
-def test_unbounded_volume_equals_naive_reference():
-    # Growable storage divides into blocks, so fusion takes the z-run gather path (a fixed
-    # region of 10^3 voxels, as above, takes the per-voxel one); both must match the loop.
+@pytest.mark.parametrize('kernel', KERNELS)
+def test_unbounded_volume_equals_naive_reference(kernel):
+    # Growable storage divides into blocks, so the torch kernel takes its z-run gather path (a
+    # fixed region of 10^3 voxels, as above, takes the per-voxel one); both must match the loop.
     frames = _random_frames(np.random.default_rng(6), 3)
     cfg = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25, max_weight=2.0)
-    vol = TSDFVolume(cfg)
+    vol = TSDFVolume(cfg, kernel=kernel)
     for f in frames:
         vol.integrate(*f)
     assert all(n % 4 == 0 for n in vol.allocated_grid.dims)
@@ -290,3 +297,35 @@ def test_cpu_threads_setting_is_restored():
                                   default.extract(GRID_TINY).tsdf_vox)
     with pytest.raises(ValueError, match='cpu_threads'):
         TSDFVolume(CFG_TINY, cpu_threads=0)
+
+
+def test_kernels_agree_on_a_coloured_growing_scene():
+    rng = np.random.default_rng(8)
+    frames = _random_frames(rng, 6, H=48, W=64)
+    K = np.array([[42.0, 0, 31.5], [0, 42.0, 23.5], [0, 0, 1.0]])
+    cfg = TSDFConfig(voxel_size_m=0.03, truncation_voxels=3.0, max_depth_m=1.25, max_weight=4.0)
+    vols = {k: TSDFVolume(cfg, kernel=k) for k in KERNELS}
+    for depth, _, T in frames:
+        color = rng.integers(0, 256, depth.shape + (3,), dtype=np.uint8)
+        sa, sb = (vols[k].integrate(depth, K, T, color=color) for k in KERNELS)
+        assert (sa.voxels_processed, sa.grew) == (sb.voxels_processed, sb.grew)
+        assert abs(sa.voxels_updated - sb.voxels_updated) <= 2      # see below
+    a, b = (vols[k] for k in KERNELS)
+    assert a.allocated_grid == b.allocated_grid
+    ca, cb = a.extract(a.allocated_grid), b.extract(b.allocated_grid)
+    assert ca.known.sum() > 1000 and (ca.weight == 4).sum() > 100
+    # Float32 (torch) and float64 (numba) projections may pick another pixel for a voxel
+    # centre within rounding of a pixel edge: allow a few such voxels, no more.
+    differ = (ca.weight != cb.weight) | (np.abs(ca.tsdf_vox - cb.tsdf_vox) > 1e-4)
+    assert differ.sum() <= 1e-4 * differ.size
+    same = ~differ
+    assert (np.abs(ca.color[same].astype(int) - cb.color[same]) <= 1).all()
+
+
+def test_kernel_choice():
+    assert TSDFVolume(CFG_TINY).kernel == 'numba'
+    assert TSDFVolume(CFG_TINY, kernel='torch').kernel == 'torch'
+    with pytest.raises(ValueError, match="kernel must be 'auto', 'numba' or 'torch'"):
+        TSDFVolume(CFG_TINY, kernel='cuda')
+    with pytest.raises(ValueError, match="kernel 'numba' runs on the CPU only"):
+        TSDFVolume(CFG_TINY, device='meta', kernel='numba')
