@@ -14,10 +14,13 @@ Outputs (private): ``~/objects/markers`` (MarkerArray), ``~/objects/points`` (Po
 ``~/complete`` (the response message is the JSON summary of the objects), ``~/reset`` and
 ``~/save`` (writes ``volume_path``; a node started with an existing ``volume_path`` resumes).
 
-Threads: subscription callbacks only convert and queue (a bounded queue, the newest frames
-kept); fusion runs in its own MutuallyExclusiveCallbackGroup woken by a guard condition, the
-periodic completion and mesh in another, and the services in a reentrant group, all under a
-MultiThreadedExecutor, so services answer while frames are fused. The volume lock is held while
+Threads: one SingleThreadedExecutor runs every ROS callback; subscription callbacks only convert
+and queue (a bounded queue, the newest frames kept). Fusion runs in its own thread, woken when
+frames are queued; completion, the mesh and ``~/save`` run in a second worker thread, and the
+``~/complete`` / ``~/save`` callbacks are coroutines that await the worker's result, so inputs
+keep flowing and services answer while frames are fused and while the network runs. (rclpy's
+MultiThreadedExecutor spends a core on its own bookkeeping at 30 Hz RGB-D and drops most frames;
+see bench/node.py.) The fusion kernels and torch release the GIL. The volume lock is held while
 a frame is integrated and while the network input is copied, never while the network runs.
 """
 
@@ -26,6 +29,7 @@ import dataclasses
 from dataclasses import dataclass
 import json
 import os
+import queue
 import sys
 import threading
 import time
@@ -36,10 +40,10 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
@@ -128,6 +132,14 @@ def strided_intrinsics(K: np.ndarray, stride: int) -> np.ndarray:
     return K
 
 
+def warm_up_fusion(config: TSDFConfig, device: str) -> None:
+    """Fuse a tiny frame into a throwaway volume: loads (or compiles) the fusion kernels now."""
+    K = np.array([[8.0, 0.0, 3.5], [0.0, 8.0, 3.5], [0.0, 0.0, 1.0]])
+    depth = np.full((8, 8), (config.min_depth_m + config.max_depth_m) / 2, np.float32)
+    TSDFVolume(config, device=device).integrate(depth, K, np.eye(4),
+                                                color=np.zeros((8, 8, 3), np.uint8))
+
+
 def declare_config(node) -> NodeConfig:
     """Declare every parameter of ``PARAMETERS`` in one call and build the frozen config."""
     node.declare_parameters('', [
@@ -188,7 +200,10 @@ class RevealNetNode(Node):
         self._input_lock = threading.Lock()        # synchroniser, camera infos, queue
         self._completion_lock = threading.Lock()   # one completion at a time
         self._queue: deque[FusionFrame] = deque()
-        self._fusion_idle = True                   # the fusion worker waits for a wake-up
+        self._frames_queued = threading.Condition(self._input_lock)   # wakes the fusion thread
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()          # for the worker thread
+        self._jobs_pending: set[str] = set()       # periodic jobs queued (not queued twice)
+        self._stopping = False
         self._camera_info = {}                     # 'color'/'depth' -> (K, (H, W))
         self._last_snapshot: StatsSnapshot | None = None
         self._last_objects = []
@@ -198,6 +213,7 @@ class RevealNetNode(Node):
             min_depth_m=cfg.min_depth_m, max_depth_m=cfg.max_depth_m,
             max_weight=cfg.max_weight, max_memory_mb=cfg.max_memory_mb)
         self.volume = TSDFVolume(self._tsdf_config, device=cfg.device)
+        warm_up_fusion(self._tsdf_config, cfg.device)
         self.keyframe_store = KeyframeStore(KeyframeConfig(
             max_keyframes=cfg.max_keyframes, image_width=cfg.keyframe_width_px,
             image_height=cfg.keyframe_height_px,
@@ -217,11 +233,6 @@ class RevealNetNode(Node):
                 f'could not load the network ({reason}); fusing only, ~/complete will '
                 'answer success=False until the node is restarted with usable weights')
 
-        input_group = MutuallyExclusiveCallbackGroup()
-        self._fusion_group = MutuallyExclusiveCallbackGroup()
-        completion_group = MutuallyExclusiveCallbackGroup()
-        service_group = ReentrantCallbackGroup()
-
         reliability = (ReliabilityPolicy.BEST_EFFORT
                        if cfg.input_qos_reliability == 'best_effort'
                        else ReliabilityPolicy.RELIABLE)
@@ -235,36 +246,36 @@ class RevealNetNode(Node):
         # Creation order is the executor's order within one wait: poses and camera infos are
         # taken before the images of the same instant when callbacks lag behind.
         sub = self.create_subscription
-        sub(pose_msg_type, 'pose', self._on_pose, input_qos, callback_group=input_group)
+        sub(pose_msg_type, 'pose', self._on_pose, input_qos)
         sub(CameraInfo, 'color/camera_info', lambda m: self._on_camera_info(m, 'color'),
-            input_qos, callback_group=input_group)
+            input_qos)
         sub(CameraInfo, 'depth/camera_info', lambda m: self._on_camera_info(m, 'depth'),
-            input_qos, callback_group=input_group)
-        sub(Image, 'color/image', self._on_color, input_qos, callback_group=input_group)
-        sub(Image, 'depth/image', self._on_depth, input_qos, callback_group=input_group)
+            input_qos)
+        sub(Image, 'color/image', self._on_color, input_qos)
+        sub(Image, 'depth/image', self._on_depth, input_qos)
 
         self._markers_pub = self.create_publisher(MarkerArray, '~/objects/markers', latched)
         self._points_pub = self.create_publisher(PointCloud2, '~/objects/points', latched)
         self._mesh_pub = self.create_publisher(Marker, '~/scene/mesh', latched)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
-        self.create_service(Trigger, '~/complete', self._on_complete,
-                            callback_group=service_group)
-        self.create_service(Trigger, '~/reset', self._on_reset, callback_group=service_group)
-        self.create_service(Trigger, '~/save', self._on_save, callback_group=service_group)
+        self.create_service(Trigger, '~/complete', self._on_complete)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/save', self._on_save)
 
-        self._fusion_wakeup = self.create_guard_condition(
-            self._fuse_pending, callback_group=self._fusion_group)
         if cfg.complete_rate_hz > 0:
-            self.create_timer(1.0 / cfg.complete_rate_hz, self._on_complete_timer,
-                              callback_group=completion_group)
-        self._mesh_wakeup = self.create_guard_condition(self.publish_mesh,
-                                                        callback_group=completion_group)
+            self.create_timer(1.0 / cfg.complete_rate_hz,
+                              lambda: self._submit(self._complete_if_ready, 'complete'))
         if cfg.mesh_rate_hz > 0:
-            self.create_timer(1.0 / cfg.mesh_rate_hz, self.publish_mesh,
-                              callback_group=completion_group)
-        self.create_timer(1.0 / cfg.diagnostics_rate_hz, self.publish_diagnostics,
-                          callback_group=service_group)
+            self.create_timer(1.0 / cfg.mesh_rate_hz,
+                              lambda: self._submit(self.publish_mesh, 'mesh'))
+        self.create_timer(1.0 / cfg.diagnostics_rate_hz, self.publish_diagnostics)
+
+        self._threads = [
+            threading.Thread(target=self._fusion_loop, name='revealnet-fusion', daemon=True),
+            threading.Thread(target=self._worker_loop, name='revealnet-worker', daemon=True)]
+        for thread in self._threads:
+            thread.start()
         self.get_logger().info(
             f'revealnet ready: voxel {cfg.voxel_size_m} m, device {cfg.device}, '
             f'model {"ok" if self.predictor is not None else "UNAVAILABLE"}, '
@@ -373,17 +384,17 @@ class RevealNetNode(Node):
                 self._drop('queue_full', 'fusion is behind; dropped the oldest frame')
             self._queue.append(FusionFrame(depth.stamp_ns, depth.depth_m, synced.T_world_cam,
                                            synced.color, depth.arrival_s))
-        if frames and self._fusion_idle:   # a busy worker drains the queue by itself
-            self._fusion_idle = False
-            self._fusion_wakeup.trigger()
+        if frames:
+            self._frames_queued.notify()
 
-    # ---------------------------------------------------------------- fusion
-    def _fuse_pending(self) -> None:
-        """The fusion worker: fuse queued frames until the queue is empty."""
+    # ---------------------------------------------------------------- threads
+    def _fusion_loop(self) -> None:
+        """The fusion thread: fuse queued frames, oldest first, until the node stops."""
         while True:
             with self._input_lock:
-                if not self._queue:
-                    self._fusion_idle = True
+                while not self._queue and not self._stopping:
+                    self._frames_queued.wait()
+                if self._stopping:
                     return
                 frame = self._queue.popleft()
                 infos = dict(self._camera_info)
@@ -391,6 +402,51 @@ class RevealNetNode(Node):
                 self._fuse(frame, infos)
             except Exception as e:  # noqa: BLE001 - a bad frame must not stop fusion
                 self._drop('fusion_error', f'{type(e).__name__}: {e}')
+
+    def _worker_loop(self) -> None:
+        """The worker thread: completion, mesh and save jobs, in order, until the node stops."""
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            fn, key, future = job
+            with self._input_lock:
+                self._jobs_pending.discard(key)
+                stopping = self._stopping
+            try:
+                result = (False, 'the node is shutting down') if stopping else fn()
+            except Exception as e:  # noqa: BLE001 - report, keep the worker alive
+                if not self.context.ok():       # shut down meanwhile: publishing fails
+                    return
+                self.get_logger().error(f'{key} failed: {type(e).__name__}: {e}')
+                result = (False, f'{key} failed: {type(e).__name__}: {e}')
+            if future is not None:
+                future.set_result(result)
+
+    def _submit(self, fn, key: str) -> None:
+        """Queue a periodic job for the worker unless one of the same ``key`` is waiting."""
+        with self._input_lock:
+            if key in self._jobs_pending:
+                return
+            self._jobs_pending.add(key)
+        self._jobs.put((fn, key, None))
+
+    def _in_worker(self, fn, key: str) -> Future:
+        """Run ``fn`` (returning (success, message)) in the worker; a Future of its result."""
+        future = Future(executor=self.executor)
+        future.add_done_callback(lambda _: None)   # setting the result wakes the executor
+        self._jobs.put((fn, key, future))
+        return future
+
+    def destroy_node(self):
+        """Stop the fusion and worker threads (a frame being fused is finished), then the node."""
+        with self._input_lock:
+            self._stopping = True
+            self._frames_queued.notify_all()
+        self._jobs.put(None)
+        for thread in getattr(self, '_threads', ()):
+            thread.join(timeout=30)
+        return super().destroy_node()
 
     @staticmethod
     def _depth_camera(depth_m: np.ndarray, infos: dict):
@@ -479,7 +535,7 @@ class RevealNetNode(Node):
                 return False, f'completion failed: {type(e).__name__}: {e}'
             self._last_objects = objects
             self.publish_objects(objects)
-            self._mesh_wakeup.trigger()   # the surface follows, outside this call
+            self._submit(self.publish_mesh, 'mesh')   # the surface follows, after this call
             duration_s = time.monotonic() - t0
             self.stats.completed(duration_s, len(objects))
         summary = {
@@ -496,11 +552,12 @@ class RevealNetNode(Node):
         self._markers_pub.publish(marker_array_from_objects(objects, frame, stamp_ns))
         self._points_pub.publish(point_cloud_from_objects(objects, frame, stamp_ns))
 
-    def _on_complete(self, request, response):
-        response.success, response.message = self.complete()
+    async def _on_complete(self, request, response):
+        response.success, response.message = await self._in_worker(self.complete, 'complete')
         return response
 
-    def _on_complete_timer(self) -> None:
+    def _complete_if_ready(self) -> None:
+        """The periodic completion: only once something is fused and the model loaded."""
         with self._volume_lock:
             empty = self.volume.frames_integrated == 0
         if not empty and self.predictor is not None:
@@ -536,25 +593,25 @@ class RevealNetNode(Node):
         self.get_logger().info('reset: volume and keyframes cleared')
         return response
 
-    def _on_save(self, request, response):
+    async def _on_save(self, request, response):
+        response.success, response.message = await self._in_worker(self.save, 'save')
+        return response
+
+    def save(self) -> tuple[bool, str]:
+        """Write the volume and keyframes to ``volume_path``; (success, message)."""
         path = self.config.volume_path
         if not path:
-            response.success = False
-            response.message = 'volume_path is empty; set it to save the volume'
-            return response
+            return False, 'volume_path is empty; set it to save the volume'
         try:
             os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
             with self._volume_lock:
                 self.volume.save(path, self.keyframe_store.keyframes())
                 frames = self.volume.frames_integrated
         except (OSError, ValueError) as e:
-            response.success = False
-            response.message = f'could not save {path}: {e}'
-            self.get_logger().error(response.message)
-            return response
-        response.success = True
-        response.message = f'saved {frames} frames to {path}'
-        return response
+            message = f'could not save {path}: {e}'
+            self.get_logger().error(message)
+            return False, message
+        return True, f'saved {frames} frames to {path}'
 
     # ---------------------------------------------------------------- diagnostics
     def publish_diagnostics(self) -> None:
@@ -592,7 +649,7 @@ def main(args=None) -> int:
     node = None
     try:
         node = RevealNetNode()
-        executor = MultiThreadedExecutor(num_threads=4)
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
