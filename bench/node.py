@@ -7,7 +7,9 @@ camera turning around inside it, and publishes colour (rgb8), depth (16UC1), cam
 PoseStamped at ``--rate-hz`` for ``--duration-s``. The views loop, so the room is covered after
 the first turn and the volume must stop growing. Reports frames published / received / fused /
 dropped (by cause), node-side fusion latency p50/p95 (message arrival -> fused), the node's RSS
-at start, after the first turn and at the end, and the latency of ``~/complete`` on the room.
+at start, after the first turn and at the end, and the latency of ``~/complete`` on the room
+after the stream (with ``--complete-during-stream`` also half-way through it, while frames keep
+arriving).
 
     .venv/bin/python bench/node.py                  # the full 60 s run
     .venv/bin/python bench/node.py --duration-s 15  # shorter
@@ -111,6 +113,8 @@ def main(argv=None) -> int:
     parser.add_argument('--weights', default='',
                         help="checkpoint for ~/complete; '' = shipped if present, else untrained")
     parser.add_argument('--json', default='', help='also write the results to this file')
+    parser.add_argument('--complete-during-stream', action='store_true',
+                        help='also call ~/complete half-way through the stream')
     args = parser.parse_args(argv)
 
     log_dir = tempfile.mkdtemp(prefix='revealnet_bench_')
@@ -219,8 +223,13 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
     n_frames = int(round(args.duration_s * args.rate_hz))
     late = []
     samples = []
+    mid = {}                   # ~/complete called half-way, while frames stream in
     start = time.monotonic()
     for i in range(n_frames):
+        if args.complete_during_stream and i == n_frames // 2:
+            mid['t0'], mid['future'] = time.monotonic(), complete.call_async(Trigger.Request())
+        if 'future' in mid and 's' not in mid and mid['future'].done():
+            mid['s'] = time.monotonic() - mid['t0']
         target = start + i * period
         now = time.monotonic()
         if now < target:
@@ -240,6 +249,9 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
         if i % int(args.rate_hz) == 0:
             samples.append((round(time.monotonic() - start, 1), round(rss_mb(node.pid), 1)))
     publish_s = time.monotonic() - start
+    while 'future' in mid and not mid['future'].done():
+        time.sleep(0.01)
+    mid.setdefault('s', time.monotonic() - mid['t0'] if 't0' in mid else None)
     cpu_node, cpu_self = cpu_s(node.pid) - cpu_node0, time.process_time() - cpu_self0
 
     # let the queue drain: wait until the fused count stops changing
@@ -285,6 +297,9 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
         'node_rss_samples_s_mb': samples,
         'node_cpu_ms_per_frame': round(cpu_node / n_frames * 1e3, 1),
         'publisher_cpu_ms_per_frame': round(cpu_self / n_frames * 1e3, 1),
+        'complete_while_streaming_s': None if mid.get('s') is None else round(mid['s'], 3),
+        'complete_while_streaming_success': bool('future' in mid
+                                                 and mid['future'].result().success),
         'complete_s': round(complete_s, 3), 'complete_success': bool(response.success),
         'complete_message': response.message if not response.success else '',
         'complete_network_s': summary.get('completion_s'),

@@ -63,6 +63,7 @@ from msg_adapters import (
     undistort_image,
     undistortion_maps,
 )
+from msg_adapters.cdr import cdr_types, serialize
 from revealnet_core.fusion import (
     KeyframeConfig,
     KeyframeStore,
@@ -549,8 +550,12 @@ class RevealNetNode(Node):
     def publish_objects(self, objects) -> None:
         stamp_ns = self.get_clock().now().nanoseconds
         frame = self.config.world_frame
-        self._markers_pub.publish(marker_array_from_objects(objects, frame, stamp_ns))
-        self._points_pub.publish(point_cloud_from_objects(objects, frame, stamp_ns))
+        # CDR bytes from numpy: rclpy message objects would hold the GIL for every voxel.
+        cdr = cdr_types()
+        self._markers_pub.publish(serialize(marker_array_from_objects(objects, frame, stamp_ns,
+                                                                      types=cdr)))
+        self._points_pub.publish(serialize(point_cloud_from_objects(objects, frame, stamp_ns,
+                                                                    types=cdr)))
 
     async def _on_complete(self, request, response):
         response.success, response.message = await self._in_worker(self.complete, 'complete')
@@ -575,9 +580,9 @@ class RevealNetNode(Node):
                               max_step=MESH_MAX_STEP_VOXELS)
         if len(mesh.faces) == 0:
             return
-        self._mesh_pub.publish(mesh_marker_from_trimesh(
+        self._mesh_pub.publish(serialize(mesh_marker_from_trimesh(
             mesh, self.config.world_frame, self.get_clock().now().nanoseconds,
-            max_triangles=self.config.mesh_max_triangles))
+            max_triangles=self.config.mesh_max_triangles, types=cdr_types())))
 
     # ---------------------------------------------------------------- services
     def _on_reset(self, request, response):

@@ -54,8 +54,7 @@ PARAMETERS: tuple[tuple[str, object, str], ...] = (
     ('complete_rate_hz', 0.0, 'Run completion periodically at this rate; 0 = only on ~/complete.'),
     ('mesh_rate_hz', 0.0,
      'Also publish the fused surface on ~/scene/mesh at this rate (it is always published after '
-     'a completion); 0 = only after completions. Building the marker costs about 1 s per 25k '
-     'triangles on a small CPU.'),
+     'a completion); 0 = only after completions.'),
     ('mesh_max_triangles', 20000, 'Most triangles in the ~/scene/mesh marker (evenly thinned).'),
     ('diagnostics_rate_hz', 1.0, 'Publish /diagnostics at this rate.'),
     ('volume_path', '',
