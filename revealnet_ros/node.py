@@ -266,7 +266,7 @@ class RevealNetNode(Node):
 
         if cfg.complete_rate_hz > 0:
             self.create_timer(1.0 / cfg.complete_rate_hz,
-                              lambda: self._submit(self._complete_if_ready, 'complete'))
+                              lambda: self._submit(self._complete_if_ready, 'periodic completion'))
         if cfg.mesh_rate_hz > 0:
             self.create_timer(1.0 / cfg.mesh_rate_hz,
                               lambda: self._submit(self.publish_mesh, 'mesh'))

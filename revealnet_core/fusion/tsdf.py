@@ -219,7 +219,7 @@ class TSDFVolume:
         self._weight = torch.zeros((0, 0, 0), dtype=torch.float32, device=self.device)
         self._color = None
         self._frames = 0
-        self._depth_buf = None     # padded depth image reused across frames
+        self._depth_buf = None     # depth buffer reused across frames (padded for torch)
 
     @property
     def frames_integrated(self) -> int:
