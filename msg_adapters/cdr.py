@@ -17,6 +17,8 @@ import struct
 
 import numpy as np
 
+from msg_adapters.types import RosbagsTypes
+
 _BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4          # rosbags node types of a field
 _PRIMITIVES = {                                        # CDR size and numpy dtype
     'bool': np.dtype(np.bool_), 'byte': np.dtype(np.uint8), 'char': np.dtype(np.uint8),
@@ -45,22 +47,15 @@ class CdrMessage:
             raise AttributeError(name) from None
 
 
-class CdrTypes:
+class CdrTypes(RosbagsTypes):
     """Message family for ``msg_adapters`` builders whose result goes to :func:`serialize`."""
 
     family = 'cdr'
 
-    def __init__(self, typestore=None):
-        if typestore is None:
-            from rosbags.typesys import get_typestore, Stores
-            typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.typestore = typestore
-
     def fielddefs(self, msgtype: str) -> list:
-        try:
-            return self.typestore.fielddefs[msgtype][1]
-        except KeyError:
-            raise ValueError(f'message type {msgtype!r} is not in the typestore') from None
+        """``[(name, field description)]`` of ``msgtype`` from the typestore."""
+        self.cls(msgtype)                       # ValueError naming an unknown type
+        return self.typestore.fielddefs[msgtype][1]
 
     def new(self, msgtype: str, **fields) -> CdrMessage:
         declared = {name for name, _ in self.fielddefs(msgtype)}
