@@ -26,7 +26,7 @@ def clean_depth(depth: np.ndarray, min_depth_m: np.float32, max_depth_m: np.floa
             -inf for tiles without a valid pixel.
     """
     H, W = depth.shape
-    ty, tx = tile_max.shape
+    tx = tile_max.shape[1]
     invalid = np.float32(-np.inf)
     for v in range(H):
         for u in range(W):

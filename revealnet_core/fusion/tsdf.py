@@ -422,7 +422,7 @@ class TSDFVolume:
         H, W = depth.shape
         depth_np = np.ascontiguousarray(depth.to(torch.float32).numpy())
         clean = self._depth_buf
-        if clean is None or clean.shape != (H, W) or not isinstance(clean, np.ndarray):
+        if clean is None or clean.shape != (H, W):     # this volume's kernel never changes
             clean = self._depth_buf = np.empty((H, W), dtype=np.float32)
         tile_max = np.empty((-(-H // _TILE_PX), -(-W // _TILE_PX)), dtype=np.float64)
         cpu_kernels.clean_depth(depth_np, np.float32(cfg.min_depth_m),
