@@ -54,12 +54,16 @@ class ModelConfig:
     completion_kernels: tuple[int, ...] = (9, 7, 5, 3, 1)
     completion_iou: float = 0.5           # proposals with IoU >= this to a GT box train it
     completion_max_boxes: int = 8         # per crop (GT boxes + positive proposals)
+    completion_margin_vox: int = 2        # crop = box grown by this per side (paper: 0)
     # Anchors: any axis above this is a 'large' anchor on F3 (paper: 1.125 m).
     large_anchor_m: float = 1.125
 
     def __post_init__(self):
         if self.num_classes < 1:
             raise ValueError(f'num_classes must be >= 1, got {self.num_classes}')
+        if self.completion_margin_vox < 0:
+            raise ValueError(
+                f'completion_margin_vox must be >= 0, got {self.completion_margin_vox}')
         if len(self.completion_kernels) < 1 or any(k % 2 == 0 for k in self.completion_kernels):
             raise ValueError(f'completion_kernels must be odd, got {self.completion_kernels}')
         for name in ('stream_channels', 'encoder_channels', 'decoder_channels', 'f5_channels',

@@ -35,18 +35,22 @@ class ClassificationHead(nn.Module):
         return self.cls(h), self.bbox(h).reshape(-1, self.num_classes, 6)
 
 
-def box_crop_bounds(box_vox: torch.Tensor, dims, min_size: int = 2) -> tuple[list, list]:
+def box_crop_bounds(box_vox: torch.Tensor, dims, min_size: int = 2,
+                    margin: int = 0) -> tuple[list, list]:
     """
-    Integer voxel range ``[lo, hi)`` per axis covering a box, clipped to ``dims``.
+    Integer voxel range ``[lo, hi)`` per axis covering a box grown by ``margin`` voxels on every
+    side, clipped to ``dims``.
 
     Every axis spans at least ``min_size`` voxels (when the grid allows), so instance
     normalisation inside the completion head has more than one value.
     """
+    if margin < 0:
+        raise ValueError(f'margin must be >= 0, got {margin}')
     lo, hi = [], []
     for a in range(3):
         n = int(dims[a])
-        low = max(0, min(n - 1, int(torch.floor(box_vox[a]).item())))
-        high = max(low + 1, min(n, int(torch.ceil(box_vox[a + 3]).item())))
+        low = max(0, min(n - 1, int(torch.floor(box_vox[a]).item()) - margin))
+        high = max(low + 1, min(n, int(torch.ceil(box_vox[a + 3]).item()) + margin))
         if high - low < min_size:
             high = min(n, low + min_size)
             low = max(0, high - min_size)
@@ -60,12 +64,17 @@ class CompletionHead(nn.Module):
     Per-box complete occupancy from F5 (full resolution).
 
     Five 3D convs with kernels (9, 7, 5, 3, 1) keep the resolution of the crop; IN + ReLU between
-    them; the last one outputs one logit channel per class.
+    them; the last one outputs one logit channel per class. The crop is the box grown by
+    ``margin_vox`` voxels per side, so that an object whose box was regressed a little too small
+    can still be completed whole (and a margin of empty space is learnt to stay empty).
     """
 
     def __init__(self, in_channels: int, channels: int, num_classes: int,
-                 kernels: tuple[int, ...] = (9, 7, 5, 3, 1)):
+                 kernels: tuple[int, ...] = (9, 7, 5, 3, 1), margin_vox: int = 0):
         super().__init__()
+        if margin_vox < 0:
+            raise ValueError(f'margin_vox must be >= 0, got {margin_vox}')
+        self.margin_vox = int(margin_vox)
         layers, c = [], in_channels
         for k in kernels[:-1]:
             layers.append(conv_norm_relu(c, channels, k))
@@ -73,8 +82,8 @@ class CompletionHead(nn.Module):
         layers.append(nn.Conv3d(c, num_classes, kernels[-1], padding=kernels[-1] // 2))
         self.layers = nn.Sequential(*layers)
 
-    def forward(self, f5: torch.Tensor, boxes_vox: torch.Tensor,
-                classes: torch.Tensor) -> list[tuple[torch.Tensor, list]]:
+    def forward(self, f5: torch.Tensor, boxes_vox: torch.Tensor, classes: torch.Tensor,
+                dims=None) -> list[tuple[torch.Tensor, list]]:
         """
         Occupancy logits of each box's class channel.
 
@@ -82,13 +91,15 @@ class CompletionHead(nn.Module):
             f5: ``(1, C, X, Y, Z)``.
             boxes_vox: ``(N, 6)`` boxes in voxels.
             classes: ``(N,)`` class channel to read for each box.
+            dims: ``(X, Y, Z)`` of the unpadded input the crops must stay in (default: F5's).
 
         Returns:
             per box ``(logits (dx, dy, dz), lo)`` with ``lo`` the crop's voxel offset.
         """
+        dims = tuple(f5.shape[2:]) if dims is None else tuple(dims)
         out = []
         for box, cls in zip(boxes_vox, classes.tolist()):
-            lo, hi = box_crop_bounds(box, f5.shape[2:])
+            lo, hi = box_crop_bounds(box, dims, margin=self.margin_vox)
             crop = f5[:, :, lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
             out.append((self.layers(crop)[0, cls], lo))
         return out

@@ -166,7 +166,7 @@ class RevealNet(nn.Module):
             prop_order = good[torch.randperm(good.numel(), generator=generator).to(x.device)]
             boxes = torch.cat([gt[gt_order], proposals[prop_order]])[:cfg.completion_max_boxes]
             which = torch.cat([gt_order, prop_gt[prop_order]])[:cfg.completion_max_boxes]
-            preds = self.completion_head(feats['f5'], boxes, gt_cls[which])
+            preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
             targets_c = [complete[g, lo[0]:lo[0] + p.shape[0], lo[1]:lo[1] + p.shape[1],
                                   lo[2]:lo[2] + p.shape[2]]
                          for g, (p, lo) in zip(which.tolist(), preds)]
@@ -215,7 +215,7 @@ class RevealNet(nn.Module):
         refined, scores, classes = refined[keep], scores[keep], classes[keep]
         masks, offsets = [], []
         if self.completion_head is not None and cfg.use_completion:
-            for logit, lo in self.completion_head(feats['f5'], refined, classes):
+            for logit, lo in self.completion_head(feats['f5'], refined, classes, dims):
                 masks.append(torch.sigmoid(logit) > 0.5)
                 offsets.append(lo)
         else:
@@ -241,7 +241,8 @@ def build_model(config: ModelConfig, anchors_vox) -> RevealNet:
     box_head = ClassificationHead(shapes['f2'][0] * config.roi_size ** 3, config.mlp_channels,
                                   config.num_classes)
     completion = (CompletionHead(shapes['f5'][0], config.completion_channels, config.num_classes,
-                                 config.completion_kernels) if config.use_completion else None)
+                                 config.completion_kernels, config.completion_margin_vox)
+                  if config.use_completion else None)
     encoder = (ColorEncoder(config.color_hidden_channels, config.color_feature_channels)
                if config.use_color else None)
     return RevealNet(config, backbone, rpn, box_head, completion, encoder)

@@ -17,6 +17,7 @@ from revealnet_core.model.anchors import (
 )
 from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, surface_candidates
 from revealnet_core.model.config import get_config, LITE, ModelConfig, PAPER
+from revealnet_core.model.heads import box_crop_bounds, CompletionHead
 from revealnet_core.model.revealnet import build_model, Targets
 from revealnet_core.model.roi import roi_pool_3d
 from revealnet_core.model.rpn import (
@@ -201,6 +202,23 @@ def test_configs():
         get_config('huge')
     with pytest.raises(ValueError, match='unknown ModelConfig'):
         ModelConfig.from_dict({'bogus': 1})
+
+
+def test_completion_crop_grows_by_the_margin_and_stays_in_the_grid():
+    box = torch.tensor([4.3, 0.5, 2.0, 9.7, 6.0, 5.5])
+    assert box_crop_bounds(box, (20, 20, 20)) == ([4, 0, 2], [10, 6, 6])
+    assert box_crop_bounds(box, (20, 20, 20), margin=2) == ([2, 0, 0], [12, 8, 8])
+    assert box_crop_bounds(box, (11, 7, 20), margin=2) == ([2, 0, 0], [11, 7, 8])
+    with pytest.raises(ValueError, match='margin'):
+        box_crop_bounds(box, (20, 20, 20), margin=-1)
+    with pytest.raises(ValueError, match='completion_margin_vox'):
+        get_config('lite', completion_margin_vox=-1)
+    head = CompletionHead(4, 4, 3, (3, 1), margin_vox=2)
+    (logits, lo), = head(torch.zeros(1, 4, 20, 20, 20), box[None], torch.tensor([1]))
+    assert lo == [2, 0, 0] and tuple(logits.shape) == (10, 8, 8)
+    # A checkpoint written before the field existed loads with the default margin.
+    old = {k: v for k, v in LITE.to_dict().items() if k != 'completion_margin_vox'}
+    assert ModelConfig.from_dict(old).completion_margin_vox == LITE.completion_margin_vox == 2
 
 
 def _scene(dims=(36, 28, 20)):
