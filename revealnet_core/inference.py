@@ -28,6 +28,7 @@ class InferenceConfig:
     score_threshold: float = 0.5       # minimum class probability of a detection
     max_views: int = 20                # keyframes back-projected per call (greedy coverage)
     nms_iou: float = 0.3               # class-wise NMS of the final boxes
+    mask_box_weight: float = 0.5       # final box = (1 - w) regressed + w completed mask's bbox
     max_objects: int = 64
 
 
@@ -117,7 +118,7 @@ class RevealNetPredictor:
                                               self.device)
         x = torch.from_numpy(x_np)[None].to(self.device)
         det = self.model.detect(x, views, self.config.score_threshold, self.config.nms_iou,
-                                self.config.max_objects)
+                                self.config.max_objects, self.config.mask_box_weight)
         surface = known & (np.abs(tsdf_vox) < 1.0)
         origin = np.asarray(grid.origin_m, dtype=np.float64)
         vs = float(grid.voxel_size_m)

@@ -191,8 +191,16 @@ class RevealNet(nn.Module):
     @torch.no_grad()
     def detect(self, x: torch.Tensor, views: ColorViews | None = None,
                score_threshold: float = 0.5, nms_iou: float = 0.3,
-               max_detections: int = 64) -> Detections:
-        """Detect and complete the objects of one scene (class-wise NMS on refined boxes)."""
+               max_detections: int = 64, mask_box_weight: float = 0.0) -> Detections:
+        """
+        Detect and complete the objects of one scene (class-wise NMS on refined boxes).
+
+        With the completion head, each final box is ``(1 - mask_box_weight) * regressed box +
+        mask_box_weight * bounding box of its completed mask`` (the mask is left as predicted;
+        an empty mask keeps the regressed box).
+        """
+        if not 0.0 <= mask_box_weight <= 1.0:
+            raise ValueError(f'mask_box_weight must be in [0, 1], got {mask_box_weight}')
         cfg = self.config
         dims = tuple(x.shape[2:])
         feats = self.features(x, views)
@@ -218,6 +226,10 @@ class RevealNet(nn.Module):
             for logit, lo in self.completion_head(feats['f5'], refined, classes, dims):
                 masks.append(torch.sigmoid(logit) > 0.5)
                 offsets.append(lo)
+            if mask_box_weight > 0:
+                refined = torch.stack([
+                    _blend_mask_box(box, mask, lo, mask_box_weight)
+                    for box, mask, lo in zip(refined, masks, offsets)]).reshape(-1, 6)
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
             surface = (x[0, 1] > 0.5) & (x[0, 0].abs() < 1.0)
@@ -226,6 +238,17 @@ class RevealNet(nn.Module):
                 masks.append(surface[lo[0]:hi_b[0], lo[1]:hi_b[1], lo[2]:hi_b[2]].clone())
                 offsets.append(lo)
         return Detections(refined, scores, classes, masks, offsets)
+
+
+def _blend_mask_box(box: torch.Tensor, mask: torch.Tensor, lo: list[int],
+                    weight: float) -> torch.Tensor:
+    """``(6,)`` box moved ``weight`` of the way to the bounding box of ``mask`` (offset ``lo``)."""
+    idx = torch.nonzero(mask)
+    if idx.shape[0] == 0:
+        return box
+    offset = torch.as_tensor(lo, dtype=box.dtype, device=box.device)
+    mask_box = torch.cat([idx.min(dim=0).values + offset, idx.max(dim=0).values + 1 + offset])
+    return (1.0 - weight) * box + weight * mask_box
 
 
 def build_model(config: ModelConfig, anchors_vox) -> RevealNet:

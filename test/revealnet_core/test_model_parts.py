@@ -281,6 +281,28 @@ def test_detect_any_size(dims):
     assert det.scores.tolist() == sorted(det.scores.tolist(), reverse=True)
 
 
+def test_detect_moves_boxes_towards_the_completed_masks():
+    torch.manual_seed(0)
+    model = build_model(LITE, DEFAULT_ANCHORS_VOX).eval()
+    x, _ = _scene()
+    base = model.detect(x, None, score_threshold=0.0, max_detections=5)
+    full = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=1.0)
+    half = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.5)
+    assert base.boxes_vox.shape[0] > 0 and any(bool(m.any()) for m in base.masks)
+    for k, (mask, lo) in enumerate(zip(full.masks, full.offsets)):
+        assert torch.equal(mask, base.masks[k])
+        idx = torch.nonzero(mask)
+        if idx.shape[0] == 0:
+            assert torch.equal(full.boxes_vox[k], base.boxes_vox[k])
+            continue
+        lo_t = torch.tensor(lo, dtype=torch.float32)
+        expect = torch.cat([idx.min(0).values + lo_t, idx.max(0).values + 1 + lo_t])
+        assert torch.allclose(full.boxes_vox[k], expect)
+        assert torch.allclose(half.boxes_vox[k], 0.5 * (expect + base.boxes_vox[k]))
+    with pytest.raises(ValueError, match='mask_box_weight'):
+        model.detect(x, None, mask_box_weight=1.5)
+
+
 def test_ablation_switches_change_the_model():
     x, targets = _scene()
     no_color = build_model(get_config('lite', use_color=False), DEFAULT_ANCHORS_VOX)
