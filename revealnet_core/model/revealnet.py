@@ -226,10 +226,10 @@ class RevealNet(nn.Module):
             for logit, lo in self.completion_head(feats['f5'], refined, classes, dims):
                 masks.append(torch.sigmoid(logit) > 0.5)
                 offsets.append(lo)
-            if mask_box_weight > 0:
+            if mask_box_weight > 0 and masks:
                 refined = torch.stack([
                     _blend_mask_box(box, mask, lo, mask_box_weight)
-                    for box, mask, lo in zip(refined, masks, offsets)]).reshape(-1, 6)
+                    for box, mask, lo in zip(refined, masks, offsets)])
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
             surface = (x[0, 1] > 0.5) & (x[0, 0].abs() < 1.0)
