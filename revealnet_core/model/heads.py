@@ -72,8 +72,6 @@ class CompletionHead(nn.Module):
     def __init__(self, in_channels: int, channels: int, num_classes: int,
                  kernels: tuple[int, ...] = (9, 7, 5, 3, 1), margin_vox: int = 0):
         super().__init__()
-        if margin_vox < 0:
-            raise ValueError(f'margin_vox must be >= 0, got {margin_vox}')
         self.margin_vox = int(margin_vox)
         layers, c = [], in_channels
         for k in kernels[:-1]:
