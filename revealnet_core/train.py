@@ -12,7 +12,7 @@ included), ``best.pt`` (lowest validation loss, with ``--val``), ``log.csv`` and
 """
 
 import csv
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 import glob
 import math
 import os
@@ -36,6 +36,7 @@ class TrainConfig:
     # completion head off the ground, Adam (lr 1e-3) converges within a CPU-hour budget.
     optimizer: str | None = None
     lr: float | None = None               # None: 0.005 for sgd, 0.001 for adam
+    # On resume, an explicit ``lr`` restarts the schedule at that rate (else the saved one goes on).
     momentum: float = 0.9
     weight_decay: float = 0.0
     lr_decay_steps: int = 100_000         # step decay (paper: x0.1 every 100k of 200k steps)
@@ -47,6 +48,9 @@ class TrainConfig:
     val_crops: int = 8
     seed: int = 0
     num_workers: int = 1
+    # Replaces the model configuration's completion_iou_loss_weight (new or resumed run); None
+    # keeps it. Stored in the checkpoint's configuration like every model field.
+    completion_iou_loss_weight: float | None = None
 
     def optimizer_name(self, model_config: ModelConfig) -> str:
         name = self.optimizer or ('adam' if model_config.name == 'lite' else 'sgd')
@@ -245,6 +249,10 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
                 anchors = DEFAULT_ANCHORS_VOX
         torch.manual_seed(train_config.seed)
         model = build_model(model_config, anchors)
+    if train_config.completion_iou_loss_weight is not None:
+        model.config = replace(model.config,
+                               completion_iou_loss_weight=train_config.completion_iou_loss_weight)
+        model_config = model.config
     model.to(device)
     opt_name = train_config.optimizer_name(model_config)
     lr = train_config.learning_rate(model_config)
@@ -266,6 +274,11 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
             # The decay schedule given now wins over the one saved (a resumed run may shorten it).
             scheduler.step_size = train_config.lr_decay_steps
             scheduler.gamma = train_config.lr_decay_gamma
+        if train_config.lr is not None:      # warm restart at the rate asked for
+            for group in optimizer.param_groups:
+                group['lr'] = train_config.lr
+            scheduler.base_lrs = [train_config.lr] * len(optimizer.param_groups)
+            scheduler._last_lr = [train_config.lr] * len(optimizer.param_groups)
         start = int(state['step'])
         best_val = float(state.get('extra', {}).get('best_val', float('inf')))
     net = model

@@ -13,9 +13,13 @@ def add_arguments(parser) -> None:
     parser.add_argument('--anchors', default=None, help='anchors JSON (default: k-means)')
     parser.add_argument('--optimizer', default=None, choices=('sgd', 'adam'),
                         help='default: adam for lite, sgd (the paper) for paper')
-    parser.add_argument('--lr', type=float, default=None, help='default 0.005 sgd, 0.001 adam')
+    parser.add_argument('--lr', type=float, default=None,
+                        help='default 0.005 sgd, 0.001 adam; with --resume: restart at this rate')
     parser.add_argument('--lr-decay-steps', type=int, default=100_000,
                         help='multiply the learning rate by 0.1 every this many steps')
+    parser.add_argument('--completion-iou-loss', type=float, default=None, metavar='W',
+                        help='add W * (1 - soft IoU) per box to the completion BCE '
+                             '(default: the configuration\'s / checkpoint\'s, 0 = paper)')
     parser.add_argument('--checkpoint-every-s', type=float, default=300.0)
     parser.add_argument('--val-every', type=int, default=500)
     parser.add_argument('--workers', type=int, default=1, help='DataLoader workers for crops')
@@ -36,7 +40,8 @@ def run(args) -> int:
     train_config = TrainConfig(
         steps=args.steps, optimizer=args.optimizer, lr=args.lr,
         lr_decay_steps=args.lr_decay_steps, checkpoint_every_s=args.checkpoint_every_s,
-        val_every=args.val_every, seed=args.seed, num_workers=args.workers)
+        val_every=args.val_every, seed=args.seed, num_workers=args.workers,
+        completion_iou_loss_weight=args.completion_iou_loss)
     result = train(model_config, train_config, args.data, args.out, device=args.device,
                    resume=args.resume, val_dir=args.val, anchors_path=args.anchors,
                    threads=args.threads)

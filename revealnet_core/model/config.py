@@ -55,6 +55,7 @@ class ModelConfig:
     completion_iou: float = 0.5           # proposals with IoU >= this to a GT box train it
     completion_max_boxes: int = 8         # per crop (GT boxes + positive proposals)
     completion_margin_vox: int = 2        # crop = box grown by this per side (paper: 0)
+    completion_iou_loss_weight: float = 0.0   # + w * (1 - soft IoU) per box (paper: 0, BCE only)
     # Anchors: any axis above this is a 'large' anchor on F3 (paper: 1.125 m).
     large_anchor_m: float = 1.125
 
@@ -64,6 +65,9 @@ class ModelConfig:
         if self.completion_margin_vox < 0:
             raise ValueError(
                 f'completion_margin_vox must be >= 0, got {self.completion_margin_vox}')
+        if not self.completion_iou_loss_weight >= 0:
+            raise ValueError(f'completion_iou_loss_weight must be >= 0, '
+                             f'got {self.completion_iou_loss_weight}')
         if len(self.completion_kernels) < 1 or any(k % 2 == 0 for k in self.completion_kernels):
             raise ValueError(f'completion_kernels must be odd, got {self.completion_kernels}')
         for name in ('stream_channels', 'encoder_channels', 'decoder_channels', 'f5_channels',

@@ -39,10 +39,24 @@ def classification_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Ten
     return F.cross_entropy(logits, labels)
 
 
-def completion_loss(logits: list[torch.Tensor], targets: list[torch.Tensor]) -> torch.Tensor:
+def soft_iou(probs: torch.Tensor, target: torch.Tensor, eps: float = 1.0) -> torch.Tensor:
+    """
+    Differentiable IoU of occupancy probabilities and a binary target of the same shape:
+    ``sum(p t) / sum(p + t - p t)``, smoothed by ``eps`` voxels (1 for two empty masks).
+    """
+    t = target.to(probs.dtype)
+    inter = (probs * t).sum()
+    return (inter + eps) / ((probs + t - probs * t).sum() + eps)
+
+
+def completion_loss(logits: list[torch.Tensor], targets: list[torch.Tensor],
+                    soft_iou_weight: float = 0.0) -> torch.Tensor:
     """
     Instance completion: mean over boxes of the per-voxel mean BCE of each box's occupancy
-    logits ``(dx, dy, dz)`` against its target (GT complete mask restricted to the box).
+    logits ``(dx, dy, dz)`` against its target (GT complete mask restricted to the box), plus
+    ``soft_iou_weight * (1 - soft IoU)`` per box. The IoU term is ours (the paper uses BCE
+    only): thin completed surfaces are a small fraction of their box, so the voxel-mean BCE
+    barely tells a mask one voxel off from a right one, while the evaluation's mask IoU does.
     """
     if len(logits) != len(targets):
         raise ValueError(f'{len(logits)} predictions for {len(targets)} targets')
@@ -52,7 +66,10 @@ def completion_loss(logits: list[torch.Tensor], targets: list[torch.Tensor]) -> 
     for pred, target in zip(logits, targets):
         if pred.shape != target.shape:
             raise ValueError(f'prediction {tuple(pred.shape)} vs target {tuple(target.shape)}')
-        losses.append(F.binary_cross_entropy_with_logits(pred, target.to(pred.dtype)))
+        loss = F.binary_cross_entropy_with_logits(pred, target.to(pred.dtype))
+        if soft_iou_weight > 0:
+            loss = loss + soft_iou_weight * (1.0 - soft_iou(torch.sigmoid(pred), target))
+        losses.append(loss)
     return torch.stack(losses).mean()
 
 

@@ -170,7 +170,8 @@ class RevealNet(nn.Module):
             targets_c = [complete[g, lo[0]:lo[0] + p.shape[0], lo[1]:lo[1] + p.shape[1],
                                   lo[2]:lo[2] + p.shape[2]]
                          for g, (p, lo) in zip(which.tolist(), preds)]
-            out['completion'] = L.completion_loss([p for p, _ in preds], targets_c)
+            out['completion'] = L.completion_loss([p for p, _ in preds], targets_c,
+                                                  cfg.completion_iou_loss_weight)
             num_completion = len(preds)
         # Scene-level proxy completion on F5.
         proxy = feats['proxy'][0, 0, :dims[0], :dims[1], :dims[2]]

@@ -169,6 +169,30 @@ def test_losses_hand_made():
         L.completion_loss([torch.zeros(2, 2, 2)], [torch.zeros(2, 2, 1)])
 
 
+def test_soft_iou_term_of_the_completion_loss():
+    target = torch.zeros(4, 4, 4, dtype=torch.bool)
+    target[1, :, :] = True                                   # a one-voxel-thick wall of 16
+    shifted = torch.zeros(4, 4, 4, dtype=torch.bool)
+    shifted[2, :, :] = True                                  # the same wall one voxel off
+    # Hard masks: IoU (with the one-voxel smoothing) of equal and disjoint walls.
+    assert float(L.soft_iou(target.float(), target)) == pytest.approx(1.0)
+    assert float(L.soft_iou(shifted.float(), target)) == pytest.approx(1 / 33)
+    half = torch.full((4, 4, 4), 0.5)
+    assert float(L.soft_iou(half, target)) == pytest.approx((8 + 1) / (32 + 16 - 8 + 1))
+    right = torch.where(target, 6.0, -6.0)
+    wrong = torch.where(shifted, 6.0, -6.0)
+    bce = [float(L.completion_loss([p], [target])) for p in (right, wrong)]
+    with_iou = [float(L.completion_loss([p], [target], soft_iou_weight=0.5)) for p in (right, wrong)]
+    iou = [float(L.soft_iou(torch.sigmoid(p), target)) for p in (right, wrong)]
+    for b, w, i in zip(bce, with_iou, iou):
+        assert w == pytest.approx(b + 0.5 * (1 - i), rel=1e-5)
+    # The voxel-mean BCE of the one-voxel-off wall is small; the IoU term makes it count.
+    assert with_iou[1] - with_iou[0] > bce[1] - bce[0] + 0.4
+    logits = torch.zeros(4, 4, 4, requires_grad=True)
+    L.completion_loss([logits], [target], soft_iou_weight=1.0).backward()
+    assert (logits.grad[target] < 0).all() and (logits.grad[~target] > 0).all()
+
+
 def test_kmeans_anchors_recovers_clusters():
     rng = np.random.default_rng(0)
     truth = np.array([[6, 6, 8], [12, 12, 18], [40, 20, 16]], np.float32)
@@ -202,6 +226,10 @@ def test_configs():
         get_config('huge')
     with pytest.raises(ValueError, match='unknown ModelConfig'):
         ModelConfig.from_dict({'bogus': 1})
+    with pytest.raises(ValueError, match='completion_iou_loss_weight'):
+        get_config('lite', completion_iou_loss_weight=-1.0)
+    with pytest.raises(ValueError, match='completion_iou_loss_weight'):
+        get_config('lite', completion_iou_loss_weight=float('nan'))
 
 
 def test_completion_crop_grows_by_the_margin_and_stays_in_the_grid():

@@ -58,6 +58,22 @@ def test_resume_continues_exactly(data_dir, tmp_path):
     assert 'optimizer' in b and b['train_config']['optimizer'] == 'adam'
 
 
+def test_resume_restarts_the_rate_and_sets_the_iou_loss(data_dir, tmp_path):
+    first = _train(data_dir, tmp_path, 2)
+    assert load_checkpoint(first['checkpoint'])['config']['completion_iou_loss_weight'] == 0.0
+    config = TrainConfig(steps=4, num_workers=0, log_every=1, checkpoint_every_s=1e9, lr=2e-4,
+                         lr_decay_steps=4, completion_iou_loss_weight=0.5)
+    train(get_config('lite'), config, data_dir, str(tmp_path), resume=True, crop_config=CROPS,
+          progress=False, threads=1)
+    state = load_checkpoint(str(tmp_path / 'last.pt'))
+    assert state['step'] == 4 and state['config']['completion_iou_loss_weight'] == 0.5
+    with open(tmp_path / 'log.csv') as f:
+        rates = [float(r['lr']) for r in csv.DictReader(f)]
+    # The rate after each step: Adam's 1e-3, the restart at 2e-4, then x0.1 at step 4.
+    assert rates == pytest.approx([1e-3, 1e-3, 2e-4, 2e-5])
+    assert state['optimizer']['param_groups'][0]['lr'] == pytest.approx(2e-5)
+
+
 def test_train_and_anchors_commands(data_dir, tmp_path):
     anchors = tmp_path / 'anchors.json'
     assert cli_main(['anchors', '--data', data_dir, '--out', str(anchors), '--k', '3']) == 0
