@@ -15,6 +15,7 @@ import os
 import numpy as np
 import torch
 
+from revealnet_core.fusion.surface import observed_surface
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import CompletedObject, Keyframes
 
@@ -119,7 +120,7 @@ class RevealNetPredictor:
         x = torch.from_numpy(x_np)[None].to(self.device)
         det = self.model.detect(x, views, self.config.score_threshold, self.config.nms_iou,
                                 self.config.max_objects, self.config.mask_box_weight)
-        surface = known & (np.abs(tsdf_vox) < 1.0)
+        surface = observed_surface(tsdf_vox, known)
         origin = np.asarray(grid.origin_m, dtype=np.float64)
         vs = float(grid.voxel_size_m)
         objects = []

@@ -36,7 +36,7 @@ class TrainConfig:
     # completion head off the ground, Adam (lr 1e-3) converges within a CPU-hour budget.
     optimizer: str | None = None
     lr: float | None = None               # None: 0.005 for sgd, 0.001 for adam
-    # On resume, an explicit ``lr`` restarts the schedule at that rate (else the saved one goes on).
+    # On resume, an explicit ``lr`` restarts at that rate (else the saved rate goes on).
     momentum: float = 0.9
     weight_decay: float = 0.0
     lr_decay_steps: int = 100_000         # step decay (paper: x0.1 every 100k of 200k steps)

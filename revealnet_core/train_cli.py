@@ -19,7 +19,7 @@ def add_arguments(parser) -> None:
                         help='multiply the learning rate by 0.1 every this many steps')
     parser.add_argument('--completion-iou-loss', type=float, default=None, metavar='W',
                         help='add W * (1 - soft IoU) per box to the completion BCE '
-                             '(default: the configuration\'s / checkpoint\'s, 0 = paper)')
+                             "(default: the configuration's / checkpoint's, 0 = paper)")
     parser.add_argument('--checkpoint-every-s', type=float, default=300.0)
     parser.add_argument('--val-every', type=int, default=500)
     parser.add_argument('--workers', type=int, default=1, help='DataLoader workers for crops')

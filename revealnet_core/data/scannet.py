@@ -411,6 +411,7 @@ def scene_from_scannet(sens_path, scan: Scan2CADScan, shapenet_root,
     from revealnet_core.data.sample import ObjectAnnotation, SceneSample
     from revealnet_core.data.voxelize import lattice_offset, voxelize_mesh
     from revealnet_core.fusion import KeyframeConfig, KeyframeStore, TSDFConfig, TSDFVolume
+    from revealnet_core.fusion.surface import observed_surface
 
     volume = TSDFVolume(TSDFConfig(voxel_size_m=config.voxel_size_m,
                                    truncation_voxels=config.truncation_voxels,
@@ -432,7 +433,7 @@ def scene_from_scannet(sens_path, scan: Scan2CADScan, shapenet_root,
     if grid is None:
         raise ValueError(f'{os.fspath(sens_path)}: no frame with a valid pose and depth')
     crop = volume.extract(grid)
-    surface = crop.known & (np.abs(crop.tsdf_vox) < 1.0)
+    surface = observed_surface(crop.tsdf_vox, crop.known)
     v = config.voxel_size_m
     grid_lattice = lattice_offset(grid.origin_m, v)
     dims = np.asarray(grid.dims)

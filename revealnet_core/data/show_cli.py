@@ -18,6 +18,7 @@ def render_overview(sample, out_path: str, max_points: int = 20000) -> None:
 
     from revealnet_core.classes import CLASS_COLORS, CLASS_NAMES
     from revealnet_core.data.sample import paste_mask
+    from revealnet_core.fusion.surface import observed_surface
 
     rng = np.random.default_rng(0)
     grid = sample.grid
@@ -41,13 +42,13 @@ def render_overview(sample, out_path: str, max_points: int = 20000) -> None:
     else:
         ax.set_title('no keyframes')
     ax.axis('off')
-    surface = sample.known & (np.abs(sample.tsdf_vox) < 1.0)
+    surface = observed_surface(sample.tsdf_vox, sample.known)
     pts = centres(surface)
     z = pts[:, 2] if len(pts) else np.zeros(0)
     cols = plt.cm.viridis(np.clip(z / 2.2, 0, 1))[:, :3] if len(pts) else np.zeros((0, 3))
     pts, cols = thin(pts, cols)
     lo, hi = origin, np.asarray(grid.max_m)
-    for k, (title, P, C) in enumerate([('fused partial surface (|tsdf| < 1 voxel)', pts, cols)]):
+    for k, (title, P, C) in enumerate([('fused partial surface (observed voxels)', pts, cols)]):
         ax = fig.add_subplot(1, 3, 2 + k, projection='3d')
         ax.scatter(P[:, 0], P[:, 1], P[:, 2], c=C, s=0.5, depthshade=False)
         ax.set_title(title)

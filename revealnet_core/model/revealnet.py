@@ -14,6 +14,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
+from revealnet_core.fusion.surface import observed_surface
 from revealnet_core.geometry.boxes import box_iou, nms_3d
 from revealnet_core.model import losses as L
 from revealnet_core.model.anchors import split_anchors
@@ -233,7 +234,8 @@ class RevealNet(nn.Module):
                     for box, mask, lo in zip(refined, masks, offsets)])
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
-            surface = (x[0, 1] > 0.5) & (x[0, 0].abs() < 1.0)
+            surface = torch.from_numpy(observed_surface(
+                x[0, 0].cpu().numpy(), x[0, 1].cpu().numpy() > 0.5)).to(x.device)
             for box in refined:
                 lo, hi_b = box_crop_bounds(box, dims)
                 masks.append(surface[lo[0]:hi_b[0], lo[1]:hi_b[1], lo[2]:hi_b[2]].clone())

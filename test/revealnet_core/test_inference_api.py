@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from revealnet_core.fusion.surface import observed_surface
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.inference import (
     InferenceConfig,
@@ -104,7 +105,7 @@ def test_untrained_predictor_objects_are_consistent():
     assert 0 < len(objs) <= 5
     assert [o.summary() for o in objs] == \
         [o.summary() for o in again.predict(tsdf, known, grid, None)]
-    surface = known & (np.abs(tsdf) < 1)
+    surface = observed_surface(tsdf, known)
     for i, o in enumerate(objs):
         assert o.id == i and 0 <= o.class_id < 8 and 0.0 <= o.score <= 1.0
         lo = np.round((o.origin_m - np.asarray(grid.origin_m)) / 0.0469).astype(int)

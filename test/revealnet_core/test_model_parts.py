@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from revealnet_core.data.synthetic.trajectory import look_at
+from revealnet_core.fusion.surface import observed_surface
 from revealnet_core.model import losses as L
 from revealnet_core.model.anchors import (
     DEFAULT_ANCHORS_VOX,
@@ -182,7 +183,8 @@ def test_soft_iou_term_of_the_completion_loss():
     right = torch.where(target, 6.0, -6.0)
     wrong = torch.where(shifted, 6.0, -6.0)
     bce = [float(L.completion_loss([p], [target])) for p in (right, wrong)]
-    with_iou = [float(L.completion_loss([p], [target], soft_iou_weight=0.5)) for p in (right, wrong)]
+    with_iou = [float(L.completion_loss([p], [target], soft_iou_weight=0.5))
+                for p in (right, wrong)]
     iou = [float(L.soft_iou(torch.sigmoid(p), target)) for p in (right, wrong)]
     for b, w, i in zip(bce, with_iou, iou):
         assert w == pytest.approx(b + 0.5 * (1 - i), rel=1e-5)
@@ -350,7 +352,7 @@ def test_ablation_switches_change_the_model():
                           DEFAULT_ANCHORS_VOX).eval()
     assert no_comp.completion_head is None
     det = no_comp.detect(x, None, score_threshold=0.0, max_detections=3)
-    surface = (x[0, 1] > 0.5) & (x[0, 0].abs() < 1)
+    surface = torch.from_numpy(observed_surface(x[0, 0].numpy(), x[0, 1].numpy() > 0.5))
     for mask, lo in zip(det.masks, det.offsets):
         sx, sy, sz = mask.shape
         assert torch.equal(mask, surface[lo[0]:lo[0] + sx, lo[1]:lo[1] + sy, lo[2]:lo[2] + sz])
