@@ -29,7 +29,7 @@ class InferenceConfig:
     score_threshold: float = 0.5       # minimum class probability of a detection
     max_views: int = 20                # keyframes back-projected per call (greedy coverage)
     nms_iou: float = 0.3               # class-wise NMS of the final boxes
-    mask_box_weight: float = 0.5       # final box = (1 - w) regressed + w completed mask's bbox
+    mask_box_weight: float = 0.75      # final box = (1 - w) regressed + w completed mask's box
     max_objects: int = 64
 
 

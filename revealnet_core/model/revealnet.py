@@ -198,8 +198,8 @@ class RevealNet(nn.Module):
         Detect and complete the objects of one scene (class-wise NMS on refined boxes).
 
         With the completion head, each final box is ``(1 - mask_box_weight) * regressed box +
-        mask_box_weight * bounding box of its completed mask`` (the mask is left as predicted;
-        an empty mask keeps the regressed box).
+        mask_box_weight * box of its completed mask`` (:func:`mask_box`; the mask is left as
+        predicted; an empty mask keeps the regressed box).
         """
         if not 0.0 <= mask_box_weight <= 1.0:
             raise ValueError(f'mask_box_weight must be in [0, 1], got {mask_box_weight}')
@@ -243,15 +243,29 @@ class RevealNet(nn.Module):
         return Detections(refined, scores, classes, masks, offsets)
 
 
-def _blend_mask_box(box: torch.Tensor, mask: torch.Tensor, lo: list[int],
-                    weight: float) -> torch.Tensor:
-    """``(6,)`` box moved ``weight`` of the way to the bounding box of ``mask`` (offset ``lo``)."""
+def mask_box(mask: torch.Tensor, lo: list[int]) -> torch.Tensor | None:
+    """
+    ``(6,)`` box of a completed surface mask (offset ``lo``) in input voxels, or None if empty.
+
+    It spans the centres of the extreme voxels, not their outer faces: the object's extreme
+    surface point lies somewhere inside its boundary voxel, half a voxel in on average, so the
+    voxels' outer bounds would make every box one voxel too long per axis (a 6-voxel trash bin
+    would lose a third of its box IoU).
+    """
     idx = torch.nonzero(mask)
     if idx.shape[0] == 0:
+        return None
+    offset = torch.as_tensor(lo, dtype=torch.float32, device=mask.device) + 0.5
+    return torch.cat([idx.min(dim=0).values + offset, idx.max(dim=0).values + offset])
+
+
+def _blend_mask_box(box: torch.Tensor, mask: torch.Tensor, lo: list[int],
+                    weight: float) -> torch.Tensor:
+    """``(6,)`` box moved ``weight`` of the way to :func:`mask_box` (unchanged if empty)."""
+    m_box = mask_box(mask, lo)
+    if m_box is None:
         return box
-    offset = torch.as_tensor(lo, dtype=box.dtype, device=box.device)
-    mask_box = torch.cat([idx.min(dim=0).values + offset, idx.max(dim=0).values + 1 + offset])
-    return (1.0 - weight) * box + weight * mask_box
+    return (1.0 - weight) * box + weight * m_box.to(box.dtype)
 
 
 def build_model(config: ModelConfig, anchors_vox) -> RevealNet:

@@ -19,7 +19,7 @@ from revealnet_core.model.anchors import (
 from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, surface_candidates
 from revealnet_core.model.config import get_config, LITE, ModelConfig, PAPER
 from revealnet_core.model.heads import box_crop_bounds, CompletionHead
-from revealnet_core.model.revealnet import build_model, Targets
+from revealnet_core.model.revealnet import build_model, mask_box, Targets
 from revealnet_core.model.roi import roi_pool_3d
 from revealnet_core.model.rpn import (
     decode_deltas,
@@ -311,6 +311,17 @@ def test_detect_any_size(dims):
     assert det.scores.tolist() == sorted(det.scores.tolist(), reverse=True)
 
 
+def test_mask_box_spans_the_centres_of_the_extreme_voxels():
+    # Voxels 1..5 along x: the extreme surface points lie somewhere in [1, 2) and [5, 6), so
+    # the box spans the centres 1.5 .. 5.5 (expected error 1/4 voxel, outer faces: 1/2).
+    mask = torch.zeros(8, 4, 4, dtype=torch.bool)
+    mask[1:6, 1, 1] = True
+    mask[3, 2, 1] = True
+    box = mask_box(mask, [10, 20, 30])
+    assert box.tolist() == [11.5, 21.5, 31.5, 15.5, 22.5, 31.5]
+    assert mask_box(torch.zeros(2, 2, 2, dtype=torch.bool), [0, 0, 0]) is None
+
+
 def test_detect_moves_boxes_towards_the_completed_masks():
     torch.manual_seed(0)
     model = build_model(LITE, DEFAULT_ANCHORS_VOX).eval()
@@ -326,7 +337,8 @@ def test_detect_moves_boxes_towards_the_completed_masks():
             assert torch.equal(full.boxes_vox[k], base.boxes_vox[k])
             continue
         lo_t = torch.tensor(lo, dtype=torch.float32)
-        expect = torch.cat([idx.min(0).values + lo_t, idx.max(0).values + 1 + lo_t])
+        # From the centre of the lowest voxel to the centre of the highest one.
+        expect = torch.cat([idx.min(0).values + lo_t + 0.5, idx.max(0).values + lo_t + 0.5])
         assert torch.allclose(full.boxes_vox[k], expect)
         assert torch.allclose(half.boxes_vox[k], 0.5 * (expect + base.boxes_vox[k]))
     with pytest.raises(ValueError, match='mask_box_weight'):
