@@ -26,10 +26,11 @@ DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'weig
 class InferenceConfig:
     weights_path: str | None = None    # None = the shipped revealnet_core/weights/lite.pt
     device: str = 'cpu'
-    score_threshold: float = 0.5       # minimum class probability of a detection
+    score_threshold: float = 0.5       # minimum score of a detection (see mask_scoring)
     max_views: int = 20                # keyframes back-projected per call (greedy coverage)
     nms_iou: float = 0.3               # class-wise NMS of the final boxes
     mask_box_weight: float = 0.75      # final box = (1 - w) regressed + w completed mask's box
+    mask_scoring: bool = True          # score = class probability x mean mask probability
     max_objects: int = 64
 
 
@@ -119,7 +120,8 @@ class RevealNetPredictor:
                                               self.device)
         x = torch.from_numpy(x_np)[None].to(self.device)
         det = self.model.detect(x, views, self.config.score_threshold, self.config.nms_iou,
-                                self.config.max_objects, self.config.mask_box_weight)
+                                self.config.max_objects, self.config.mask_box_weight,
+                                self.config.mask_scoring)
         surface = observed_surface(tsdf_vox, known)
         origin = np.asarray(grid.origin_m, dtype=np.float64)
         vs = float(grid.voxel_size_m)

@@ -193,13 +193,17 @@ class RevealNet(nn.Module):
     @torch.no_grad()
     def detect(self, x: torch.Tensor, views: ColorViews | None = None,
                score_threshold: float = 0.5, nms_iou: float = 0.3,
-               max_detections: int = 64, mask_box_weight: float = 0.0) -> Detections:
+               max_detections: int = 64, mask_box_weight: float = 0.0,
+               mask_scoring: bool = False) -> Detections:
         """
         Detect and complete the objects of one scene (class-wise NMS on refined boxes).
 
         With the completion head, each final box is ``(1 - mask_box_weight) * regressed box +
         mask_box_weight * box of its completed mask`` (:func:`mask_box`; the mask is left as
-        predicted; an empty mask keeps the regressed box).
+        predicted; an empty mask keeps the regressed box). With ``mask_scoring`` a detection's
+        score is its class probability times the mean occupancy probability of its mask's
+        voxels (0 for an empty mask), and detections below ``score_threshold`` after that are
+        dropped: a confident, well-localised object gets a confident mask.
         """
         if not 0.0 <= mask_box_weight <= 1.0:
             raise ValueError(f'mask_box_weight must be in [0, 1], got {mask_box_weight}')
@@ -225,9 +229,19 @@ class RevealNet(nn.Module):
         refined, scores, classes = refined[keep], scores[keep], classes[keep]
         masks, offsets = [], []
         if self.completion_head is not None and cfg.use_completion:
+            maskness = []
             for logit, lo in self.completion_head(feats['f5'], refined, classes, dims):
-                masks.append(torch.sigmoid(logit) > 0.5)
+                prob = torch.sigmoid(logit)
+                masks.append(prob > 0.5)
                 offsets.append(lo)
+                maskness.append(prob[masks[-1]].mean() if masks[-1].any() else prob.new_zeros(()))
+            if mask_scoring and masks:
+                scores = scores * torch.stack(maskness).to(scores.dtype)
+                keep = torch.nonzero(scores >= score_threshold, as_tuple=False)[:, 0]
+                keep = keep[torch.argsort(scores[keep], descending=True)].tolist()
+                refined, scores, classes = refined[keep], scores[keep], classes[keep]
+                masks = [masks[k] for k in keep]
+                offsets = [offsets[k] for k in keep]
             if mask_box_weight > 0 and masks:
                 refined = torch.stack([
                     _blend_mask_box(box, mask, lo, mask_box_weight)

@@ -345,6 +345,30 @@ def test_detect_moves_boxes_towards_the_completed_masks():
         model.detect(x, None, mask_box_weight=1.5)
 
 
+def test_mask_scoring_multiplies_by_the_mask_confidence():
+    torch.manual_seed(0)
+    model = build_model(LITE, DEFAULT_ANCHORS_VOX).eval()
+    x, _ = _scene()
+    base = model.detect(x, None, score_threshold=0.0, max_detections=6)
+    scored = model.detect(x, None, score_threshold=0.0, max_detections=6, mask_scoring=True)
+    with torch.no_grad():
+        f5 = model.features(x, None)['f5']
+        heads = model.completion_head(f5, base.boxes_vox, base.classes, tuple(x.shape[2:]))
+    expect = []
+    for score, (logit, _) in zip(base.scores, heads):
+        prob = torch.sigmoid(logit)
+        expect.append(float(score) * (float(prob[prob > 0.5].mean()) if (prob > 0.5).any() else 0))
+    assert base.scores.shape[0] == len(expect) > 1
+    assert scored.scores.tolist() == pytest.approx(sorted(expect, reverse=True), rel=1e-5)
+    for k, score in enumerate(scored.scores.tolist()):     # boxes and masks follow their scores
+        j = int(np.argmin([abs(e - score) for e in expect]))
+        assert torch.equal(scored.boxes_vox[k], base.boxes_vox[j])
+        assert torch.equal(scored.masks[k], base.masks[j])
+    threshold = float(np.median(expect))
+    high = model.detect(x, None, score_threshold=threshold, max_detections=6, mask_scoring=True)
+    assert (high.scores >= threshold).all() and len(high.masks) == high.scores.shape[0]
+
+
 def test_ablation_switches_change_the_model():
     x, targets = _scene()
     no_color = build_model(get_config('lite', use_color=False), DEFAULT_ANCHORS_VOX)
