@@ -31,7 +31,7 @@ def test_crossings_along_every_axis():
     tsdf[1, 1, 1] = -1.5                    # a small solid blob in the centre, seen obliquely
     surface = observed_surface(tsdf, np.ones_like(tsdf, bool))
     expect = np.zeros_like(surface)
-    expect[1, 1, 1] = True                   # crossings at 1.5 / 4.5 = 1/3 from the neighbours
+    expect[1, 1, 1] = True                   # crossings 1.5 / 4.5 = 1/3 from the centre
     np.testing.assert_array_equal(surface, expect)
     tsdf[1, 1, 1] = -4.5                    # crossings 3 / 7.5 = 0.4 from the neighbours:
     surface = observed_surface(tsdf, np.ones_like(tsdf, bool))
