@@ -234,7 +234,9 @@ class RevealNet(nn.Module):
                 prob = torch.sigmoid(logit)
                 masks.append(prob > 0.5)
                 offsets.append(lo)
-                maskness.append(prob[masks[-1]].mean() if masks[-1].any() else prob.new_zeros(()))
+                if mask_scoring:
+                    maskness.append(prob[masks[-1]].mean() if masks[-1].any()
+                                    else prob.new_zeros(()))
             if mask_scoring and masks:
                 scores = scores * torch.stack(maskness).to(scores.dtype)
                 keep = torch.nonzero(scores >= score_threshold, as_tuple=False)[:, 0]
