@@ -31,6 +31,7 @@ class InferenceConfig:
     nms_iou: float = 0.3               # class-wise NMS of the final boxes
     mask_box_weight: float = 0.75      # final box = (1 - w) regressed + w completed mask's box
     mask_scoring: bool = True          # score = class probability x mean mask probability
+    recomplete: bool = True            # complete again on the mask-blended box (needs w > 0)
     max_objects: int = 64
 
 
@@ -121,7 +122,7 @@ class RevealNetPredictor:
         x = torch.from_numpy(x_np)[None].to(self.device)
         det = self.model.detect(x, views, self.config.score_threshold, self.config.nms_iou,
                                 self.config.max_objects, self.config.mask_box_weight,
-                                self.config.mask_scoring)
+                                self.config.mask_scoring, self.config.recomplete)
         surface = observed_surface(tsdf_vox, known)
         origin = np.asarray(grid.origin_m, dtype=np.float64)
         vs = float(grid.voxel_size_m)

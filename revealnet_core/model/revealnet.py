@@ -194,7 +194,7 @@ class RevealNet(nn.Module):
     def detect(self, x: torch.Tensor, views: ColorViews | None = None,
                score_threshold: float = 0.5, nms_iou: float = 0.3,
                max_detections: int = 64, mask_box_weight: float = 0.0,
-               mask_scoring: bool = False) -> Detections:
+               mask_scoring: bool = False, recomplete: bool = False) -> Detections:
         """
         Detect and complete the objects of one scene (class-wise NMS on refined boxes).
 
@@ -203,7 +203,11 @@ class RevealNet(nn.Module):
         predicted; an empty mask keeps the regressed box). With ``mask_scoring`` a detection's
         score is its class probability times the mean occupancy probability of its mask's
         voxels (0 for an empty mask), and detections below ``score_threshold`` after that are
-        dropped: a confident, well-localised object gets a confident mask.
+        dropped: a confident, well-localised object gets a confident mask. With ``recomplete``
+        (and ``mask_box_weight > 0``) the completion head runs a second time, on the boxes
+        moved towards their first masks, and those second masks are the output (the final box
+        is blended with the second mask's box; the scores stay those of the first pass): the
+        first crop, from a regressed box, can cut off part of the object.
         """
         if not 0.0 <= mask_box_weight <= 1.0:
             raise ValueError(f'mask_box_weight must be in [0, 1], got {mask_box_weight}')
@@ -229,14 +233,8 @@ class RevealNet(nn.Module):
         refined, scores, classes = refined[keep], scores[keep], classes[keep]
         masks, offsets = [], []
         if self.completion_head is not None and cfg.use_completion:
-            maskness = []
-            for logit, lo in self.completion_head(feats['f5'], refined, classes, dims):
-                prob = torch.sigmoid(logit)
-                masks.append(prob > 0.5)
-                offsets.append(lo)
-                if mask_scoring:
-                    maskness.append(prob[masks[-1]].mean() if masks[-1].any()
-                                    else prob.new_zeros(()))
+            masks, offsets, maskness = self._complete(feats['f5'], refined, classes, dims,
+                                                      mask_scoring)
             if mask_scoring and masks:
                 scores = scores * torch.stack(maskness).to(scores.dtype)
                 keep = torch.nonzero(scores >= score_threshold, as_tuple=False)[:, 0]
@@ -248,6 +246,11 @@ class RevealNet(nn.Module):
                 refined = torch.stack([
                     _blend_mask_box(box, mask, lo, mask_box_weight)
                     for box, mask, lo in zip(refined, masks, offsets)])
+                if recomplete:
+                    masks, offsets, _ = self._complete(feats['f5'], refined, classes, dims)
+                    refined = torch.stack([
+                        _blend_mask_box(box, mask, lo, mask_box_weight)
+                        for box, mask, lo in zip(refined, masks, offsets)])
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
             surface = torch.from_numpy(observed_surface(
@@ -257,6 +260,19 @@ class RevealNet(nn.Module):
                 masks.append(surface[lo[0]:hi_b[0], lo[1]:hi_b[1], lo[2]:hi_b[2]].clone())
                 offsets.append(lo)
         return Detections(refined, scores, classes, masks, offsets)
+
+    def _complete(self, f5: torch.Tensor, boxes: torch.Tensor, classes: torch.Tensor, dims,
+                  confidences: bool = False) -> tuple[list, list, list]:
+        """Masks (probability > 0.5), crop offsets and, if asked, mean mask probabilities."""
+        masks, offsets, maskness = [], [], []
+        for logit, lo in self.completion_head(f5, boxes, classes, dims):
+            prob = torch.sigmoid(logit)
+            masks.append(prob > 0.5)
+            offsets.append(lo)
+            if confidences:
+                maskness.append(prob[masks[-1]].mean() if masks[-1].any()
+                                else prob.new_zeros(()))
+        return masks, offsets, maskness
 
 
 def mask_box(mask: torch.Tensor, lo: list[int]) -> torch.Tensor | None:

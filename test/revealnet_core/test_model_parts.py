@@ -19,7 +19,7 @@ from revealnet_core.model.anchors import (
 from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, surface_candidates
 from revealnet_core.model.config import get_config, LITE, ModelConfig, PAPER
 from revealnet_core.model.heads import box_crop_bounds, CompletionHead
-from revealnet_core.model.revealnet import build_model, mask_box, Targets
+from revealnet_core.model.revealnet import _blend_mask_box, build_model, mask_box, Targets
 from revealnet_core.model.roi import roi_pool_3d
 from revealnet_core.model.rpn import (
     decode_deltas,
@@ -343,6 +343,35 @@ def test_detect_moves_boxes_towards_the_completed_masks():
         assert torch.allclose(half.boxes_vox[k], 0.5 * (expect + base.boxes_vox[k]))
     with pytest.raises(ValueError, match='mask_box_weight'):
         model.detect(x, None, mask_box_weight=1.5)
+
+
+def test_recomplete_completes_again_on_the_blended_boxes():
+    torch.manual_seed(0)
+    model = build_model(LITE, DEFAULT_ANCHORS_VOX).eval()
+    x, _ = _scene()
+    dims = tuple(x.shape[2:])
+    once = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.75)
+    twice = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.75,
+                         recomplete=True)
+    assert torch.equal(once.scores, twice.scores) and torch.equal(once.classes, twice.classes)
+    with torch.no_grad():
+        f5 = model.features(x, None)['f5']
+        heads = model.completion_head(f5, once.boxes_vox, once.classes, dims)
+    assert len(heads) == len(twice.masks) > 0
+    moved = 0
+    for k, (logit, lo) in enumerate(heads):
+        # The second pass crops at the first pass's final (blended) boxes ...
+        assert twice.offsets[k] == lo
+        assert torch.equal(twice.masks[k], torch.sigmoid(logit) > 0.5)
+        # ... and its boxes are blended again with the second masks.
+        expect = _blend_mask_box(once.boxes_vox[k], twice.masks[k], lo, 0.75)
+        assert torch.allclose(twice.boxes_vox[k], expect)
+        moved += int(twice.offsets[k] != once.offsets[k])
+    assert moved > 0
+    # Without the mask box there is nothing to complete again on.
+    plain = model.detect(x, None, score_threshold=0.0, max_detections=5, recomplete=True)
+    base = model.detect(x, None, score_threshold=0.0, max_detections=5)
+    assert all(torch.equal(a, b) for a, b in zip(plain.masks, base.masks))
 
 
 def test_mask_scoring_multiplies_by_the_mask_confidence():
