@@ -243,14 +243,10 @@ class RevealNet(nn.Module):
                 masks = [masks[k] for k in keep]
                 offsets = [offsets[k] for k in keep]
             if mask_box_weight > 0 and masks:
-                refined = torch.stack([
-                    _blend_mask_box(box, mask, lo, mask_box_weight)
-                    for box, mask, lo in zip(refined, masks, offsets)])
+                refined = _blend_mask_boxes(refined, masks, offsets, mask_box_weight)
                 if recomplete:
                     masks, offsets, _ = self._complete(feats['f5'], refined, classes, dims)
-                    refined = torch.stack([
-                        _blend_mask_box(box, mask, lo, mask_box_weight)
-                        for box, mask, lo in zip(refined, masks, offsets)])
+                    refined = _blend_mask_boxes(refined, masks, offsets, mask_box_weight)
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
             surface = torch.from_numpy(observed_surface(
@@ -298,6 +294,13 @@ def _blend_mask_box(box: torch.Tensor, mask: torch.Tensor, lo: list[int],
     if m_box is None:
         return box
     return (1.0 - weight) * box + weight * m_box.to(box.dtype)
+
+
+def _blend_mask_boxes(boxes: torch.Tensor, masks: list, offsets: list,
+                      weight: float) -> torch.Tensor:
+    """``(N, 6)`` boxes each moved ``weight`` of the way to its mask's box."""
+    return torch.stack([_blend_mask_box(box, mask, lo, weight)
+                        for box, mask, lo in zip(boxes, masks, offsets)])
 
 
 def build_model(config: ModelConfig, anchors_vox) -> RevealNet:
