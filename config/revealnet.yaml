@@ -50,6 +50,9 @@
     score_threshold: 0.5
     # Keyframes the network back-projects colour features from.
     max_views: 20
+    # Network passes on flipped / rotated copies of the scene, fused (1, 2, 4 or 8): 8 is the
+    # most accurate, 1 about 8x faster.
+    augmentations: 8
     # Run completion periodically at this rate; 0 = only on ~/complete.
     complete_rate_hz: 0.0
     # Also publish the fused surface on ~/scene/mesh at this rate (it is always published after

@@ -6,7 +6,9 @@ flags, its lattice-aligned :class:`Grid` and the colour keyframes, runs the netw
 whole grid and returns :class:`CompletedObject`\\ s in the world frame (metres). An object's
 occupancy lives on the scene lattice: voxel (0, 0, 0) of ``occupancy`` is scene voxel
 ``offset``, so ``origin_m = grid.origin_m + offset * voxel_size_m``. ``observed`` marks the
-occupied voxels on the observed surface (known and ``|tsdf| < 1`` voxel).
+occupied voxels on the observed surface (known and ``|tsdf| < 1`` voxel). With
+``InferenceConfig.augmentations > 1`` the network runs on that many flipped / rotated copies of
+the scene and the detections are fused (:mod:`revealnet_core.test_time_augmentation`).
 """
 
 from dataclasses import dataclass
@@ -18,6 +20,13 @@ import torch
 from revealnet_core.fusion.surface import observed_surface
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import CompletedObject, Keyframes
+from revealnet_core.test_time_augmentation import (
+    augment_scene,
+    AUGMENTATIONS,
+    fuse_passes,
+    pass_to_scene,
+    PassDetections,
+)
 
 DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'weights', 'lite.pt')
 
@@ -33,6 +42,14 @@ class InferenceConfig:
     mask_scoring: bool = True          # score = class probability x mean mask probability
     recomplete: bool = True            # complete again on the mask-blended box (needs w > 0)
     max_objects: int = 64
+    augmentations: int = 8             # passes on flipped / rotated copies, fused (1, 2, 4, 8)
+    cluster_iou: float = 0.4           # box IoU that fuses detections of different passes
+
+    def __post_init__(self):
+        if self.augmentations not in (1, 2, 4, 8):
+            raise ValueError(f'augmentations must be 1, 2, 4 or 8, got {self.augmentations}')
+        if not 0.0 < self.cluster_iou <= 1.0:
+            raise ValueError(f'cluster_iou must be in (0, 1], got {self.cluster_iou}')
 
 
 def network_input(tsdf_vox: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -102,7 +119,6 @@ class RevealNetPredictor:
         Returns:
             objects by decreasing score, ids 0..K-1.
         """
-        from revealnet_core.model.color import ColorViews
         x_np = network_input(tsdf_vox, known)
         if tuple(grid.dims) != x_np.shape[1:]:
             raise ValueError(f'grid dims {tuple(grid.dims)} do not match arrays {x_np.shape[1:]}')
@@ -114,28 +130,57 @@ class RevealNetPredictor:
             return []
         known = np.asarray(known, dtype=bool)
         tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
-        views = None
         if keyframes is not None and len(keyframes) > 0 and self.model.config.use_color:
             keyframes = self._select_views(keyframes, tsdf_vox, known, grid)
-            views = ColorViews.from_keyframes(keyframes, grid.origin_m, grid.voxel_size_m,
-                                              self.device)
-        x = torch.from_numpy(x_np)[None].to(self.device)
-        det = self.model.detect(x, views, self.config.score_threshold, self.config.nms_iou,
-                                self.config.max_objects, self.config.mask_box_weight,
-                                self.config.mask_scoring, self.config.recomplete)
-        surface = observed_surface(tsdf_vox, known)
+        else:
+            keyframes = None
+        passes = [self._detect_pass(x_np, grid, keyframes, flip_x, quarter_turns)
+                  for flip_x, quarter_turns in AUGMENTATIONS[:self.config.augmentations]]
+        if len(passes) > 1:
+            det = fuse_passes(passes, self.config.cluster_iou)
+            keep = np.nonzero(det.scores >= self.config.score_threshold)[0]
+            keep = keep[:self.config.max_objects]
+        else:
+            det = passes[0]
+            keep = np.arange(len(det))
+        return self._objects(det, keep, grid, observed_surface(tsdf_vox, known))
+
+    def _detect_pass(self, x_np: np.ndarray, grid: Grid, keyframes: Keyframes | None,
+                     flip_x: bool, quarter_turns: int) -> PassDetections:
+        """Detections on one augmented copy of the scene, mapped back to its voxels."""
+        from revealnet_core.model.color import ColorViews
+        scene = augment_scene(x_np, grid, keyframes, flip_x, quarter_turns)
+        views = None
+        if scene.keyframes is not None:
+            views = ColorViews.from_keyframes(scene.keyframes, scene.grid.origin_m,
+                                              scene.grid.voxel_size_m, self.device)
+        x = torch.from_numpy(scene.input)[None].to(self.device)
+        c = self.config
+        det = self.model.detect(x, views, c.score_threshold, c.nms_iou, c.max_objects,
+                                c.mask_box_weight, c.mask_scoring, c.recomplete)
+        # The 'no completion' ablation has no probabilities: its masks are certain.
+        probs = det.mask_probs or [m.float() for m in det.masks]
+        return pass_to_scene(det.boxes_vox.cpu().numpy().astype(np.float64),
+                             det.scores.cpu().numpy(), det.classes.cpu().numpy(),
+                             [p.cpu().numpy() for p in probs], det.offsets, scene.M_vox,
+                             flip_x, quarter_turns)
+
+    @staticmethod
+    def _objects(det: PassDetections, keep: np.ndarray, grid: Grid,
+                 surface: np.ndarray) -> list[CompletedObject]:
+        """``CompletedObject``\\ s (world frame) of the detections ``keep``, ids 0..K-1."""
         origin = np.asarray(grid.origin_m, dtype=np.float64)
         vs = float(grid.voxel_size_m)
         objects = []
-        boxes = det.boxes_vox.cpu().numpy().astype(np.float64)
-        for k in range(boxes.shape[0]):
-            occ = det.masks[k].cpu().numpy().astype(bool)
+        for k in keep:
+            occ = det.probs[k] > 0.5
             lo = np.asarray(det.offsets[k], dtype=np.int64)
             hi = lo + np.asarray(occ.shape)
             observed = occ & surface[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+            box = det.boxes_vox[k]
             objects.append(CompletedObject(
-                id=k, class_id=int(det.classes[k]), score=float(det.scores[k]),
-                box_min_m=origin + boxes[k, :3] * vs, box_max_m=origin + boxes[k, 3:] * vs,
+                id=len(objects), class_id=int(det.classes[k]), score=float(det.scores[k]),
+                box_min_m=origin + box[:3] * vs, box_max_m=origin + box[3:] * vs,
                 origin_m=origin + lo * vs, voxel_size_m=vs, occupancy=occ, observed=observed,
                 extra={'offset_vox': lo.tolist()}))
         return objects

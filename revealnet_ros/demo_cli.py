@@ -11,6 +11,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--seed', type=int, default=None, help='demo scene seed')
     parser.add_argument('--score-threshold', type=float, default=None,
                         help='minimum detection score (default: the predictor default)')
+    parser.add_argument('--augmentations', type=int, default=None, choices=(1, 2, 4, 8),
+                        help='network passes on flipped / rotated copies of the scene, fused '
+                             '(default: the predictor default, 8; 1 is ~8x faster)')
     parser.add_argument('--no-progress', action='store_true', help='hide progress bars')
 
 
@@ -26,6 +29,8 @@ def run(args: argparse.Namespace) -> int:
     inference = InferenceConfig(weights_path=args.weights, device=args.device)
     if args.score_threshold is not None:
         inference = replace(inference, score_threshold=args.score_threshold)
+    if args.augmentations is not None:
+        inference = replace(inference, augmentations=args.augmentations)
     try:
         predictor = RevealNetPredictor(inference)
     except (FileNotFoundError, ValueError) as err:

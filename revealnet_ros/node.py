@@ -163,11 +163,13 @@ def build_predictor(config: NodeConfig):
     if config.untrained_model:
         predictor = inference.untrained_predictor(device=config.device,
                                                   score_threshold=config.score_threshold)
-        predictor.config = dataclasses.replace(predictor.config, max_views=config.max_views)
+        predictor.config = dataclasses.replace(predictor.config, max_views=config.max_views,
+                                               augmentations=config.augmentations)
     else:
         predictor = inference.RevealNetPredictor(inference.InferenceConfig(
             weights_path=config.weights_path or None, device=config.device,
-            score_threshold=config.score_threshold, max_views=config.max_views))
+            score_threshold=config.score_threshold, max_views=config.max_views,
+            augmentations=config.augmentations))
     model_voxel_m = float(predictor.model.config.voxel_size_m)
     if abs(model_voxel_m - config.voxel_size_m) > 0.01 * model_voxel_m:
         raise ValueError(f'the network works at voxel_size_m={model_voxel_m}, the node is set '

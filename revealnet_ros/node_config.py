@@ -51,6 +51,9 @@ PARAMETERS: tuple[tuple[str, object, str], ...] = (
      'with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.'),
     ('score_threshold', 0.5, 'Detections scoring below this are not reported.'),
     ('max_views', 20, 'Keyframes the network back-projects colour features from.'),
+    ('augmentations', 8,
+     'Network passes on flipped / rotated copies of the scene, fused (1, 2, 4 or 8): 8 is the '
+     'most accurate, 1 about 8x faster.'),
     ('complete_rate_hz', 0.0, 'Run completion periodically at this rate; 0 = only on ~/complete.'),
     ('mesh_rate_hz', 0.0,
      'Also publish the fused surface on ~/scene/mesh at this rate (it is always published after '
@@ -94,6 +97,7 @@ class NodeConfig:
     torch_threads: int = 1
     score_threshold: float = 0.5
     max_views: int = 20
+    augmentations: int = 8
     complete_rate_hz: float = 0.0
     mesh_rate_hz: float = 0.0
     mesh_max_triangles: int = 20000
@@ -123,6 +127,8 @@ class NodeConfig:
         if self.min_depth_m >= self.max_depth_m:
             raise ValueError(f'min_depth_m ({self.min_depth_m}) must be below max_depth_m '
                              f'({self.max_depth_m})')
+        if self.augmentations not in (1, 2, 4, 8):
+            raise ValueError(f'augmentations must be 1, 2, 4 or 8, got {self.augmentations!r}')
         if not self.world_frame:
             raise ValueError('world_frame must not be empty')
 

@@ -21,6 +21,9 @@ def add_arguments(parser) -> None:
                        help='checkpoint (default: the shipped weights)')
     model.add_argument('--device', default='cpu', help="torch device, e.g. 'cpu', 'cuda'")
     model.add_argument('--score-threshold', type=float, default=0.5)
+    model.add_argument('--augmentations', type=int, default=8, choices=(1, 2, 4, 8),
+                       help='network passes on flipped / rotated copies of the scene, fused '
+                            '(default 8; 1 is ~8x faster)')
     model.add_argument('--complete-every', type=int, default=0, metavar='N',
                        help='also complete every N fused frames (written to --out-bag)')
     fusion = parser.add_argument_group('fusion')
@@ -63,7 +66,8 @@ def run(args) -> int:
     try:
         config = config_from_args(args)
         predictor = RevealNetPredictor(InferenceConfig(
-            weights_path=args.weights, device=args.device, score_threshold=args.score_threshold))
+            weights_path=args.weights, device=args.device, score_threshold=args.score_threshold,
+            augmentations=args.augmentations))
         result = run_replay(args.bag, args.out, predictor, config)
     except (ValueError, FileNotFoundError) as err:
         print(f'revealnet replay: error: {err}', file=sys.stderr)

@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--score-threshold', type=float, default=0.05,
                         help="predictor's minimum score (default 0.05: mAP needs the full "
                              'precision-recall curve; the node and replay report at 0.5)')
+    parser.add_argument('--augmentations', type=int, default=None, choices=(1, 2, 4, 8),
+                        help='network passes on flipped / rotated copies of each scene, fused '
+                             "(default: InferenceConfig's, 8; 1 is ~8x faster)")
     parser.add_argument('--max-objects', type=int, default=None, metavar='N',
                         help="predictor's maximum objects per scene (default: InferenceConfig's)")
     parser.add_argument('--iou-threshold', type=float, default=0.5,
@@ -261,6 +264,8 @@ def run(args: argparse.Namespace) -> int:
             options['score_threshold'] = args.score_threshold
         if args.max_objects is not None:
             options['max_objects'] = args.max_objects
+        if args.augmentations is not None:
+            options['augmentations'] = args.augmentations
         try:
             predictors[label] = RevealNetPredictor(InferenceConfig(**options))
         except (OSError, ValueError, RuntimeError, KeyError) as e:

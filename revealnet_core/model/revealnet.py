@@ -7,7 +7,7 @@ of the stride (unobserved voxels: tsdf -3, known 0) and crops the results back. 
 input-voxel coordinates ``(min_xyz, max_xyz)``, voxel ``i`` spanning ``[i, i + 1)``.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -50,7 +50,9 @@ class Detections:
     Detections of one scene, in input-voxel coordinates.
 
     boxes_vox ``(K, 6)``, scores ``(K,)``, classes ``(K,)``; masks: per detection a bool
-    ``(dx, dy, dz)`` occupancy whose voxel (0, 0, 0) is input voxel ``offsets[k]`` ``(3,)``.
+    ``(dx, dy, dz)`` occupancy whose voxel (0, 0, 0) is input voxel ``offsets[k]`` ``(3,)``;
+    mask_probs: the completion head's occupancy probabilities of the same crops (``masks`` is
+    ``mask_probs > 0.5``; empty for the 'no completion' ablation).
     """
 
     boxes_vox: torch.Tensor
@@ -58,6 +60,7 @@ class Detections:
     classes: torch.Tensor
     masks: list[torch.Tensor]
     offsets: list[list[int]]
+    mask_probs: list[torch.Tensor] = field(default_factory=list)
 
 
 class RevealNet(nn.Module):
@@ -231,10 +234,10 @@ class RevealNet(nn.Module):
         keep = nms_3d(refined + torch.cat([shift, shift.new_zeros(shift.shape[0], 2)] * 2, 1),
                       scores, nms_iou, max_keep=max_detections)
         refined, scores, classes = refined[keep], scores[keep], classes[keep]
-        masks, offsets = [], []
+        masks, offsets, probs = [], [], []
         if self.completion_head is not None and cfg.use_completion:
-            masks, offsets, maskness = self._complete(feats['f5'], refined, classes, dims,
-                                                      mask_scoring)
+            masks, offsets, probs, maskness = self._complete(feats['f5'], refined, classes, dims,
+                                                             mask_scoring)
             if mask_scoring and masks:
                 scores = scores * torch.stack(maskness).to(scores.dtype)
                 keep = torch.nonzero(scores >= score_threshold, as_tuple=False)[:, 0]
@@ -242,10 +245,12 @@ class RevealNet(nn.Module):
                 refined, scores, classes = refined[keep], scores[keep], classes[keep]
                 masks = [masks[k] for k in keep]
                 offsets = [offsets[k] for k in keep]
+                probs = [probs[k] for k in keep]
             if mask_box_weight > 0 and masks:
                 refined = _blend_mask_boxes(refined, masks, offsets, mask_box_weight)
                 if recomplete:
-                    masks, offsets, _ = self._complete(feats['f5'], refined, classes, dims)
+                    masks, offsets, probs, _ = self._complete(feats['f5'], refined, classes,
+                                                              dims)
                     refined = _blend_mask_boxes(refined, masks, offsets, mask_box_weight)
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
@@ -255,20 +260,24 @@ class RevealNet(nn.Module):
                 lo, hi_b = box_crop_bounds(box, dims)
                 masks.append(surface[lo[0]:hi_b[0], lo[1]:hi_b[1], lo[2]:hi_b[2]].clone())
                 offsets.append(lo)
-        return Detections(refined, scores, classes, masks, offsets)
+        return Detections(refined, scores, classes, masks, offsets, probs)
 
     def _complete(self, f5: torch.Tensor, boxes: torch.Tensor, classes: torch.Tensor, dims,
-                  confidences: bool = False) -> tuple[list, list, list]:
-        """Masks (probability > 0.5), crop offsets and, if asked, mean mask probabilities."""
-        masks, offsets, maskness = [], [], []
+                  confidences: bool = False) -> tuple[list, list, list, list]:
+        """
+        Masks (probability > 0.5), crop offsets, probabilities and, if asked, mean mask
+        probabilities.
+        """
+        masks, offsets, probs, maskness = [], [], [], []
         for logit, lo in self.completion_head(f5, boxes, classes, dims):
             prob = torch.sigmoid(logit)
             masks.append(prob > 0.5)
             offsets.append(lo)
+            probs.append(prob)
             if confidences:
                 maskness.append(prob[masks[-1]].mean() if masks[-1].any()
                                 else prob.new_zeros(()))
-        return masks, offsets, maskness
+        return masks, offsets, probs, maskness
 
 
 def mask_box(mask: torch.Tensor, lo: list[int]) -> torch.Tensor | None:
