@@ -115,9 +115,11 @@ def node_command(params: dict, executable: list[str] | None = None) -> list[str]
     return command
 
 
-# Small parameters shared by the node tests: tiny images, untrained network, reliable inputs.
+# Small parameters shared by the node tests: tiny images, untrained network, reliable inputs,
+# two fused network passes (the default 8 only cost time here).
 TEST_NODE_PARAMS = {
     'untrained_model': True,
+    'augmentations': 2,
     'input_qos_reliability': 'reliable',
     'input_qos_depth': 50,
     'queue_size': 50,

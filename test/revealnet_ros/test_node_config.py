@@ -51,6 +51,7 @@ def test_from_values_converts_ints_and_rejects_unknown():
     ({'sync_slop_s': -0.1}, 'sync_slop_s'),
     ({'min_depth_m': 5.0}, 'min_depth_m'),
     ({'world_frame': ''}, 'world_frame'),
+    ({'augmentations': 3}, 'augmentations must be 1, 2, 4 or 8'),
 ])
 def test_invalid_values_raise(bad, match):
     with pytest.raises(ValueError, match=match):
