@@ -18,11 +18,11 @@ import numpy as np
 import torch
 
 from revealnet_core.fusion.surface import observed_surface
+from revealnet_core.geometry.augmentation import AUGMENTATIONS
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import CompletedObject, Keyframes
 from revealnet_core.test_time_augmentation import (
     augment_scene,
-    AUGMENTATIONS,
     fuse_passes,
     pass_to_scene,
     PassDetections,

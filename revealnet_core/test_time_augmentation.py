@@ -4,12 +4,12 @@ detections of all passes are fused.
 
 Training crops are augmented with the 8 symmetries of the square about z (an optional flip of x
 followed by quarter turns, :mod:`revealnet_core.geometry.augmentation`), so every such copy of a
-scene is in the training distribution; ``n`` passes use the first ``n`` of ``AUGMENTATIONS``
-(identity, flip, half turn, flipped half turn, then the quarter turns). A pass augments the
-network input, the grid and the colour keyframes exactly as training does, detects, and maps its
-boxes and completion probabilities back to the scene's voxels. :func:`fuse_passes` then clusters
-the detections of all passes (same class, box IoU at least ``cluster_iou``, one detection per
-pass and cluster; weighted box fusion):
+scene is in the training distribution; ``n`` passes use the first ``n`` of their list
+``AUGMENTATIONS`` (identity, flip, half turn, flipped half turn, then the quarter turns). A pass
+augments the network input, the grid and the colour keyframes exactly as training does, detects,
+and maps its boxes and completion probabilities back to the scene's voxels. :func:`fuse_passes`
+then clusters the detections of all passes (same class, box IoU at least ``cluster_iou``, one
+detection per pass and cluster; weighted box fusion):
 
 - box: score-weighted mean of its members' boxes;
 - score: sum of its members' scores / number of passes (a detection missed by half the passes
@@ -24,12 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from revealnet_core.geometry.augmentation import (  # noqa: F401 (AUGMENTATIONS: pass order)
+from revealnet_core.geometry.augmentation import (
     augment_array,
     augment_boxes,
     augment_keyframes,
     augmentation_matrix_vox,
-    AUGMENTATIONS,
     unaugment_array,
     world_matrix,
 )
@@ -52,6 +51,14 @@ class PassDetections:
     classes: np.ndarray
     probs: list[np.ndarray]
     offsets: list[np.ndarray]
+
+    def __post_init__(self):
+        n = self.scores.shape[0]
+        if (self.boxes_vox.shape != (n, 6) or self.classes.shape != (n,) or len(self.probs) != n
+                or len(self.offsets) != n):
+            raise ValueError(f'PassDetections of {n} scores needs ({n}, 6) boxes and {n} classes, '
+                             f'probs and offsets, got {self.boxes_vox.shape}, '
+                             f'{self.classes.shape}, {len(self.probs)}, {len(self.offsets)}')
 
     def __len__(self) -> int:
         return int(self.scores.shape[0])
@@ -152,15 +159,12 @@ def fuse_passes(passes: list[PassDetections], cluster_iou: float = 0.4
         boxes.append(c['box'])
         scores.append(c['weight'] / num)
         classes.append(c['class'])
-        member_probs = [passes[n].probs[i] for n, i in c['members'] if passes[n].probs]
-        if member_probs:
-            prob, lo = _mean_probability(member_probs,
-                                         [passes[n].offsets[i] for n, i in c['members']])
-            probs.append(prob)
-            offsets.append(lo)
+        prob, lo = _mean_probability([passes[n].probs[i] for n, i in c['members']],
+                                     [passes[n].offsets[i] for n, i in c['members']])
+        probs.append(prob)
+        offsets.append(lo)
     order = np.argsort(-np.asarray(scores), kind='stable')
     return PassDetections(np.asarray(boxes, np.float64).reshape(-1, 6)[order],
-                          np.asarray(scores, np.float64)[order],
-                          np.asarray(classes, np.int64)[order],
-                          [probs[k] for k in order] if probs else [],
-                          [offsets[k] for k in order] if offsets else [])
+                          np.asarray(scores, np.float64).reshape(-1)[order],
+                          np.asarray(classes, np.int64).reshape(-1)[order],
+                          [probs[k] for k in order], [offsets[k] for k in order])

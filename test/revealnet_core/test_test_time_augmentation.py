@@ -139,3 +139,8 @@ def test_predictor_with_augmentations_returns_objects_inside_the_scene(augmentat
         assert (lo >= 0).all() and (lo + o.occupancy.shape <= np.asarray(dims)).all()
         assert (o.observed <= o.occupancy).all()
         assert (np.asarray(o.box_max_m) > np.asarray(o.box_min_m)).all()
+
+
+def test_pass_detections_check_their_lengths():
+    with pytest.raises(ValueError, match='PassDetections of 1 scores'):
+        PassDetections(np.zeros((1, 6)), np.ones(1), np.zeros(1, np.int64), [], [])
