@@ -23,6 +23,7 @@ Boxes are in scene voxel coordinates ``(min_xyz, max_xyz)``, voxel ``i`` spannin
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from revealnet_core.geometry.augmentation import (
     augment_array,
@@ -32,6 +33,7 @@ from revealnet_core.geometry.augmentation import (
     unaugment_array,
     world_matrix,
 )
+from revealnet_core.geometry.boxes import box_iou
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import Keyframes
 
@@ -99,16 +101,6 @@ def pass_to_scene(boxes_vox: np.ndarray, scores: np.ndarray, classes: np.ndarray
                           np.asarray(classes, np.int64), back_probs, back_offsets)
 
 
-def _box_iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """IoU of a ``(6,)`` box with ``(N, 6)`` boxes."""
-    lo = np.maximum(box[:3], boxes[:, :3])
-    hi = np.minimum(box[3:], boxes[:, 3:])
-    inter = np.prod(np.clip(hi - lo, 0.0, None), axis=1)
-    vol = np.prod(box[3:] - box[:3])
-    vols = np.prod(boxes[:, 3:] - boxes[:, :3], axis=1)
-    return inter / np.maximum(vol + vols - inter, 1e-9)
-
-
 def _mean_probability(probs: list[np.ndarray], offsets: list[np.ndarray]
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Mean of crops of probabilities over their union extent (0 outside a crop)."""
@@ -135,15 +127,15 @@ def fuse_passes(passes: list[PassDetections], cluster_iou: float = 0.4
     entries.sort(key=lambda e: -e[0])
     clusters: list[dict] = []
     for score, n, i in entries:
-        det = passes[n]
-        box, cls = det.boxes_vox[i], int(det.classes[i])
-        best, best_iou = None, cluster_iou
-        for c in clusters:
-            if c['class'] != cls or n in c['passes']:
-                continue
-            iou = _box_iou(box, c['box'][None])[0]
-            if iou >= best_iou:
-                best, best_iou = c, iou
+        box, cls = passes[n].boxes_vox[i], int(passes[n].classes[i])
+        best = None
+        if clusters:
+            iou = box_iou(torch.from_numpy(box[None]),
+                          torch.from_numpy(np.stack([c['box'] for c in clusters])))[0].numpy()
+            free = np.array([c['class'] == cls and n not in c['passes'] for c in clusters])
+            iou = np.where(free, iou, -1.0)
+            if iou.max() >= cluster_iou:
+                best = clusters[int(iou.argmax())]
         if best is None:
             best = {'class': cls, 'passes': set(), 'members': [], 'weight': 0.0,
                     'sum_box': np.zeros(6)}

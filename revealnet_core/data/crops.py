@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from revealnet_core.data.sample import load_sample, SceneSample
-from revealnet_core.geometry.augmentation import (  # noqa: F401 (re-exported for crops users)
+from revealnet_core.geometry.augmentation import (
     augment_array,
     augment_boxes,
     augment_keyframes,

@@ -4,8 +4,6 @@ import numpy as np
 import pytest
 
 from revealnet_core.data.crops import (
-    augment_array,
-    augmentation_matrix_vox,
     collate_crops,
     CropConfig,
     CropDataset,
@@ -15,6 +13,7 @@ from revealnet_core.data.crops import (
 from revealnet_core.data.sample import ObjectAnnotation, save_sample, SceneSample
 from revealnet_core.data.synthetic.rooms import RoomConfig
 from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
+from revealnet_core.geometry.augmentation import augment_array, augmentation_matrix_vox
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import Keyframes
 
