@@ -29,17 +29,18 @@ VOXEL_M = 0.0469
 def make_scene(footprint, seed=0):
     """``(tsdf_vox (X, Y, Z) float32, known (X, Y, Z) bool)`` of a furnished box room."""
     from scipy import ndimage
+
     X, Y = footprint
     Z = HEIGHT_VOX
     rng = np.random.default_rng(seed)
     solid = np.zeros((X, Y, Z), bool)
-    solid[:, :, :2] = True                                # floor
-    solid[:2], solid[-2:], solid[:, :2], solid[:, -2:] = True, True, True, True   # walls
+    solid[:, :, :2] = True  # floor
+    solid[:2], solid[-2:], solid[:, :2], solid[:, -2:] = True, True, True, True  # walls
     n_objects = int(X * Y / 900)
     for _ in range(n_objects):
         size = rng.integers([8, 8, 8], [40, 30, 24])
         lo = rng.integers([3, 3, 2], [max(4, X - size[0] - 3), max(4, Y - size[1] - 3), 3])
-        solid[lo[0]:lo[0] + size[0], lo[1]:lo[1] + size[1], lo[2]:lo[2] + size[2]] = True
+        solid[lo[0] : lo[0] + size[0], lo[1] : lo[1] + size[1], lo[2] : lo[2] + size[2]] = True
     outside = ndimage.distance_transform_edt(~solid)
     inside = ndimage.distance_transform_edt(solid)
     tsdf = np.where(solid, -inside + 0.5, outside - 0.5).astype(np.float32)
@@ -52,6 +53,7 @@ def render_views(tsdf, known, n_views, H=120, W=160, seed=0):
     import torch
 
     from revealnet_core.objects import Keyframes
+
     X, Y, Z = tsdf.shape
     rng = np.random.default_rng(seed)
     surf = np.argwhere(known & (np.abs(tsdf) < 1.0))
@@ -74,24 +76,31 @@ def render_views(tsdf, known, n_views, H=120, W=160, seed=0):
         v = torch.floor(130.0 * p[:, 1] / p[:, 2] + 59.5 + 0.5).long()
         ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
         zbuf = torch.full((H * W,), float('inf')).scatter_reduce(
-            0, (v[ok] * W + u[ok]), p[ok, 2], reduce='amin')
+            0, (v[ok] * W + u[ok]), p[ok, 2], reduce='amin'
+        )
         depth = torch.where(torch.isfinite(zbuf), zbuf, torch.zeros_like(zbuf)).reshape(H, W)
         poses.append(T)
         depths.append(depth.numpy())
     images = rng.integers(0, 255, size=(n_views, H, W, 3), dtype=np.uint8)
-    return Keyframes(images, np.stack(depths).astype(np.float32),
-                     np.repeat(K[None], n_views, 0), np.stack(poses))
+    return Keyframes(
+        images,
+        np.stack(depths).astype(np.float32),
+        np.repeat(K[None], n_views, 0),
+        np.stack(poses),
+    )
 
 
 def _peak_mb(device) -> float:
     import torch
+
     if device.startswith('cuda'):
-        return torch.cuda.max_memory_allocated() / 2 ** 20
+        return torch.cuda.max_memory_allocated() / 2**20
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _sync(device):
     import torch
+
     if device.startswith('cuda'):
         torch.cuda.synchronize()
 
@@ -104,6 +113,7 @@ def run_case(config_name, footprint, device, threads, queue):
     from revealnet_core.model.color import back_project, ColorViews, surface_candidates
     from revealnet_core.model.config import get_config
     from revealnet_core.model.revealnet import build_model
+
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     tsdf, known = make_scene(footprint)
@@ -116,7 +126,7 @@ def run_case(config_name, footprint, device, threads, queue):
         for n in VIEW_COUNTS:
             kf = render_views(tsdf, known, n)
             views = ColorViews.from_keyframes(kf, (0.0, 0.0, 0.0), VOXEL_M, device)
-            for _ in range(2):                              # first run warms up
+            for _ in range(2):  # first run warms up
                 _sync(device)
                 t0 = time.perf_counter()
                 feats = model.color_encoder(views.images)
@@ -145,9 +155,10 @@ def run_case(config_name, footprint, device, threads, queue):
 def estimated_mb(config_name, footprint) -> float:
     """Rough peak of the paper-style dense full-resolution tensors (colour volume + F5 stage)."""
     from revealnet_core.model.config import get_config
+
     cfg = get_config(config_name)
     voxels = footprint[0] * footprint[1] * HEIGHT_VOX
-    return voxels * 4 * (2 * cfg.color_feature_channels + 6 * cfg.f5_channels) / 2 ** 20 + 500
+    return voxels * 4 * (2 * cfg.color_feature_channels + 6 * cfg.f5_channels) / 2**20 + 500
 
 
 def main(argv=None) -> int:
@@ -155,14 +166,19 @@ def main(argv=None) -> int:
     parser.add_argument('--device', default='auto', help="'cpu', 'cuda' or 'auto' (both)")
     parser.add_argument('--threads', type=int, default=os.cpu_count() or 1)
     parser.add_argument('--configs', nargs='+', default=['lite', 'paper'])
-    parser.add_argument('--max-mb', type=float, default=None,
-                        help='skip cases whose estimated peak exceeds this (default: 60%% of RAM)')
+    parser.add_argument(
+        '--max-mb',
+        type=float,
+        default=None,
+        help='skip cases whose estimated peak exceeds this (default: 60%% of RAM)',
+    )
     args = parser.parse_args(argv)
     import torch
+
     devices = ['cpu'] + (['cuda'] if torch.cuda.is_available() else [])
     if args.device != 'auto':
         devices = [args.device]
-    avail = os.sysconf('SC_AVPHYS_PAGES') * os.sysconf('SC_PAGE_SIZE') / 2 ** 20
+    avail = os.sysconf('SC_AVPHYS_PAGES') * os.sysconf('SC_PAGE_SIZE') / 2**20
     max_mb = args.max_mb or 0.6 * avail
     ctx = mp.get_context('spawn')
     rows = []
@@ -171,12 +187,15 @@ def main(argv=None) -> int:
             for fp in SCENES:
                 est = estimated_mb(name, fp)
                 if device == 'cpu' and est > max_mb:
-                    print(f'skip {name} {fp} on {device}: estimated {est:.0f} MB '
-                          f'> {max_mb:.0f} MB')
+                    print(
+                        f'skip {name} {fp} on {device}: estimated {est:.0f} MB > {max_mb:.0f} MB'
+                    )
                     continue
                 if device == 'cpu' and name == 'paper' and fp == SCENES[-1] and args.threads < 8:
-                    print(f'skip {name} {fp} on cpu: the full paper network on the largest scene '
-                          f'takes minutes with {args.threads} threads (run it on a GPU)')
+                    print(
+                        f'skip {name} {fp} on cpu: the full paper network on the largest scene '
+                        f'takes minutes with {args.threads} threads (run it on a GPU)'
+                    )
                     continue
                 q = ctx.Queue()
                 proc = ctx.Process(target=run_case, args=(name, fp, device, args.threads, q))
@@ -194,25 +213,48 @@ def main(argv=None) -> int:
     return 0
 
 
-_HEADER = ('device', 'config', 'scene', 'surface', 'enc49', 'proj49', 'proj107', 'proj121',
-           'hit49', 'forward', 'objects', 'peak MB')
+_HEADER = (
+    'device',
+    'config',
+    'scene',
+    'surface',
+    'enc49',
+    'proj49',
+    'proj107',
+    'proj121',
+    'hit49',
+    'forward',
+    'objects',
+    'peak MB',
+)
 
 
 def _format_row(r) -> str:
-    return (f"{r['device']:6s} {r['config']:6s} {r['scene']:12s} surface {r['surface_voxels']} "
-            f"enc49 {r['encode_49_s']:.3f}s proj49 {r['project_49_s']:.3f}s "
-            f"proj107 {r['project_107_s']:.3f}s proj121 {r['project_121_s']:.3f}s "
-            f"forward {r['forward_s']:.2f}s peak {r['peak_mb']:.0f} MB")
+    return (
+        f'{r["device"]:6s} {r["config"]:6s} {r["scene"]:12s} surface {r["surface_voxels"]} '
+        f'enc49 {r["encode_49_s"]:.3f}s proj49 {r["project_49_s"]:.3f}s '
+        f'proj107 {r["project_107_s"]:.3f}s proj121 {r["project_121_s"]:.3f}s '
+        f'forward {r["forward_s"]:.2f}s peak {r["peak_mb"]:.0f} MB'
+    )
 
 
 def _table(rows) -> str:
     lines = ['| ' + ' | '.join(_HEADER) + ' |', '|' + '---|' * len(_HEADER)]
     for r in rows:
-        vals = [r['device'], r['config'], r['scene'], str(r['surface_voxels']),
-                f"{r['encode_49_s']:.3f}", f"{r['project_49_s']:.3f}",
-                f"{r['project_107_s']:.3f}", f"{r['project_121_s']:.3f}",
-                f"{r['hit_49']:.2f}", f"{r['forward_s']:.2f}", str(r['objects']),
-                f"{r['peak_mb']:.0f}"]
+        vals = [
+            r['device'],
+            r['config'],
+            r['scene'],
+            str(r['surface_voxels']),
+            f'{r["encode_49_s"]:.3f}',
+            f'{r["project_49_s"]:.3f}',
+            f'{r["project_107_s"]:.3f}',
+            f'{r["project_121_s"]:.3f}',
+            f'{r["hit_49"]:.2f}',
+            f'{r["forward_s"]:.2f}',
+            str(r['objects']),
+            f'{r["peak_mb"]:.0f}',
+        ]
         lines.append('| ' + ' | '.join(vals) + ' |')
     return '\n'.join(lines)
 

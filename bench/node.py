@@ -50,12 +50,12 @@ def room_mesh():
         box((4.0, 0.1, 2.5), (0, -2.05, 1.25), (210, 220, 220)),
         box((0.1, 4.0, 2.5), (2.05, 0, 1.25), (220, 210, 220)),
         box((0.1, 4.0, 2.5), (-2.05, 0, 1.25), (215, 215, 215)),
-        box((1.2, 0.7, 0.05), (1.0, 1.2, 0.75), (120, 80, 40)),       # table top
-        box((0.5, 0.5, 1.2), (-1.5, 1.5, 0.6), (90, 90, 160)),        # cabinet
-        box((1.8, 0.8, 0.45), (-0.8, -1.5, 0.225), (60, 120, 60)),    # sofa seat
-        box((1.8, 0.2, 0.45), (-0.8, -1.8, 0.675), (60, 120, 60)),    # sofa back
-        box((0.8, 0.35, 1.8), (1.7, -1.0, 0.9), (140, 100, 60)),      # bookshelf
-        box((0.45, 0.45, 0.45), (0.6, -0.3, 0.225), (180, 60, 50)),   # chair seat
+        box((1.2, 0.7, 0.05), (1.0, 1.2, 0.75), (120, 80, 40)),  # table top
+        box((0.5, 0.5, 1.2), (-1.5, 1.5, 0.6), (90, 90, 160)),  # cabinet
+        box((1.8, 0.8, 0.45), (-0.8, -1.5, 0.225), (60, 120, 60)),  # sofa seat
+        box((1.8, 0.2, 0.45), (-0.8, -1.8, 0.675), (60, 120, 60)),  # sofa back
+        box((0.8, 0.35, 1.8), (1.7, -1.0, 0.9), (140, 100, 60)),  # bookshelf
+        box((0.45, 0.45, 0.45), (0.6, -0.3, 0.225), (180, 60, 50)),  # chair seat
     ]
     sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.2)
     sphere.apply_translation((1.0, 1.2, 0.98))
@@ -70,7 +70,7 @@ def render_views(n_views: int, width: int, height: int):
     from revealnet_core.data.synthetic.render import render_depth
 
     mesh, face_colors = room_mesh()
-    f = 0.8 * width   # about 64 degrees horizontal field of view, like an RGB-D camera
+    f = 0.8 * width  # about 64 degrees horizontal field of view, like an RGB-D camera
     K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
     views = []
     for k in range(n_views):
@@ -110,37 +110,62 @@ def main(argv=None) -> int:
     parser.add_argument('--views', type=int, default=150, help='views in one camera turn')
     parser.add_argument('--voxel-size-m', type=float, default=0.0469)
     parser.add_argument('--integrate-stride-px', type=int, default=1)
-    parser.add_argument('--weights', default='',
-                        help="checkpoint for ~/complete; '' = shipped if present, else untrained")
+    parser.add_argument(
+        '--weights',
+        default='',
+        help="checkpoint for ~/complete; '' = shipped if present, else untrained",
+    )
     parser.add_argument('--json', default='', help='also write the results to this file')
-    parser.add_argument('--complete-during-stream', action='store_true',
-                        help='also call ~/complete half-way through the stream')
+    parser.add_argument(
+        '--complete-during-stream',
+        action='store_true',
+        help='also call ~/complete half-way through the stream',
+    )
     args = parser.parse_args(argv)
 
     log_dir = tempfile.mkdtemp(prefix='revealnet_bench_')
-    env = dict(os.environ,
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(random.randint(20, 99)),
-               ROS_LOG_DIR=log_dir,
-               FASTRTPS_DEFAULT_PROFILES_FILE=os.path.join(REPO, 'config', 'fastdds_shm.xml'),
-               RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
-               PYTHONPATH=REPO + os.pathsep + os.environ.get('PYTHONPATH', ''),
-               PYTHONUNBUFFERED='1')
-    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID',
-                                           'ROS_LOG_DIR', 'FASTRTPS_DEFAULT_PROFILES_FILE',
-                                           'RMW_IMPLEMENTATION')})
+    env = dict(
+        os.environ,
+        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+        ROS_DOMAIN_ID=str(random.randint(20, 99)),
+        ROS_LOG_DIR=log_dir,
+        FASTRTPS_DEFAULT_PROFILES_FILE=os.path.join(REPO, 'config', 'fastdds_shm.xml'),
+        RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
+        PYTHONPATH=REPO + os.pathsep + os.environ.get('PYTHONPATH', ''),
+        PYTHONUNBUFFERED='1',
+    )
+    os.environ.update(
+        {
+            k: env[k]
+            for k in (
+                'ROS_AUTOMATIC_DISCOVERY_RANGE',
+                'ROS_DOMAIN_ID',
+                'ROS_LOG_DIR',
+                'FASTRTPS_DEFAULT_PROFILES_FILE',
+                'RMW_IMPLEMENTATION',
+            )
+        }
+    )
 
     from revealnet_core.inference import DEFAULT_WEIGHTS
+
     weights = args.weights or (DEFAULT_WEIGHTS if os.path.exists(DEFAULT_WEIGHTS) else '')
     t0 = time.monotonic()
     views = render_views(args.views, args.width, args.height)
-    print(f'rendered {len(views)} views of {args.width}x{args.height} in '
-          f'{time.monotonic() - t0:.1f} s', flush=True)
+    print(
+        f'rendered {len(views)} views of {args.width}x{args.height} in '
+        f'{time.monotonic() - t0:.1f} s',
+        flush=True,
+    )
 
-    params = {'voxel_size_m': args.voxel_size_m, 'max_depth_m': 4.0,
-              'integrate_stride_px': args.integrate_stride_px,
-              'untrained_model': not weights, 'weights_path': weights or '""',
-              'score_threshold': 0.5 if weights else 0.0}
+    params = {
+        'voxel_size_m': args.voxel_size_m,
+        'max_depth_m': 4.0,
+        'integrate_stride_px': args.integrate_stride_px,
+        'untrained_model': not weights,
+        'weights_path': weights or '""',
+        'score_threshold': 0.5 if weights else 0.0,
+    }
     command = [sys.executable, '-m', 'revealnet_ros.node', '--ros-args']
     for name, value in params.items():
         text = str(value).lower() if isinstance(value, bool) else str(value)
@@ -190,8 +215,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
     pubs = {
         'color': client.create_publisher(Image, 'color/image', qos_profile_sensor_data),
         'depth': client.create_publisher(Image, 'depth/image', qos_profile_sensor_data),
-        'info': client.create_publisher(CameraInfo, 'color/camera_info',
-                                        qos_profile_sensor_data),
+        'info': client.create_publisher(CameraInfo, 'color/camera_info', qos_profile_sensor_data),
         'pose': client.create_publisher(PoseStamped, 'pose', qos_profile_sensor_data),
     }
     latest = {}
@@ -201,8 +225,12 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
             if status.name.startswith('revealnet'):
                 latest['values'] = {kv.key: kv.value for kv in status.values}
 
-    client.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics,
-                               QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    client.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        on_diagnostics,
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    )
     complete = client.create_client(Trigger, 'revealnet/complete')
     executor = SingleThreadedExecutor()
     executor.add_node(client)
@@ -223,7 +251,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
     n_frames = int(round(args.duration_s * args.rate_hz))
     late = []
     samples = []
-    mid = {}                   # ~/complete called half-way, while frames stream in
+    mid = {}  # ~/complete called half-way, while frames stream in
     start = time.monotonic()
     for i in range(n_frames):
         if args.complete_during_stream and i == n_frames // 2:
@@ -273,34 +301,43 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
     response = future.result()
     summary = json.loads(response.message) if response.success else {}
 
-    dropped = {k[len('dropped_'):]: int(v) for k, v in values.items()
-               if k.startswith('dropped_') and int(v)}
+    dropped = {
+        k[len('dropped_') :]: int(v)
+        for k, v in values.items()
+        if k.startswith('dropped_') and int(v)
+    }
     result = {
-        'image': f'{args.width}x{args.height}', 'rate_hz': args.rate_hz,
-        'duration_s': round(publish_s, 1), 'voxel_size_m': args.voxel_size_m,
+        'image': f'{args.width}x{args.height}',
+        'rate_hz': args.rate_hz,
+        'duration_s': round(publish_s, 1),
+        'voxel_size_m': args.voxel_size_m,
         'integrate_stride_px': args.integrate_stride_px,
         'frames_published': n_frames,
         'publisher_late_p95_ms': round(float(np.percentile(late, 95)) * 1e3, 1),
         'depth_received': int(values['depth_received']),
         'pose_received': int(values['pose_received']),
         'frames_fused': int(values['frames_fused']),
-        'frames_dropped': int(values['frames_dropped']), 'dropped_by_cause': dropped,
+        'frames_dropped': int(values['frames_dropped']),
+        'dropped_by_cause': dropped,
         'fusion_latency_p50_ms': float(values['fusion_latency_p50_ms']),
         'fusion_latency_p95_ms': float(values['fusion_latency_p95_ms']),
         'fusion_latency_max_ms': float(values['fusion_latency_max_ms']),
         'integrate_p50_ms': float(values['integrate_p50_ms']),
         'integrate_p95_ms': float(values['integrate_p95_ms']),
         'volume_memory_mb': float(values['volume_memory_mb']),
-        'volume_min_m': values['volume_min_m'], 'volume_max_m': values['volume_max_m'],
+        'volume_min_m': values['volume_min_m'],
+        'volume_max_m': values['volume_max_m'],
         'keyframes': int(values['keyframes']),
         'node_rss_mb': {k: round(v, 1) for k, v in rss.items()},
         'node_rss_samples_s_mb': samples,
         'node_cpu_ms_per_frame': round(cpu_node / n_frames * 1e3, 1),
         'publisher_cpu_ms_per_frame': round(cpu_self / n_frames * 1e3, 1),
         'complete_while_streaming_s': None if mid.get('s') is None else round(mid['s'], 3),
-        'complete_while_streaming_success': bool('future' in mid
-                                                 and mid['future'].result().success),
-        'complete_s': round(complete_s, 3), 'complete_success': bool(response.success),
+        'complete_while_streaming_success': bool(
+            'future' in mid and mid['future'].result().success
+        ),
+        'complete_s': round(complete_s, 3),
+        'complete_success': bool(response.success),
         'complete_message': response.message if not response.success else '',
         'complete_network_s': summary.get('completion_s'),
         'objects': len(summary.get('objects', [])),

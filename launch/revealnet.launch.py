@@ -20,26 +20,39 @@ from launch import LaunchDescription
 def generate_launch_description():
     share = get_package_share_directory('revealnet')
     camera = LaunchConfiguration('camera')
-    return LaunchDescription([
-        DeclareLaunchArgument(
-            'params_file', default_value=os.path.join(share, 'config', 'revealnet.yaml'),
-            description='Node parameters (every parameter is listed in the shipped file).'),
-        DeclareLaunchArgument(
-            'camera', default_value='/camera/camera',
-            description='Namespace of the RGB-D driver topics.'),
-        DeclareLaunchArgument(
-            'pose', default_value='/camera_pose',
-            description='T_world_cam of the depth optical frame (PoseStamped by default).'),
-        SetEnvironmentVariable(
-            'FASTRTPS_DEFAULT_PROFILES_FILE', os.path.join(share, 'config', 'fastdds_shm.xml')),
-        Node(
-            package='revealnet', executable='revealnet_node', name='revealnet', output='screen',
-            parameters=[LaunchConfiguration('params_file')],
-            remappings=[
-                ('color/image', [camera, '/color/image_raw']),
-                ('color/camera_info', [camera, '/color/camera_info']),
-                ('depth/image', [camera, '/aligned_depth_to_color/image_raw']),
-                ('depth/camera_info', [camera, '/aligned_depth_to_color/camera_info']),
-                ('pose', LaunchConfiguration('pose')),
-            ]),
-    ])
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                'params_file',
+                default_value=os.path.join(share, 'config', 'revealnet.yaml'),
+                description='Node parameters (every parameter is listed in the shipped file).',
+            ),
+            DeclareLaunchArgument(
+                'camera',
+                default_value='/camera/camera',
+                description='Namespace of the RGB-D driver topics.',
+            ),
+            DeclareLaunchArgument(
+                'pose',
+                default_value='/camera_pose',
+                description='T_world_cam of the depth optical frame (PoseStamped by default).',
+            ),
+            SetEnvironmentVariable(
+                'FASTRTPS_DEFAULT_PROFILES_FILE', os.path.join(share, 'config', 'fastdds_shm.xml')
+            ),
+            Node(
+                package='revealnet',
+                executable='revealnet_node',
+                name='revealnet',
+                output='screen',
+                parameters=[LaunchConfiguration('params_file')],
+                remappings=[
+                    ('color/image', [camera, '/color/image_raw']),
+                    ('color/camera_info', [camera, '/color/camera_info']),
+                    ('depth/image', [camera, '/aligned_depth_to_color/image_raw']),
+                    ('depth/camera_info', [camera, '/aligned_depth_to_color/camera_info']),
+                    ('pose', LaunchConfiguration('pose')),
+                ],
+            ),
+        ]
+    )

@@ -39,8 +39,13 @@ class CameraModel:
 
     def key(self) -> tuple:
         """Hashable calibration values (the undistortion cache key)."""
-        return (self.distortion_model, tuple(self.K.ravel().tolist()),
-                tuple(self.distortion.tolist()), self.width, self.height)
+        return (
+            self.distortion_model,
+            tuple(self.K.ravel().tolist()),
+            tuple(self.distortion.tolist()),
+            self.width,
+            self.height,
+        )
 
 
 def intrinsics_from_camera_info(msg) -> CameraModel:
@@ -49,13 +54,14 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
 
     Raises ValueError when K is not finite, a focal length is not positive, or the size is zero.
     """
-    K = np.array(msg.k, np.float64).reshape(-1)   # own, writable copy
+    K = np.array(msg.k, np.float64).reshape(-1)  # own, writable copy
     if K.size != 9:
         raise ValueError(f'CameraInfo k must have 9 values, got {K.size}')
     K = K.reshape(3, 3)
     if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise ValueError(
-            f'CameraInfo k must be finite with positive focal lengths, got {K.tolist()}')
+            f'CameraInfo k must be finite with positive focal lengths, got {K.tolist()}'
+        )
     width, height = int(msg.width), int(msg.height)
     if width <= 0 or height <= 0:
         raise ValueError(f'CameraInfo size must be positive, got {width} x {height}')
@@ -65,10 +71,16 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
     return CameraModel(K, distortion, str(msg.distortion_model), width, height)
 
 
-def camera_info_from_intrinsics(K: np.ndarray, width: int, height: int,
-                                distortion: np.ndarray | None = None,
-                                distortion_model: str = 'plumb_bob', frame_id: str = '',
-                                stamp_ns: int = 0, types=None):
+def camera_info_from_intrinsics(
+    K: np.ndarray,
+    width: int,
+    height: int,
+    distortion: np.ndarray | None = None,
+    distortion_model: str = 'plumb_bob',
+    frame_id: str = '',
+    stamp_ns: int = 0,
+    types=None,
+):
     """A CameraInfo for ``K`` (3, 3), identity rectification, ``P = [K | 0]``."""
     K = np.asarray(K, np.float64)
     if K.shape != (3, 3):
@@ -78,13 +90,21 @@ def camera_info_from_intrinsics(K: np.ndarray, width: int, height: int,
     P[:, :3] = K
     types = rclpy_types() if types is None else types
     return types.new(
-        'sensor_msgs/msg/CameraInfo', header=make_header(types, frame_id, stamp_ns),
-        height=int(height), width=int(width), distortion_model=distortion_model,
-        d=distortion.reshape(-1), k=K.reshape(-1), r=np.eye(3).reshape(-1), p=P.reshape(-1))
+        'sensor_msgs/msg/CameraInfo',
+        header=make_header(types, frame_id, stamp_ns),
+        height=int(height),
+        width=int(width),
+        distortion_model=distortion_model,
+        d=distortion.reshape(-1),
+        k=K.reshape(-1),
+        r=np.eye(3).reshape(-1),
+        p=P.reshape(-1),
+    )
 
 
-def undistort_image(image: np.ndarray, camera: CameraModel,
-                    interpolation: str = 'linear') -> np.ndarray:
+def undistort_image(
+    image: np.ndarray, camera: CameraModel, interpolation: str = 'linear'
+) -> np.ndarray:
     """
     Undistort ``image`` (H, W) or (H, W, C) taken by ``camera`` onto the same ``K``.
 
@@ -94,16 +114,19 @@ def undistort_image(image: np.ndarray, camera: CameraModel,
     if image.shape[:2] != (camera.height, camera.width):
         raise ValueError(
             f'image of shape {image.shape} does not match the camera size '
-            f'{camera.height} x {camera.width}')
+            f'{camera.height} x {camera.width}'
+        )
     if not camera.is_distorted:
         return image
     import cv2
+
     flags = {'linear': cv2.INTER_LINEAR, 'nearest': cv2.INTER_NEAREST}
     if interpolation not in flags:
         raise ValueError(f"interpolation must be 'linear' or 'nearest', got {interpolation!r}")
     map_x, map_y = undistortion_maps(camera)
-    return cv2.remap(image, map_x, map_y, flags[interpolation], borderMode=cv2.BORDER_CONSTANT,
-                     borderValue=0)
+    return cv2.remap(
+        image, map_x, map_y, flags[interpolation], borderMode=cv2.BORDER_CONSTANT, borderValue=0
+    )
 
 
 def undistortion_maps(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
@@ -112,25 +135,29 @@ def undistortion_maps(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
     if model not in DISTORTION_MODELS:
         raise ValueError(
             f'unknown distortion model {model!r} with non-zero coefficients; supported: '
-            f'{", ".join(DISTORTION_MODELS)}')
+            f'{", ".join(DISTORTION_MODELS)}'
+        )
     if camera.distortion.size not in DISTORTION_MODELS[model]:
         raise ValueError(
             f'{model} needs {" or ".join(map(str, DISTORTION_MODELS[model]))} coefficients, '
-            f'got {camera.distortion.size}')
+            f'got {camera.distortion.size}'
+        )
     return _cached_maps(camera.key())
 
 
 @functools.lru_cache(maxsize=8)
 def _cached_maps(key: tuple) -> tuple[np.ndarray, np.ndarray]:
     import cv2
+
     model, K_values, coefficients, width, height = key
     K = np.asarray(K_values, np.float64).reshape(3, 3)
     D = np.asarray(coefficients, np.float64)
     if model == 'equidistant':
-        maps = cv2.fisheye.initUndistortRectifyMap(K, D, np.eye(3), K, (width, height),
-                                                   cv2.CV_32FC1)
+        maps = cv2.fisheye.initUndistortRectifyMap(
+            K, D, np.eye(3), K, (width, height), cv2.CV_32FC1
+        )
     else:
         maps = cv2.initUndistortRectifyMap(K, D, None, K, (width, height), cv2.CV_32FC1)
     for table in maps:
-        table.flags.writeable = False   # shared by every caller of the cache
+        table.flags.writeable = False  # shared by every caller of the cache
     return maps

@@ -19,16 +19,23 @@ import numpy as np
 
 from msg_adapters.types import RosbagsTypes
 
-_BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4          # rosbags node types of a field
-_PRIMITIVES = {                                        # CDR size and numpy dtype
-    'bool': np.dtype(np.bool_), 'byte': np.dtype(np.uint8), 'char': np.dtype(np.uint8),
-    'int8': np.dtype(np.int8), 'uint8': np.dtype(np.uint8),
-    'int16': np.dtype('<i2'), 'uint16': np.dtype('<u2'),
-    'int32': np.dtype('<i4'), 'uint32': np.dtype('<u4'),
-    'int64': np.dtype('<i8'), 'uint64': np.dtype('<u8'),
-    'float32': np.dtype('<f4'), 'float64': np.dtype('<f8'),
+_BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4  # rosbags node types of a field
+_PRIMITIVES = {  # CDR size and numpy dtype
+    'bool': np.dtype(np.bool_),
+    'byte': np.dtype(np.uint8),
+    'char': np.dtype(np.uint8),
+    'int8': np.dtype(np.int8),
+    'uint8': np.dtype(np.uint8),
+    'int16': np.dtype('<i2'),
+    'uint16': np.dtype('<u2'),
+    'int32': np.dtype('<i4'),
+    'uint32': np.dtype('<u4'),
+    'int64': np.dtype('<i8'),
+    'uint64': np.dtype('<u8'),
+    'float32': np.dtype('<f4'),
+    'float64': np.dtype('<f8'),
 }
-_ENCAPSULATION = b'\x00\x01\x00\x00'                   # CDR, little endian
+_ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
 # Non-zero defaults of .msg definitions (the typestore does not keep them).
 _DEFAULTS = {('geometry_msgs/msg/Quaternion', 'w'): 1.0}
 
@@ -54,7 +61,7 @@ class CdrTypes(RosbagsTypes):
 
     def fielddefs(self, msgtype: str) -> list:
         """``[(name, field description)]`` of ``msgtype`` from the typestore."""
-        self.cls(msgtype)                       # ValueError naming an unknown type
+        self.cls(msgtype)  # ValueError naming an unknown type
         return self.typestore.fielddefs[msgtype][1]
 
     def new(self, msgtype: str, **fields) -> CdrMessage:
@@ -162,8 +169,7 @@ def _flat_primitive(types: CdrTypes, msgtype: str) -> tuple[str, int] | None:
     return (name, len(fields)) if name != 'string' else None
 
 
-def _write_elements(writer: _Writer, types: CdrTypes, sub, value, count: int,
-                    where: str) -> None:
+def _write_elements(writer: _Writer, types: CdrTypes, sub, value, count: int, where: str) -> None:
     kind, rest = int(sub[0]), sub[1]
     if kind == _BASE and rest[0] != 'string':
         dtype = _PRIMITIVES[rest[0]]
@@ -179,8 +185,10 @@ def _write_elements(writer: _Writer, types: CdrTypes, sub, value, count: int,
     if kind == _NAME and isinstance(value, np.ndarray):
         flat = _flat_primitive(types, rest)
         if flat is None or value.ndim != 2 or value.shape[1] != flat[1]:
-            raise ValueError(f'{where}: a numpy array needs shape (N, fields) of a message of '
-                             f'one primitive type, got {value.shape} for {rest}')
+            raise ValueError(
+                f'{where}: a numpy array needs shape (N, fields) of a message of '
+                f'one primitive type, got {value.shape} for {rest}'
+            )
         dtype = _PRIMITIVES[flat[0]]
         writer.align(dtype.itemsize)
         writer.raw(np.ascontiguousarray(value, dtype).tobytes())

@@ -29,7 +29,8 @@ DEPTH_ENCODINGS = ('16UC1', 'mono16', '32FC1')
 def _check_encoding(encoding: str, allowed) -> None:
     if encoding not in allowed:
         raise ValueError(
-            f'unsupported image encoding {encoding!r}; supported: {", ".join(allowed)}')
+            f'unsupported image encoding {encoding!r}; supported: {", ".join(allowed)}'
+        )
 
 
 def array_from_image(msg) -> np.ndarray:
@@ -48,19 +49,25 @@ def array_from_image(msg) -> np.ndarray:
     row_bytes = width * channels * itemsize
     if step < row_bytes:
         raise ValueError(
-            f'{encoding} image step {step} is smaller than width * pixel bytes = {row_bytes}')
-    buffer = np.frombuffer(msg.data, np.uint8) if not isinstance(msg.data, np.ndarray) else (
-        msg.data.view(np.uint8).reshape(-1))
+            f'{encoding} image step {step} is smaller than width * pixel bytes = {row_bytes}'
+        )
+    buffer = (
+        np.frombuffer(msg.data, np.uint8)
+        if not isinstance(msg.data, np.ndarray)
+        else (msg.data.view(np.uint8).reshape(-1))
+    )
     if buffer.size < step * height:
         raise ValueError(
             f'{encoding} image of {height} x {width} with step {step} needs {step * height} '
-            f'bytes, got {buffer.size}')
-    rows = buffer[:step * height].reshape(height, step)[:, :row_bytes]
+            f'bytes, got {buffer.size}'
+        )
+    rows = buffer[: step * height].reshape(height, step)[:, :row_bytes]
     big = bool(msg.is_bigendian)
-    full_dtype = np.dtype(dtype).newbyteorder('>' if big else '<') if itemsize > 1 else (
-        np.dtype(dtype))
+    full_dtype = (
+        np.dtype(dtype).newbyteorder('>' if big else '<') if itemsize > 1 else (np.dtype(dtype))
+    )
     pixels = np.ascontiguousarray(rows).view(full_dtype).reshape(height, width, channels)
-    pixels = pixels.astype(np.dtype(dtype), copy=True)   # native order, own buffer
+    pixels = pixels.astype(np.dtype(dtype), copy=True)  # native order, own buffer
     return pixels[..., 0] if channels == 1 else pixels
 
 
@@ -92,8 +99,15 @@ def depth_m_from_image(msg) -> np.ndarray:
     return pixels.astype(np.float32) / np.float32(1000.0)
 
 
-def image_from_array(array: np.ndarray, encoding: str, frame_id: str = '', stamp_ns: int = 0,
-                     step: int | None = None, is_bigendian: bool = False, types=None):
+def image_from_array(
+    array: np.ndarray,
+    encoding: str,
+    frame_id: str = '',
+    stamp_ns: int = 0,
+    step: int | None = None,
+    is_bigendian: bool = False,
+    types=None,
+):
     """
     An Image holding ``array`` as is (no unit or channel conversion).
 
@@ -123,13 +137,21 @@ def image_from_array(array: np.ndarray, encoding: str, frame_id: str = '', stamp
     rows = np.zeros((height, step), np.uint8)
     rows[:, :row_bytes] = raw.reshape(height, row_bytes // itemsize).view(np.uint8)
     types = rclpy_types() if types is None else types
-    return types.new('sensor_msgs/msg/Image', header=make_header(types, frame_id, stamp_ns),
-                     height=height, width=width, encoding=encoding,
-                     is_bigendian=int(bool(is_bigendian)), step=step, data=rows.reshape(-1))
+    return types.new(
+        'sensor_msgs/msg/Image',
+        header=make_header(types, frame_id, stamp_ns),
+        height=height,
+        width=width,
+        encoding=encoding,
+        is_bigendian=int(bool(is_bigendian)),
+        step=step,
+        data=rows.reshape(-1),
+    )
 
 
-def image_from_depth_m(depth_m: np.ndarray, encoding: str = '16UC1', frame_id: str = '',
-                       stamp_ns: int = 0, types=None):
+def image_from_depth_m(
+    depth_m: np.ndarray, encoding: str = '16UC1', frame_id: str = '', stamp_ns: int = 0, types=None
+):
     """
     A depth Image from ``(H, W)`` metres: 16UC1 rounds to millimetres (invalid / <= 0 -> 0),
     32FC1 keeps metres (invalid -> NaN).

@@ -13,10 +13,17 @@ from msg_adapters.objects import _base_marker, _stride_pick, TRIANGLE_LIST
 from msg_adapters.types import make_header, rclpy_types
 
 
-def mesh_marker_from_trimesh(mesh, frame_id: str, stamp_ns: int,
-                             color_rgba=(0.75, 0.75, 0.75, 1.0), use_vertex_colors: bool = True,
-                             max_triangles: int = 50000, ns: str = 'revealnet/scene',
-                             marker_id: int = 0, types=None):
+def mesh_marker_from_trimesh(
+    mesh,
+    frame_id: str,
+    stamp_ns: int,
+    color_rgba=(0.75, 0.75, 0.75, 1.0),
+    use_vertex_colors: bool = True,
+    max_triangles: int = 50000,
+    ns: str = 'revealnet/scene',
+    marker_id: int = 0,
+    types=None,
+):
     """
     A TRIANGLE_LIST marker of ``mesh`` (vertices in ``frame_id``, metres).
 
@@ -31,8 +38,7 @@ def mesh_marker_from_trimesh(mesh, frame_id: str, stamp_ns: int,
     faces = np.asarray(mesh.faces, np.int64).reshape(-1, 3)
     faces = faces[_stride_pick(len(faces), max_triangles)]
     header = make_header(types, frame_id, stamp_ns)
-    fields = _base_marker(types, header, ns, marker_id, TRIANGLE_LIST, color_rgba,
-                          (1.0, 1.0, 1.0))
+    fields = _base_marker(types, header, ns, marker_id, TRIANGLE_LIST, color_rgba, (1.0, 1.0, 1.0))
     fields['points'] = types.points(vertices[faces.reshape(-1)])
     visual = getattr(mesh, 'visual', None)
     if use_vertex_colors and getattr(visual, 'kind', None) == 'vertex' and len(faces):

@@ -88,27 +88,36 @@ def pose_from_matrix(T: np.ndarray, types=None):
     types = rclpy_types() if types is None else types
     (x, y, z), (qx, qy, qz, qw) = _pose_fields(types, T)
     return types.new(
-        'geometry_msgs/msg/Pose', position=types.new('geometry_msgs/msg/Point', x=x, y=y, z=z),
-        orientation=types.new('geometry_msgs/msg/Quaternion', x=qx, y=qy, z=qz, w=qw))
+        'geometry_msgs/msg/Pose',
+        position=types.new('geometry_msgs/msg/Point', x=x, y=y, z=z),
+        orientation=types.new('geometry_msgs/msg/Quaternion', x=qx, y=qy, z=qz, w=qw),
+    )
 
 
 def pose_stamped_from_matrix(T: np.ndarray, frame_id: str = '', stamp_ns: int = 0, types=None):
     """A ``geometry_msgs/PoseStamped`` from ``T_frame_child`` (4, 4)."""
     types = rclpy_types() if types is None else types
-    return types.new('geometry_msgs/msg/PoseStamped',
-                     header=make_header(types, frame_id, stamp_ns),
-                     pose=pose_from_matrix(T, types))
+    return types.new(
+        'geometry_msgs/msg/PoseStamped',
+        header=make_header(types, frame_id, stamp_ns),
+        pose=pose_from_matrix(T, types),
+    )
 
 
-def transform_stamped_from_matrix(T: np.ndarray, frame_id: str = '', child_frame_id: str = '',
-                                  stamp_ns: int = 0, types=None):
+def transform_stamped_from_matrix(
+    T: np.ndarray, frame_id: str = '', child_frame_id: str = '', stamp_ns: int = 0, types=None
+):
     """A ``geometry_msgs/TransformStamped`` from ``T_parent_child`` (4, 4)."""
     types = rclpy_types() if types is None else types
     (x, y, z), (qx, qy, qz, qw) = _pose_fields(types, T)
     transform = types.new(
         'geometry_msgs/msg/Transform',
         translation=types.new('geometry_msgs/msg/Vector3', x=x, y=y, z=z),
-        rotation=types.new('geometry_msgs/msg/Quaternion', x=qx, y=qy, z=qz, w=qw))
-    return types.new('geometry_msgs/msg/TransformStamped',
-                     header=make_header(types, frame_id, stamp_ns),
-                     child_frame_id=child_frame_id, transform=transform)
+        rotation=types.new('geometry_msgs/msg/Quaternion', x=qx, y=qy, z=qz, w=qw),
+    )
+    return types.new(
+        'geometry_msgs/msg/TransformStamped',
+        header=make_header(types, frame_id, stamp_ns),
+        child_frame_id=child_frame_id,
+        transform=transform,
+    )

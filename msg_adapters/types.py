@@ -15,14 +15,37 @@ import importlib
 import numpy as np
 
 _NUMPY_DTYPES = {
-    'bool': np.bool_, 'boolean': np.bool_, 'byte': np.uint8, 'octet': np.uint8, 'char': np.uint8,
-    'int8': np.int8, 'uint8': np.uint8, 'int16': np.int16, 'uint16': np.uint16,
-    'int32': np.int32, 'uint32': np.uint32, 'int64': np.int64, 'uint64': np.uint64,
-    'float32': np.float32, 'float': np.float32, 'float64': np.float64, 'double': np.float64,
+    'bool': np.bool_,
+    'boolean': np.bool_,
+    'byte': np.uint8,
+    'octet': np.uint8,
+    'char': np.uint8,
+    'int8': np.int8,
+    'uint8': np.uint8,
+    'int16': np.int16,
+    'uint16': np.uint16,
+    'int32': np.int32,
+    'uint32': np.uint32,
+    'int64': np.int64,
+    'uint64': np.uint64,
+    'float32': np.float32,
+    'float': np.float32,
+    'float64': np.float64,
+    'double': np.float64,
 }
 _ARRAY_TYPECODES = {
-    'boolean': None, 'octet': 'B', 'uint8': 'B', 'int8': 'b', 'int16': 'h', 'uint16': 'H',
-    'int32': 'i', 'uint32': 'I', 'int64': 'q', 'uint64': 'Q', 'float': 'f', 'double': 'd',
+    'boolean': None,
+    'octet': 'B',
+    'uint8': 'B',
+    'int8': 'b',
+    'int16': 'h',
+    'uint16': 'H',
+    'int32': 'i',
+    'uint32': 'I',
+    'int64': 'q',
+    'uint64': 'Q',
+    'float': 'f',
+    'double': 'd',
 }
 
 
@@ -90,6 +113,7 @@ class RosbagsTypes:
     def __init__(self, typestore=None):
         if typestore is None:
             from rosbags.typesys import get_typestore, Stores
+
             typestore = get_typestore(Stores.ROS2_JAZZY)
         self.typestore = typestore
 
@@ -125,14 +149,14 @@ class RosbagsTypes:
     def _default(self, desc):
         kind, rest = desc
         kind = int(kind)
-        if kind == 1:   # base type
+        if kind == 1:  # base type
             base = rest[0]
             if base == 'string':
                 return ''
             if base == 'bool':
                 return False
             return 0.0 if base.startswith('float') else 0
-        if kind == 2:   # nested message
+        if kind == 2:  # nested message
             return self.new(rest)
         sub, length = rest
         if int(sub[0]) == 1 and sub[1][0] != 'string':
@@ -162,17 +186,20 @@ def _split_msgtype(msgtype: str) -> tuple[str, str, str]:
 def _rclpy_array_value(field_type: str, value):
     """Convert a numpy/bytes value to what an rclpy field setter takes without a Python loop."""
     if field_type.startswith('sequence<'):
-        base = field_type[len('sequence<'):].split(',')[0].rstrip('>')
+        base = field_type[len('sequence<') :].split(',')[0].rstrip('>')
         if base in ('uint8', 'octet'):
-            return bytes(np.asarray(value, np.uint8).tobytes()) if isinstance(
-                value, np.ndarray) else bytes(value)
+            return (
+                bytes(np.asarray(value, np.uint8).tobytes())
+                if isinstance(value, np.ndarray)
+                else bytes(value)
+            )
         code = _ARRAY_TYPECODES.get(base)
         if code is not None:
             out = array.array(code)
             out.frombytes(np.ascontiguousarray(value, np.dtype(code)).tobytes())
             return out
         return value
-    if '[' in field_type:   # fixed-size array: rclpy stores numpy arrays
+    if '[' in field_type:  # fixed-size array: rclpy stores numpy arrays
         base = field_type.split('[')[0]
         return np.asarray(value, _NUMPY_DTYPES.get(base, None))
     return value

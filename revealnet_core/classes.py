@@ -1,7 +1,14 @@
 """The eight Scan2CAD benchmark classes used throughout the project (DESIGN.md)."""
 
 CLASS_NAMES = (
-    'display', 'table', 'bathtub', 'trashbin', 'sofa', 'chair', 'cabinet', 'bookshelf',
+    'display',
+    'table',
+    'bathtub',
+    'trashbin',
+    'sofa',
+    'chair',
+    'cabinet',
+    'bookshelf',
 )
 NUM_CLASSES = len(CLASS_NAMES)
 

@@ -11,23 +11,30 @@ import sys
 
 # name -> (module, one-line help)
 SUBCOMMANDS = {
-    'demo': ('revealnet_ros.demo_cli', 'the main job: scan a synthetic room from one side, '
-             'replay it and complete its objects'),
+    'demo': (
+        'revealnet_ros.demo_cli',
+        'the main job: scan a synthetic room from one side, replay it and complete its objects',
+    ),
     'train': ('revealnet_core.train_cli', 'train RevealNet on generated scenes'),
     'anchors': ('revealnet_core.model.anchors_cli', 'k-means anchor sizes of a training split'),
-    'evaluate': ('revealnet_core.evaluation.evaluate_cli',
-                 'mAP@0.5 of completion, detection and instance segmentation on a split'),
+    'evaluate': (
+        'revealnet_core.evaluation.evaluate_cli',
+        'mAP@0.5 of completion, detection and instance segmentation on a split',
+    ),
     'replay': ('revealnet_ros.replay_cli', 'fuse and complete a recorded bag offline (no ROS)'),
     'play': ('revealnet_ros.play_cli', 'publish a bag into a live ROS 2 graph (needs rclpy)'),
-    'generate': ('revealnet_core.data.generate_cli',
-                 'write a split of synthetic scanned scenes with complete ground truth'),
+    'generate': (
+        'revealnet_core.data.generate_cli',
+        'write a split of synthetic scanned scenes with complete ground truth',
+    ),
     'show': ('revealnet_core.data.show_cli', 'PNG overview of a scene sample'),
 }
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog='revealnet', description='RevealNet: seeing behind objects in RGB-D scans.')
+        prog='revealnet', description='RevealNet: seeing behind objects in RGB-D scans.'
+    )
     sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         sub_parser = sub.add_parser(name, help=help_text, description=help_text)

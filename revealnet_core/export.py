@@ -25,26 +25,35 @@ from revealnet_core.classes import CLASS_COLORS, CLASS_NAMES
 from revealnet_core.objects import CompletedObject
 
 OBJECT_FILE_RE = re.compile(r'^\d+_[a-z]+\.(ply|npz)$')
-GRID_KEYS = ('origin_m', 'voxel_size_m', 'occupancy', 'observed', 'class_id', 'score',
-             'box_min_m', 'box_max_m')
+GRID_KEYS = (
+    'origin_m',
+    'voxel_size_m',
+    'occupancy',
+    'observed',
+    'class_id',
+    'score',
+    'box_min_m',
+    'box_max_m',
+)
 
 
 @dataclass(frozen=True)
 class ExportConfig:
     """What the exporter writes."""
 
-    object_mesh: str = 'marching_cubes'   # or 'cubes': one box per occupied voxel
+    object_mesh: str = 'marching_cubes'  # or 'cubes': one box per occupied voxel
     preview: bool = True
-    preview_max_points: int = 40000       # fused-scan points drawn in the preview
+    preview_max_points: int = 40000  # fused-scan points drawn in the preview
     preview_dpi: int = 110
-    predicted_lighten: float = 0.5        # predicted voxels: class colour blended to white
-    preview_elev_deg: float = 35.0        # viewpoint of the preview's 3D panels
+    predicted_lighten: float = 0.5  # predicted voxels: class colour blended to white
+    preview_elev_deg: float = 35.0  # viewpoint of the preview's 3D panels
     preview_azim_deg: float = -60.0
 
     def __post_init__(self):
         if self.object_mesh not in ('marching_cubes', 'cubes'):
             raise ValueError(
-                f"object_mesh must be 'marching_cubes' or 'cubes', got {self.object_mesh!r}")
+                f"object_mesh must be 'marching_cubes' or 'cubes', got {self.object_mesh!r}"
+            )
 
 
 def object_basename(obj: CompletedObject) -> str:
@@ -73,11 +82,12 @@ def occupancy_mesh(obj: CompletedObject, style: str = 'marching_cubes'):
         idx = np.argwhere(occupancy)
         unit = trimesh.creation.box(extents=(voxel, voxel, voxel))
         n_v = len(unit.vertices)
-        centers = origin + (idx + 0.5) * voxel                                  # (N, 3)
+        centers = origin + (idx + 0.5) * voxel  # (N, 3)
         vertices = (centers[:, None, :] + unit.vertices[None]).reshape(-1, 3)
         faces = (unit.faces[None] + (np.arange(len(idx)) * n_v)[:, None, None]).reshape(-1, 3)
     elif style == 'marching_cubes':
         from skimage.measure import marching_cubes
+
         padded = np.pad(occupancy.astype(np.float32), 1)
         verts, faces, _, _ = marching_cubes(padded, level=0.5)
         vertices = origin + (verts - 1 + 0.5) * voxel
@@ -90,12 +100,16 @@ def occupancy_mesh(obj: CompletedObject, style: str = 'marching_cubes'):
 def save_object_grid(path: str, obj: CompletedObject) -> None:
     """Write an object's dense occupancy grid (see the module docstring) as ``.npz``."""
     np.savez_compressed(
-        path, origin_m=np.asarray(obj.origin_m, np.float64),
+        path,
+        origin_m=np.asarray(obj.origin_m, np.float64),
         voxel_size_m=np.float64(obj.voxel_size_m),
-        occupancy=np.asarray(obj.occupancy, bool), observed=np.asarray(obj.observed, bool),
-        class_id=np.int64(obj.class_id), score=np.float64(obj.score),
+        occupancy=np.asarray(obj.occupancy, bool),
+        observed=np.asarray(obj.observed, bool),
+        class_id=np.int64(obj.class_id),
+        score=np.float64(obj.score),
         box_min_m=np.asarray(obj.box_min_m, np.float64),
-        box_max_m=np.asarray(obj.box_max_m, np.float64))
+        box_max_m=np.asarray(obj.box_max_m, np.float64),
+    )
 
 
 def load_object_grid(path: str) -> dict[str, np.ndarray]:
@@ -113,26 +127,40 @@ def load_object_grid(path: str) -> dict[str, np.ndarray]:
     except (OSError, EOFError) as err:
         raise ValueError(f'{path}: cannot read object grid: {err}') from err
     occ, obs = out['occupancy'], out['observed']
-    if (occ.ndim != 3 or occ.dtype != bool or obs.shape != occ.shape
-            or out['origin_m'].shape != (3,)):
-        raise ValueError(f'{path}: bad shapes: occupancy {occ.shape} {occ.dtype}, observed '
-                         f'{obs.shape}, origin_m {out["origin_m"].shape}')
+    if (
+        occ.ndim != 3
+        or occ.dtype != bool
+        or obs.shape != occ.shape
+        or out['origin_m'].shape != (3,)
+    ):
+        raise ValueError(
+            f'{path}: bad shapes: occupancy {occ.shape} {occ.dtype}, observed '
+            f'{obs.shape}, origin_m {out["origin_m"].shape}'
+        )
     return out
 
 
 def _export_mesh(mesh, path: str) -> None:
-    if len(mesh.faces) == 0:   # trimesh cannot write an empty PLY; write a valid empty one
+    if len(mesh.faces) == 0:  # trimesh cannot write an empty PLY; write a valid empty one
         with open(path, 'wb') as f:
-            f.write(b'ply\nformat binary_little_endian 1.0\nelement vertex 0\n'
-                    b'property float x\nproperty float y\nproperty float z\n'
-                    b'element face 0\nproperty list uchar int vertex_indices\nend_header\n')
+            f.write(
+                b'ply\nformat binary_little_endian 1.0\nelement vertex 0\n'
+                b'property float x\nproperty float y\nproperty float z\n'
+                b'element face 0\nproperty list uchar int vertex_indices\nend_header\n'
+            )
         return
     mesh.export(path, file_type='ply')
 
 
-def write_results(out_dir: str, objects: list[CompletedObject], volume, keyframes=None,
-                  frame_counts: dict | None = None, extra: dict | None = None,
-                  config: ExportConfig = ExportConfig()) -> dict:
+def write_results(
+    out_dir: str,
+    objects: list[CompletedObject],
+    volume,
+    keyframes=None,
+    frame_counts: dict | None = None,
+    extra: dict | None = None,
+    config: ExportConfig = ExportConfig(),
+) -> dict:
     """
     Write ``objects`` and the fused ``volume`` (a ``TSDFVolume``) to ``out_dir``.
 
@@ -154,8 +182,9 @@ def write_results(out_dir: str, objects: list[CompletedObject], volume, keyframe
     entries = []
     for obj in objects:
         base = object_basename(obj)
-        _export_mesh(occupancy_mesh(obj, config.object_mesh),
-                     os.path.join(objects_dir, base + '.ply'))
+        _export_mesh(
+            occupancy_mesh(obj, config.object_mesh), os.path.join(objects_dir, base + '.ply')
+        )
         save_object_grid(os.path.join(objects_dir, base + '.npz'), obj)
         entry = obj.summary()
         entry['origin_m'] = [round(float(v), 6) for v in obj.origin_m]
@@ -192,14 +221,20 @@ def write_results(out_dir: str, objects: list[CompletedObject], volume, keyframe
 
 def _box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
     """The 12 edges ``(2, 3)`` of an axis-aligned box."""
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                        for z in (lo[2], hi[2])])
-    return [corners[[i, j]] for i in range(8) for j in range(i + 1, 8)
-            if np.count_nonzero(corners[i] != corners[j]) == 1]
+    corners = np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+    return [
+        corners[[i, j]]
+        for i in range(8)
+        for j in range(i + 1, 8)
+        if np.count_nonzero(corners[i] != corners[j]) == 1
+    ]
 
 
-def write_preview(path: str, objects: list[CompletedObject], scene_mesh,
-                  config: ExportConfig = ExportConfig()) -> None:
+def write_preview(
+    path: str, objects: list[CompletedObject], scene_mesh, config: ExportConfig = ExportConfig()
+) -> None:
     """
     Two 3D views from the same viewpoint: left the fused partial scan (mesh vertices, vertex
     colours or grey), right the completed objects (voxels in class colour, lighter where
@@ -220,9 +255,9 @@ def write_preview(path: str, objects: list[CompletedObject], scene_mesh,
     visual = getattr(scene_mesh, 'visual', None)
     if getattr(visual, 'kind', None) == 'vertex' and len(vertices):
         rgb = np.asarray(visual.vertex_colors)[pick, :3] / 255.0
-        if rgb.std() > 0.01:   # a mesh without fused colour comes back uniform
+        if rgb.std() > 0.01:  # a mesh without fused colour comes back uniform
             scan_colors = rgb
-    if len(scan):   # shade by height so that the grey surface reads as 3D
+    if len(scan):  # shade by height so that the grey surface reads as 3D
         z = scan[:, 2]
         shade = 0.55 + 0.45 * (z - z.min()) / max(float(np.ptp(z)), 1e-6)
         scan_colors = scan_colors * shade[:, None]
@@ -247,27 +282,58 @@ def write_preview(path: str, objects: list[CompletedObject], scene_mesh,
         ax.set_ylabel('y (m)')
         ax.set_zlabel('z (m)')
         if panel == 0:
-            ax.scatter(scan[:, 0], scan[:, 1], scan[:, 2], s=0.6, c=scan_colors, alpha=0.6,
-                       linewidths=0, depthshade=False)
+            ax.scatter(
+                scan[:, 0],
+                scan[:, 1],
+                scan[:, 2],
+                s=0.6,
+                c=scan_colors,
+                alpha=0.6,
+                linewidths=0,
+                depthshade=False,
+            )
             continue
         floor = scan[scan[:, 2] < lo_all[2] + 0.1] if len(scan) else scan
-        ax.scatter(floor[:, 0], floor[:, 1], floor[:, 2], s=0.3, c='0.8', alpha=0.3,
-                   linewidths=0, depthshade=False)
+        ax.scatter(
+            floor[:, 0],
+            floor[:, 1],
+            floor[:, 2],
+            s=0.3,
+            c='0.8',
+            alpha=0.3,
+            linewidths=0,
+            depthshade=False,
+        )
         for obj in objects:
             base = np.asarray(CLASS_COLORS[obj.class_id])
             light = base + (1 - base) * config.predicted_lighten
             dark = base * 0.6
             centers, observed = obj.voxel_centers_m()
             colors = np.where(observed[:, None], dark[None], light[None])
-            ax.scatter(centers[:, 0], centers[:, 1], centers[:, 2], s=5, c=colors, marker='s',
-                       linewidths=0, depthshade=True)
+            ax.scatter(
+                centers[:, 0],
+                centers[:, 1],
+                centers[:, 2],
+                s=5,
+                c=colors,
+                marker='s',
+                linewidths=0,
+                depthshade=True,
+            )
             lo, hi = np.asarray(obj.box_min_m), np.asarray(obj.box_max_m)
             for edge in _box_edges(lo, hi):
                 ax.plot(edge[:, 0], edge[:, 1], edge[:, 2], color=base, linewidth=1.2)
-            ax.text(lo[0], lo[1], hi[2] + 0.05, f'{obj.class_name} {obj.score:.2f}',
-                    color=base * 0.8, fontsize=8)
+            ax.text(
+                lo[0],
+                lo[1],
+                hi[2] + 0.05,
+                f'{obj.class_name} {obj.score:.2f}',
+                color=base * 0.8,
+                fontsize=8,
+            )
     handles = [Rectangle((0, 0), 1, 1, color=CLASS_COLORS[i]) for i in range(len(CLASS_NAMES))]
     figure.legend(handles, CLASS_NAMES, loc='lower center', ncol=len(CLASS_NAMES), fontsize=9)
-    figure.suptitle('RevealNet: dark voxels were observed, light voxels are predicted '
-                    '(hidden parts)')
+    figure.suptitle(
+        'RevealNet: dark voxels were observed, light voxels are predicted (hidden parts)'
+    )
     figure.savefig(path)

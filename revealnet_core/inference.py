@@ -33,17 +33,17 @@ DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'weig
 
 @dataclass(frozen=True)
 class InferenceConfig:
-    weights_path: str | None = None    # None = the shipped revealnet_core/weights/lite.pt
+    weights_path: str | None = None  # None = the shipped revealnet_core/weights/lite.pt
     device: str = 'cpu'
-    score_threshold: float = 0.5       # minimum score of a detection (see mask_scoring)
-    max_views: int = 20                # keyframes back-projected per call (greedy coverage)
-    nms_iou: float = 0.3               # class-wise NMS of the final boxes
-    mask_box_weight: float = 0.75      # final box = (1 - w) regressed + w completed mask's box
-    mask_scoring: bool = True          # score = class probability x mean mask probability
-    recomplete: bool = True            # complete again on the mask-blended box (needs w > 0)
+    score_threshold: float = 0.5  # minimum score of a detection (see mask_scoring)
+    max_views: int = 20  # keyframes back-projected per call (greedy coverage)
+    nms_iou: float = 0.3  # class-wise NMS of the final boxes
+    mask_box_weight: float = 0.75  # final box = (1 - w) regressed + w completed mask's box
+    mask_scoring: bool = True  # score = class probability x mean mask probability
+    recomplete: bool = True  # complete again on the mask-blended box (needs w > 0)
     max_objects: int = 64
-    augmentations: int = 8             # passes on flipped / rotated copies, fused (1, 2, 4, 8)
-    cluster_iou: float = 0.4           # box IoU that fuses detections of different passes
+    augmentations: int = 8  # passes on flipped / rotated copies, fused (1, 2, 4, 8)
+    cluster_iou: float = 0.4  # box IoU that fuses detections of different passes
 
     def __post_init__(self):
         if self.augmentations not in (1, 2, 4, 8):
@@ -57,8 +57,10 @@ def network_input(tsdf_vox: np.ndarray, known: np.ndarray) -> np.ndarray:
     tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
     known = np.asarray(known, dtype=bool)
     if tsdf_vox.ndim != 3 or tsdf_vox.shape != known.shape:
-        raise ValueError(f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf_vox.shape} '
-                         f'and {known.shape}')
+        raise ValueError(
+            f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf_vox.shape} '
+            f'and {known.shape}'
+        )
     tsdf = np.where(known, np.clip(tsdf_vox, -3.0, 3.0), -3.0)
     return np.stack([tsdf, known.astype(np.float32)]).astype(np.float32)
 
@@ -68,6 +70,7 @@ class RevealNetPredictor:
 
     def __init__(self, config: InferenceConfig = InferenceConfig()):
         from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
+
         path = config.weights_path or DEFAULT_WEIGHTS
         state = load_checkpoint(path)
         model, anchors = model_from_checkpoint(state, config.device, path)
@@ -82,8 +85,9 @@ class RevealNetPredictor:
         self.device = torch.device(config.device)
 
     @classmethod
-    def from_model(cls, model, anchors, config: InferenceConfig = InferenceConfig()
-                   ) -> 'RevealNetPredictor':
+    def from_model(
+        cls, model, anchors, config: InferenceConfig = InferenceConfig()
+    ) -> 'RevealNetPredictor':
         """Wrap an in-memory model (e.g. untrained, or being trained) without reading a file."""
         self = cls.__new__(cls)
         self._setup(model, anchors, config)
@@ -91,22 +95,34 @@ class RevealNetPredictor:
         self.step = 0
         return self
 
-    def _select_views(self, keyframes: Keyframes, tsdf_vox: np.ndarray, known: np.ndarray,
-                      grid: Grid) -> Keyframes:
+    def _select_views(
+        self, keyframes: Keyframes, tsdf_vox: np.ndarray, known: np.ndarray, grid: Grid
+    ) -> Keyframes:
         if len(keyframes) <= self.config.max_views:
             return keyframes
         from revealnet_core.fusion.keyframes import select_keyframes
+
         idx = np.argwhere(known & (np.abs(tsdf_vox) < 1.0))
         points_m = np.asarray(grid.origin_m) + (idx + 0.5) * grid.voxel_size_m
-        sel = np.asarray(select_keyframes(keyframes, points_m.astype(np.float32),
-                                          self.config.max_views,
-                                          self.model.config.depth_tolerance_vox
-                                          * grid.voxel_size_m), dtype=np.int64)
-        return Keyframes(keyframes.images[sel], keyframes.depths_m[sel], keyframes.K[sel],
-                         keyframes.T_world_cam[sel])
+        sel = np.asarray(
+            select_keyframes(
+                keyframes,
+                points_m.astype(np.float32),
+                self.config.max_views,
+                self.model.config.depth_tolerance_vox * grid.voxel_size_m,
+            ),
+            dtype=np.int64,
+        )
+        return Keyframes(
+            keyframes.images[sel],
+            keyframes.depths_m[sel],
+            keyframes.K[sel],
+            keyframes.T_world_cam[sel],
+        )
 
-    def predict(self, tsdf_vox: np.ndarray, known: np.ndarray, grid: Grid,
-                keyframes: Keyframes | None) -> list[CompletedObject]:
+    def predict(
+        self, tsdf_vox: np.ndarray, known: np.ndarray, grid: Grid, keyframes: Keyframes | None
+    ) -> list[CompletedObject]:
         """
         Detect and complete the objects of a scene.
 
@@ -124,8 +140,9 @@ class RevealNetPredictor:
             raise ValueError(f'grid dims {tuple(grid.dims)} do not match arrays {x_np.shape[1:]}')
         model_vs = self.model.config.voxel_size_m
         if abs(grid.voxel_size_m - model_vs) > 0.01 * model_vs:
-            raise ValueError(f'grid voxel size {grid.voxel_size_m} m, the model was trained at '
-                             f'{model_vs} m')
+            raise ValueError(
+                f'grid voxel size {grid.voxel_size_m} m, the model was trained at {model_vs} m'
+            )
         if min(grid.dims) == 0:
             return []
         known = np.asarray(known, dtype=bool)
@@ -134,40 +151,65 @@ class RevealNetPredictor:
             keyframes = self._select_views(keyframes, tsdf_vox, known, grid)
         else:
             keyframes = None
-        passes = [self._detect_pass(x_np, grid, keyframes, flip_x, quarter_turns)
-                  for flip_x, quarter_turns in AUGMENTATIONS[:self.config.augmentations]]
+        passes = [
+            self._detect_pass(x_np, grid, keyframes, flip_x, quarter_turns)
+            for flip_x, quarter_turns in AUGMENTATIONS[: self.config.augmentations]
+        ]
         if len(passes) > 1:
             det = fuse_passes(passes, self.config.cluster_iou)
             keep = np.nonzero(det.scores >= self.config.score_threshold)[0]
-            keep = keep[:self.config.max_objects]
+            keep = keep[: self.config.max_objects]
         else:
             det = passes[0]
             keep = np.arange(len(det))
         return self._objects(det, keep, grid, observed_surface(tsdf_vox, known))
 
-    def _detect_pass(self, x_np: np.ndarray, grid: Grid, keyframes: Keyframes | None,
-                     flip_x: bool, quarter_turns: int) -> PassDetections:
+    def _detect_pass(
+        self,
+        x_np: np.ndarray,
+        grid: Grid,
+        keyframes: Keyframes | None,
+        flip_x: bool,
+        quarter_turns: int,
+    ) -> PassDetections:
         """Detections on one augmented copy of the scene, mapped back to its voxels."""
         from revealnet_core.model.color import ColorViews
+
         scene = augment_scene(x_np, grid, keyframes, flip_x, quarter_turns)
         views = None
         if scene.keyframes is not None:
-            views = ColorViews.from_keyframes(scene.keyframes, scene.grid.origin_m,
-                                              scene.grid.voxel_size_m, self.device)
+            views = ColorViews.from_keyframes(
+                scene.keyframes, scene.grid.origin_m, scene.grid.voxel_size_m, self.device
+            )
         x = torch.from_numpy(scene.input)[None].to(self.device)
         c = self.config
-        det = self.model.detect(x, views, c.score_threshold, c.nms_iou, c.max_objects,
-                                c.mask_box_weight, c.mask_scoring, c.recomplete)
+        det = self.model.detect(
+            x,
+            views,
+            c.score_threshold,
+            c.nms_iou,
+            c.max_objects,
+            c.mask_box_weight,
+            c.mask_scoring,
+            c.recomplete,
+        )
         # The 'no completion' ablation has no probabilities: its masks are certain.
         probs = det.mask_probs or [m.float() for m in det.masks]
-        return pass_to_scene(det.boxes_vox.cpu().numpy().astype(np.float64),
-                             det.scores.cpu().numpy(), det.classes.cpu().numpy(),
-                             [p.cpu().numpy() for p in probs], det.offsets, scene.M_vox,
-                             flip_x, quarter_turns)
+        return pass_to_scene(
+            det.boxes_vox.cpu().numpy().astype(np.float64),
+            det.scores.cpu().numpy(),
+            det.classes.cpu().numpy(),
+            [p.cpu().numpy() for p in probs],
+            det.offsets,
+            scene.M_vox,
+            flip_x,
+            quarter_turns,
+        )
 
     @staticmethod
-    def _objects(det: PassDetections, keep: np.ndarray, grid: Grid,
-                 surface: np.ndarray) -> list[CompletedObject]:
+    def _objects(
+        det: PassDetections, keep: np.ndarray, grid: Grid, surface: np.ndarray
+    ) -> list[CompletedObject]:
         """``CompletedObject``\\ s (world frame) of the detections ``keep``, ids 0..K-1."""
         origin = np.asarray(grid.origin_m, dtype=np.float64)
         vs = float(grid.voxel_size_m)
@@ -176,13 +218,22 @@ class RevealNetPredictor:
             occ = det.probs[k] > 0.5
             lo = np.asarray(det.offsets[k], dtype=np.int64)
             hi = lo + np.asarray(occ.shape)
-            observed = occ & surface[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+            observed = occ & surface[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
             box = det.boxes_vox[k]
-            objects.append(CompletedObject(
-                id=len(objects), class_id=int(det.classes[k]), score=float(det.scores[k]),
-                box_min_m=origin + box[:3] * vs, box_max_m=origin + box[3:] * vs,
-                origin_m=origin + lo * vs, voxel_size_m=vs, occupancy=occ, observed=observed,
-                extra={'offset_vox': lo.tolist()}))
+            objects.append(
+                CompletedObject(
+                    id=len(objects),
+                    class_id=int(det.classes[k]),
+                    score=float(det.scores[k]),
+                    box_min_m=origin + box[:3] * vs,
+                    box_max_m=origin + box[3:] * vs,
+                    origin_m=origin + lo * vs,
+                    voxel_size_m=vs,
+                    occupancy=occ,
+                    observed=observed,
+                    extra={'offset_vox': lo.tolist()},
+                )
+            )
         return objects
 
     def predict_volume(self, volume, keyframes: Keyframes | None) -> list[CompletedObject]:
@@ -194,8 +245,9 @@ class RevealNetPredictor:
         return self.predict(crop.tsdf_vox, crop.known, crop.grid, keyframes)
 
 
-def untrained_predictor(device='cpu', score_threshold: float = 0.0, max_objects: int = 8,
-                        seed: int = 0) -> RevealNetPredictor:
+def untrained_predictor(
+    device='cpu', score_threshold: float = 0.0, max_objects: int = 8, seed: int = 0
+) -> RevealNetPredictor:
     """
     A ``lite`` RevealNet with random (seeded) weights and the default anchors, for tests of the
     parts around the network. With the default threshold 0 it returns up to ``max_objects``
@@ -204,9 +256,11 @@ def untrained_predictor(device='cpu', score_threshold: float = 0.0, max_objects:
     from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
     from revealnet_core.model.config import LITE
     from revealnet_core.model.revealnet import build_model
+
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         model = build_model(LITE, DEFAULT_ANCHORS_VOX)
-    config = InferenceConfig(device=str(device), score_threshold=score_threshold,
-                             max_objects=max_objects)
+    config = InferenceConfig(
+        device=str(device), score_threshold=score_threshold, max_objects=max_objects
+    )
     return RevealNetPredictor.from_model(model, DEFAULT_ANCHORS_VOX, config)

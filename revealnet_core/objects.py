@@ -31,23 +31,29 @@ class Keyframes:
         V = self.images.shape[0]
         if self.images.ndim != 4 or self.images.shape[-1] != 3 or self.images.dtype != np.uint8:
             raise ValueError(
-                f'images must be (V, H, W, 3) uint8, got {self.images.shape} {self.images.dtype}')
+                f'images must be (V, H, W, 3) uint8, got {self.images.shape} {self.images.dtype}'
+            )
         if self.depths_m.shape != self.images.shape[:3]:
             raise ValueError(
-                f'depths_m must be {self.images.shape[:3]}, got {self.depths_m.shape}')
+                f'depths_m must be {self.images.shape[:3]}, got {self.depths_m.shape}'
+            )
         if self.K.shape != (V, 3, 3) or self.T_world_cam.shape != (V, 4, 4):
             raise ValueError(
                 f'K must be ({V}, 3, 3) and T_world_cam ({V}, 4, 4), got {self.K.shape} '
-                f'and {self.T_world_cam.shape}')
+                f'and {self.T_world_cam.shape}'
+            )
 
     def __len__(self) -> int:
         return int(self.images.shape[0])
 
     @classmethod
     def empty(cls, height: int, width: int) -> 'Keyframes':
-        return cls(np.zeros((0, height, width, 3), np.uint8),
-                   np.zeros((0, height, width), np.float32),
-                   np.zeros((0, 3, 3), np.float32), np.zeros((0, 4, 4), np.float64))
+        return cls(
+            np.zeros((0, height, width, 3), np.uint8),
+            np.zeros((0, height, width), np.float32),
+            np.zeros((0, 3, 3), np.float32),
+            np.zeros((0, 4, 4), np.float64),
+        )
 
 
 @dataclass
@@ -57,12 +63,12 @@ class CompletedObject:
     id: int
     class_id: int
     score: float
-    box_min_m: np.ndarray            # (3,) world frame
-    box_max_m: np.ndarray            # (3,)
-    origin_m: np.ndarray             # (3,) corner of occupancy voxel (0, 0, 0)
+    box_min_m: np.ndarray  # (3,) world frame
+    box_max_m: np.ndarray  # (3,)
+    origin_m: np.ndarray  # (3,) corner of occupancy voxel (0, 0, 0)
     voxel_size_m: float
-    occupancy: np.ndarray            # (X, Y, Z) bool, complete (observed + predicted)
-    observed: np.ndarray             # (X, Y, Z) bool, subset of occupancy seen in the scan
+    occupancy: np.ndarray  # (X, Y, Z) bool, complete (observed + predicted)
+    observed: np.ndarray  # (X, Y, Z) bool, subset of occupancy seen in the scan
     extra: dict = field(default_factory=dict)
 
     @property

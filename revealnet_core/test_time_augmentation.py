@@ -56,11 +56,17 @@ class PassDetections:
 
     def __post_init__(self):
         n = self.scores.shape[0]
-        if (self.boxes_vox.shape != (n, 6) or self.classes.shape != (n,) or len(self.probs) != n
-                or len(self.offsets) != n):
-            raise ValueError(f'PassDetections of {n} scores needs ({n}, 6) boxes and {n} classes, '
-                             f'probs and offsets, got {self.boxes_vox.shape}, '
-                             f'{self.classes.shape}, {len(self.probs)}, {len(self.offsets)}')
+        if (
+            self.boxes_vox.shape != (n, 6)
+            or self.classes.shape != (n,)
+            or len(self.probs) != n
+            or len(self.offsets) != n
+        ):
+            raise ValueError(
+                f'PassDetections of {n} scores needs ({n}, 6) boxes and {n} classes, '
+                f'probs and offsets, got {self.boxes_vox.shape}, '
+                f'{self.classes.shape}, {len(self.probs)}, {len(self.offsets)}'
+            )
 
     def __len__(self) -> int:
         return int(self.scores.shape[0])
@@ -70,25 +76,37 @@ class PassDetections:
 class AugmentedScene:
     """A scene seen through one augmentation: its network input, grid and keyframes."""
 
-    input: np.ndarray                 # (2, X', Y', Z') network input
-    grid: Grid                        # same origin, augmented dims
+    input: np.ndarray  # (2, X', Y', Z') network input
+    grid: Grid  # same origin, augmented dims
     keyframes: Keyframes | None
-    M_vox: np.ndarray                 # (4, 4) scene voxels -> augmented voxels
+    M_vox: np.ndarray  # (4, 4) scene voxels -> augmented voxels
 
 
-def augment_scene(x: np.ndarray, grid: Grid, keyframes: Keyframes | None, flip_x: bool,
-                  quarter_turns: int) -> AugmentedScene:
+def augment_scene(
+    x: np.ndarray, grid: Grid, keyframes: Keyframes | None, flip_x: bool, quarter_turns: int
+) -> AugmentedScene:
     """Augment a ``(2, X, Y, Z)`` network input with its grid and keyframes (as training does)."""
     M, dims = augmentation_matrix_vox(grid.dims, flip_x, quarter_turns)
     if keyframes is not None and len(keyframes) > 0:
         keyframes = augment_keyframes(keyframes, world_matrix(M, grid))
-    return AugmentedScene(augment_array(x, flip_x, quarter_turns),
-                          Grid(tuple(grid.origin_m), grid.voxel_size_m, dims), keyframes, M)
+    return AugmentedScene(
+        augment_array(x, flip_x, quarter_turns),
+        Grid(tuple(grid.origin_m), grid.voxel_size_m, dims),
+        keyframes,
+        M,
+    )
 
 
-def pass_to_scene(boxes_vox: np.ndarray, scores: np.ndarray, classes: np.ndarray,
-                  probs: list[np.ndarray], offsets: list, M_vox: np.ndarray, flip_x: bool,
-                  quarter_turns: int) -> PassDetections:
+def pass_to_scene(
+    boxes_vox: np.ndarray,
+    scores: np.ndarray,
+    classes: np.ndarray,
+    probs: list[np.ndarray],
+    offsets: list,
+    M_vox: np.ndarray,
+    flip_x: bool,
+    quarter_turns: int,
+) -> PassDetections:
     """Map detections made on an augmented scene (``M_vox``: scene -> augmented) back."""
     M_inv = np.linalg.inv(M_vox)
     back_probs, back_offsets = [], []
@@ -97,24 +115,29 @@ def pass_to_scene(boxes_vox: np.ndarray, scores: np.ndarray, classes: np.ndarray
         crop = np.concatenate([lo, lo + np.asarray(prob.shape)])[None]
         back_offsets.append(np.rint(augment_boxes(crop, M_inv)[0, :3]).astype(np.int64))
         back_probs.append(unaugment_array(np.asarray(prob, np.float32), flip_x, quarter_turns))
-    return PassDetections(augment_boxes(boxes_vox, M_inv), np.asarray(scores, np.float64),
-                          np.asarray(classes, np.int64), back_probs, back_offsets)
+    return PassDetections(
+        augment_boxes(boxes_vox, M_inv),
+        np.asarray(scores, np.float64),
+        np.asarray(classes, np.int64),
+        back_probs,
+        back_offsets,
+    )
 
 
-def _mean_probability(probs: list[np.ndarray], offsets: list[np.ndarray]
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def _mean_probability(
+    probs: list[np.ndarray], offsets: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
     """Mean of crops of probabilities over their union extent (0 outside a crop)."""
     lo = np.min(offsets, axis=0)
     hi = np.max([o + np.asarray(p.shape) for p, o in zip(probs, offsets)], axis=0)
     total = np.zeros(tuple(hi - lo), np.float32)
     for p, o in zip(probs, offsets):
         a = o - lo
-        total[a[0]:a[0] + p.shape[0], a[1]:a[1] + p.shape[1], a[2]:a[2] + p.shape[2]] += p
+        total[a[0] : a[0] + p.shape[0], a[1] : a[1] + p.shape[1], a[2] : a[2] + p.shape[2]] += p
     return total / len(probs), lo
 
 
-def fuse_passes(passes: list[PassDetections], cluster_iou: float = 0.4
-                ) -> PassDetections:
+def fuse_passes(passes: list[PassDetections], cluster_iou: float = 0.4) -> PassDetections:
     """
     Fuse the detections of several passes (see the module docstring).
 
@@ -130,15 +153,22 @@ def fuse_passes(passes: list[PassDetections], cluster_iou: float = 0.4
         box, cls = passes[n].boxes_vox[i], int(passes[n].classes[i])
         best = None
         if clusters:
-            iou = box_iou(torch.from_numpy(box[None]),
-                          torch.from_numpy(np.stack([c['box'] for c in clusters])))[0].numpy()
+            iou = box_iou(
+                torch.from_numpy(box[None]),
+                torch.from_numpy(np.stack([c['box'] for c in clusters])),
+            )[0].numpy()
             free = np.array([c['class'] == cls and n not in c['passes'] for c in clusters])
             iou = np.where(free, iou, -1.0)
             if iou.max() >= cluster_iou:
                 best = clusters[int(iou.argmax())]
         if best is None:
-            best = {'class': cls, 'passes': set(), 'members': [], 'weight': 0.0,
-                    'sum_box': np.zeros(6)}
+            best = {
+                'class': cls,
+                'passes': set(),
+                'members': [],
+                'weight': 0.0,
+                'sum_box': np.zeros(6),
+            }
             clusters.append(best)
         best['passes'].add(n)
         best['members'].append((n, i))
@@ -151,12 +181,17 @@ def fuse_passes(passes: list[PassDetections], cluster_iou: float = 0.4
         boxes.append(c['box'])
         scores.append(c['weight'] / num)
         classes.append(c['class'])
-        prob, lo = _mean_probability([passes[n].probs[i] for n, i in c['members']],
-                                     [passes[n].offsets[i] for n, i in c['members']])
+        prob, lo = _mean_probability(
+            [passes[n].probs[i] for n, i in c['members']],
+            [passes[n].offsets[i] for n, i in c['members']],
+        )
         probs.append(prob)
         offsets.append(lo)
     order = np.argsort(-np.asarray(scores), kind='stable')
-    return PassDetections(np.asarray(boxes, np.float64).reshape(-1, 6)[order],
-                          np.asarray(scores, np.float64).reshape(-1)[order],
-                          np.asarray(classes, np.int64).reshape(-1)[order],
-                          [probs[k] for k in order], [offsets[k] for k in order])
+    return PassDetections(
+        np.asarray(boxes, np.float64).reshape(-1, 6)[order],
+        np.asarray(scores, np.float64).reshape(-1)[order],
+        np.asarray(classes, np.int64).reshape(-1)[order],
+        [probs[k] for k in order],
+        [offsets[k] for k in order],
+    )

@@ -24,8 +24,18 @@ import torch
 
 from revealnet_core.model.config import ModelConfig
 
-LOG_FIELDS = ('step', 'time_s', 'lr', 'objectness', 'box', 'class', 'completion', 'proxy',
-              'total', 'val_total')
+LOG_FIELDS = (
+    'step',
+    'time_s',
+    'lr',
+    'objectness',
+    'box',
+    'class',
+    'completion',
+    'proxy',
+    'total',
+    'val_total',
+)
 
 
 @dataclass(frozen=True)
@@ -35,11 +45,11 @@ class TrainConfig:
     # small crop per step on a CPU, SGD at the paper's rate needs ~10x more steps to get the
     # completion head off the ground, Adam (lr 1e-3) converges within a CPU-hour budget.
     optimizer: str | None = None
-    lr: float | None = None               # None: 0.005 for sgd, 0.001 for adam
+    lr: float | None = None  # None: 0.005 for sgd, 0.001 for adam
     # On resume, an explicit ``lr`` restarts at that rate (else the saved rate goes on).
     momentum: float = 0.9
     weight_decay: float = 0.0
-    lr_decay_steps: int = 100_000         # step decay (paper: x0.1 every 100k of 200k steps)
+    lr_decay_steps: int = 100_000  # step decay (paper: x0.1 every 100k of 200k steps)
     lr_decay_gamma: float = 0.1
     grad_clip: float = 10.0
     checkpoint_every_s: float = 300.0
@@ -86,22 +96,27 @@ def batch_inputs(batch: dict, device):
     """``(x, views, targets)`` on ``device`` from :func:`crop_to_tensors` output."""
     from revealnet_core.model.color import ColorViews
     from revealnet_core.model.revealnet import Targets
+
     views = ColorViews(
         images=batch['images'].to(device).float() / 255.0,
-        depths_m=batch['depths_m'].to(device), K=batch['K'].to(device),
+        depths_m=batch['depths_m'].to(device),
+        K=batch['K'].to(device),
         T_world_cam=batch['T_world_cam'].to(device),
         origin_m=tuple(float(v) for v in batch['origin_m']),
-        voxel_size_m=float(batch['voxel_size_m']))
-    targets = Targets(batch['boxes_vox'].to(device), batch['classes'].to(device),
-                      batch['complete'].to(device))
+        voxel_size_m=float(batch['voxel_size_m']),
+    )
+    targets = Targets(
+        batch['boxes_vox'].to(device), batch['classes'].to(device), batch['complete'].to(device)
+    )
     return batch['x'].to(device), views, targets
 
 
 class CropStream(torch.utils.data.IterableDataset):
     """Crops for steps ``start..stop-1`` in order; the crop of a step depends on its seed only."""
 
-    def __init__(self, sample_paths: list[str], crop_config, seed: int, rank: int, start: int,
-                 stop: int):
+    def __init__(
+        self, sample_paths: list[str], crop_config, seed: int, rank: int, start: int, stop: int
+    ):
         super().__init__()
         self.sample_paths = list(sample_paths)
         self.crop_config = crop_config
@@ -109,6 +124,7 @@ class CropStream(torch.utils.data.IterableDataset):
 
     def __iter__(self):
         from revealnet_core.data.crops import CropSampler
+
         info = torch.utils.data.get_worker_info()
         worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
         sampler = CropSampler(self.sample_paths, self.crop_config, seed=self.seed)
@@ -118,7 +134,7 @@ class CropStream(torch.utils.data.IterableDataset):
 
 
 def _worker_init(_):
-    signal.signal(signal.SIGINT, signal.SIG_IGN)    # the main process handles Ctrl-C
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
     torch.set_num_threads(1)
 
 
@@ -134,8 +150,10 @@ def scene_paths(data_dir: str) -> list[str]:
 def plot_losses(csv_path: str, png_path: str) -> None:
     """Loss curves (log scale, moving average over 20 logged points) from ``log.csv``."""
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
     with open(csv_path) as f:
         rows = list(csv.DictReader(f))
     if not rows:
@@ -143,8 +161,9 @@ def plot_losses(csv_path: str, png_path: str) -> None:
     steps = np.array([float(r['step']) for r in rows])
     fig, ax = plt.subplots(figsize=(8, 5))
     for name in ('objectness', 'box', 'class', 'completion', 'proxy', 'total', 'val_total'):
-        vals = np.array([float(r[name]) if r.get(name) not in (None, '') else np.nan
-                         for r in rows])
+        vals = np.array(
+            [float(r[name]) if r.get(name) not in (None, '') else np.nan for r in rows]
+        )
         ok = np.isfinite(vals) & (vals > 0)
         if not ok.any():
             continue
@@ -152,7 +171,7 @@ def plot_losses(csv_path: str, png_path: str) -> None:
         if name != 'val_total' and len(v) >= 5:
             w = min(20, len(v))
             v = np.convolve(v, np.ones(w) / w, mode='valid')
-            s = s[w - 1:]
+            s = s[w - 1 :]
         ax.plot(s, v, label=name, linestyle='--' if name == 'val_total' else '-')
     ax.set_yscale('log')
     ax.set_xlabel('step')
@@ -176,7 +195,7 @@ def _distributed() -> tuple[int, int, int]:
 
 
 def _step_seed(seed: int, rank: int, step: int) -> int:
-    return (seed * 1_000_003 + rank * 7919 + step) % (2 ** 62)
+    return (seed * 1_000_003 + rank * 7919 + step) % (2**62)
 
 
 def validation_loss(model, batches: list[dict], device) -> float:
@@ -191,10 +210,19 @@ def validation_loss(model, batches: list[dict], device) -> float:
     return float(np.mean(totals)) if totals else float('nan')
 
 
-def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, out_dir: str,
-          device: str = 'cpu', resume: bool = False, val_dir: str | None = None,
-          anchors_path: str | None = None, crop_config=None, progress: bool = True,
-          threads: int | None = None) -> dict:
+def train(
+    model_config: ModelConfig,
+    train_config: TrainConfig,
+    data_dir: str,
+    out_dir: str,
+    device: str = 'cpu',
+    resume: bool = False,
+    val_dir: str | None = None,
+    anchors_path: str | None = None,
+    crop_config=None,
+    progress: bool = True,
+    threads: int | None = None,
+) -> dict:
     """
     Train (or resume) and return ``{'step', 'last_losses', 'checkpoint', 'seconds_per_step'}``.
 
@@ -250,20 +278,27 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
         torch.manual_seed(train_config.seed)
         model = build_model(model_config, anchors)
     if train_config.completion_iou_loss_weight is not None:
-        model.config = replace(model.config,
-                               completion_iou_loss_weight=train_config.completion_iou_loss_weight)
+        model.config = replace(
+            model.config, completion_iou_loss_weight=train_config.completion_iou_loss_weight
+        )
         model_config = model.config
     model.to(device)
     opt_name = train_config.optimizer_name(model_config)
     lr = train_config.learning_rate(model_config)
     if opt_name == 'sgd':
-        optimizer = torch.optim.SGD(model.parameters(), lr=lr, momentum=train_config.momentum,
-                                    weight_decay=train_config.weight_decay)
+        optimizer = torch.optim.SGD(
+            model.parameters(),
+            lr=lr,
+            momentum=train_config.momentum,
+            weight_decay=train_config.weight_decay,
+        )
     else:
-        optimizer = torch.optim.Adam(model.parameters(), lr=lr,
-                                     weight_decay=train_config.weight_decay)
-    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, train_config.lr_decay_steps,
-                                                train_config.lr_decay_gamma)
+        optimizer = torch.optim.Adam(
+            model.parameters(), lr=lr, weight_decay=train_config.weight_decay
+        )
+    scheduler = torch.optim.lr_scheduler.StepLR(
+        optimizer, train_config.lr_decay_steps, train_config.lr_decay_gamma
+    )
     start = 0
     best_val = float('inf')
     if state is not None:
@@ -274,7 +309,7 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
             # The decay schedule given now wins over the one saved (a resumed run may shorten it).
             scheduler.step_size = train_config.lr_decay_steps
             scheduler.gamma = train_config.lr_decay_gamma
-        if train_config.lr is not None:      # warm restart at the rate asked for
+        if train_config.lr is not None:  # warm restart at the rate asked for
             for group in optimizer.param_groups:
                 group['lr'] = train_config.lr
             scheduler.base_lrs = [train_config.lr] * len(optimizer.param_groups)
@@ -284,18 +319,25 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
     net = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[local_rank] if device.startswith('cuda') else None,
-            find_unused_parameters=True)
+            model,
+            device_ids=[local_rank] if device.startswith('cuda') else None,
+            find_unused_parameters=True,
+        )
     val_batches = []
     if val_dir and rank == 0:
         val_sampler = CropSampler(scene_paths(val_dir), crop_config, seed=train_config.seed)
-        val_batches = [crop_to_tensors(val_sampler.sample(np.random.default_rng([10 ** 6, i])))
-                       for i in range(train_config.val_crops)]
+        val_batches = [
+            crop_to_tensors(val_sampler.sample(np.random.default_rng([10**6, i])))
+            for i in range(train_config.val_crops)
+        ]
     loader = torch.utils.data.DataLoader(
         CropStream(paths, crop_config, train_config.seed, rank, start, train_config.steps),
-        batch_size=None, num_workers=train_config.num_workers,
+        batch_size=None,
+        num_workers=train_config.num_workers,
         worker_init_fn=_worker_init if train_config.num_workers else None,
-        persistent_workers=False, prefetch_factor=2 if train_config.num_workers else None)
+        persistent_workers=False,
+        prefetch_factor=2 if train_config.num_workers else None,
+    )
 
     stop = {'signal': None}
 
@@ -312,8 +354,16 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
     def checkpoint(step_done: int) -> None:
         if rank != 0:
             return
-        save_checkpoint(last_path, model, anchors, optimizer, scheduler, step_done, train_dict,
-                        extra={'best_val': best_val})
+        save_checkpoint(
+            last_path,
+            model,
+            anchors,
+            optimizer,
+            scheduler,
+            step_done,
+            train_dict,
+            extra={'best_val': best_val},
+        )
         if os.path.exists(csv_path):
             plot_losses(csv_path, os.path.join(out_dir, 'losses.png'))
 
@@ -322,8 +372,13 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
     writer = csv.DictWriter(csv_file, LOG_FIELDS) if csv_file else None
     if new_csv:
         writer.writeheader()
-    bar = tqdm(total=train_config.steps, initial=start, disable=(rank != 0) or not progress,
-               dynamic_ncols=True, desc=f'train {model_config.name}')
+    bar = tqdm(
+        total=train_config.steps,
+        initial=start,
+        disable=(rank != 0) or not progress,
+        dynamic_ncols=True,
+        desc=f'train {model_config.name}',
+    )
     running = {}
     last_losses = {}
     step = start
@@ -354,14 +409,26 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
                 val_total = validation_loss(net, val_batches, device)
                 if val_total < best_val:
                     best_val = val_total
-                    save_checkpoint(os.path.join(out_dir, 'best.pt'), model, anchors, None,
-                                    None, step, train_dict, extra={'best_val': best_val})
+                    save_checkpoint(
+                        os.path.join(out_dir, 'best.pt'),
+                        model,
+                        anchors,
+                        None,
+                        None,
+                        step,
+                        train_dict,
+                        extra={'best_val': best_val},
+                    )
             if writer and (step % train_config.log_every == 0 or val_total != ''):
-                writer.writerow({
-                    'step': step, 'time_s': round(time.time() - t_start, 2),
-                    'lr': optimizer.param_groups[0]['lr'],
-                    **{k: round(last_losses[k], 5) for k in LOG_FIELDS[3:9]},
-                    'val_total': val_total if val_total == '' else round(val_total, 5)})
+                writer.writerow(
+                    {
+                        'step': step,
+                        'time_s': round(time.time() - t_start, 2),
+                        'lr': optimizer.param_groups[0]['lr'],
+                        **{k: round(last_losses[k], 5) for k in LOG_FIELDS[3:9]},
+                        'val_total': val_total if val_total == '' else round(val_total, 5),
+                    }
+                )
                 csv_file.flush()
             bar.update(1)
             bar.set_postfix({k[:4]: f'{v:.3f}' for k, v in running.items()}, refresh=False)
@@ -380,6 +447,10 @@ def train(model_config: ModelConfig, train_config: TrainConfig, data_dir: str, o
         torch.set_num_threads(previous_threads)
     if last_losses and not math.isfinite(last_losses['total']):
         raise FloatingPointError(f'loss became {last_losses["total"]} at step {step}')
-    return {'step': step, 'last_losses': last_losses, 'checkpoint': last_path,
-            'interrupted': stop['signal'] is not None,
-            'seconds_per_step': float(np.median(step_times)) if step_times else float('nan')}
+    return {
+        'step': step,
+        'last_losses': last_losses,
+        'checkpoint': last_path,
+        'interrupted': stop['signal'] is not None,
+        'seconds_per_step': float(np.median(step_times)) if step_times else float('nan'),
+    }

@@ -27,7 +27,7 @@ class BagReadError(ValueError):
 class BagTopic:
     name: str
     msgtype: str
-    count: int | None   # None when unknown (scanned storage)
+    count: int | None  # None when unknown (scanned storage)
 
 
 class _RosbagsSource:
@@ -35,6 +35,7 @@ class _RosbagsSource:
 
     def __init__(self, path: str):
         from rosbags.rosbag2 import Reader
+
         self.path = path
         self.method = 'rosbags'
         self._reader = Reader(path)
@@ -54,14 +55,15 @@ class _RosbagsSource:
 def _read_exact(f, size: int, path: str, what: str) -> bytes:
     data = f.read(size)
     if len(data) != size:
-        raise BagReadError(f'{path}: truncated inside {what} (wanted {size} bytes, '
-                           f'got {len(data)})')
+        raise BagReadError(
+            f'{path}: truncated inside {what} (wanted {size} bytes, got {len(data)})'
+        )
     return data
 
 
 def _string(buf: memoryview, pos: int) -> tuple[str, int]:
     (n,) = struct.unpack_from('<I', buf, pos)
-    return bytes(buf[pos + 4:pos + 4 + n]).decode(), pos + 4 + n
+    return bytes(buf[pos + 4 : pos + 4 + n]).decode(), pos + 4 + n
 
 
 def _chunk_records(data: memoryview, path: str, truncated: bool):
@@ -73,7 +75,7 @@ def _chunk_records(data: memoryview, path: str, truncated: bool):
         opcode, length = data[pos], struct.unpack_from('<Q', data, pos + 1)[0]
         if pos + 9 + length > len(data):
             break
-        yield opcode, data[pos + 9:pos + 9 + length]
+        yield opcode, data[pos + 9 : pos + 9 + length]
         pos += 9 + length
     if pos < len(data) or truncated:
         raise BagReadError(f'{path}: truncated inside a chunk (its complete records were read)')
@@ -97,14 +99,16 @@ def _mcap_records(path: str):
             if len(head) < 9:
                 raise BagReadError(f'{path}: truncated record header at byte {at}')
             opcode, length = head[0], struct.unpack('<Q', head[1:])[0]
-            if opcode == 0x02:   # footer: the summary section is only an index
+            if opcode == 0x02:  # footer: the summary section is only an index
                 return
             body = f.read(length)
             truncated = len(body) < length
             if opcode != 0x06:
                 if truncated:
-                    raise BagReadError(f'{path}: truncated inside record 0x{opcode:02x} at '
-                                       f'byte {at} (wanted {length} bytes, got {len(body)})')
+                    raise BagReadError(
+                        f'{path}: truncated inside record 0x{opcode:02x} at '
+                        f'byte {at} (wanted {length} bytes, got {len(body)})'
+                    )
                 yield opcode, memoryview(body)
                 continue
             # chunk: start u64, end u64, size u64, crc u32, compression str, records (u64 len)
@@ -115,11 +119,12 @@ def _mcap_records(path: str):
                 (n,) = struct.unpack_from('<Q', buf, pos)
             except struct.error:
                 raise BagReadError(f'{path}: truncated chunk header at byte {at}') from None
-            data = buf[pos + 8:pos + 8 + n]
+            data = buf[pos + 8 : pos + 8 + n]
             if compression:
                 if truncated:
                     raise BagReadError(f'{path}: truncated {compression} chunk at byte {at}')
                 from rosbags.rosbag2.storage_mcap import decompress
+
                 try:
                     data = memoryview(decompress(bytes(data), compression, size, crc))
                 except Exception as err:
@@ -134,10 +139,10 @@ class _McapScanSource:
         self.path = path
         self.files = files
         self.method = 'mcap scan'
-        self._channels = {}   # (file, channel id) -> (topic, msgtype)
+        self._channels = {}  # (file, channel id) -> (topic, msgtype)
         schemas = {}
         topics = {}
-        for name in files:   # channels usually come first: stop at the first message record
+        for name in files:  # channels usually come first: stop at the first message record
             try:
                 for opcode, body in _mcap_records(name):
                     if opcode == 0x03:
@@ -150,7 +155,7 @@ class _McapScanSource:
                         self._channels[(name, cid)] = (topic, msgtype)
                         topics.setdefault(topic, BagTopic(topic, msgtype, None))
             except BagReadError:
-                pass   # reported when the messages are read
+                pass  # reported when the messages are read
         self.topics = list(topics.values())
 
     def messages(self, topic_names):
@@ -189,7 +194,7 @@ def _readable_sqlite_copy(path: str, folder: str) -> str:
     pages = len(data) // page_size
     if pages < 1:
         raise BagReadError(f'{path}: truncated inside the first page')
-    data = data[:pages * page_size]
+    data = data[: pages * page_size]
     data[28:32] = struct.pack('>I', pages)
     copy = os.path.join(folder, os.path.basename(path))
     with open(copy, 'wb') as f:
@@ -220,7 +225,8 @@ class _SqliteScanSource:
                 except (sqlite3.DatabaseError, BagReadError) as err2:
                     self.close()
                     raise BagReadError(
-                        f'{name}: not a readable rosbag2 sqlite3 file: {err} ({err2})') from err
+                        f'{name}: not a readable rosbag2 sqlite3 file: {err} ({err2})'
+                    ) from err
                 self.repaired.append(name)
                 name = copy
             self.files.append(name)
@@ -280,12 +286,14 @@ def open_bag(path: str):
     if os.path.isdir(path) and os.path.exists(os.path.join(path, 'metadata.yaml')):
         try:
             return _RosbagsSource(path)
-        except Exception as err:   # rosbags raises several types for damaged bags
+        except Exception as err:  # rosbags raises several types for damaged bags
             reason = f'{type(err).__name__}: {err}'
     files = _storage_files(path)
     if not files:
-        raise BagReadError(f'{path}: no metadata.yaml and no .mcap / .db3 storage files'
-                           + (f' ({reason})' if reason else ''))
+        raise BagReadError(
+            f'{path}: no metadata.yaml and no .mcap / .db3 storage files'
+            + (f' ({reason})' if reason else '')
+        )
     kinds = {os.path.splitext(f)[1] for f in files}
     if len(kinds) > 1:
         raise BagReadError(f'{path}: mixed storage files {files}')
@@ -299,7 +307,8 @@ def open_bag(path: str):
     elif magic.startswith(b'SQLite format 3'):
         source = _SqliteScanSource(files, path)
     else:
-        raise BagReadError(f'{files[0]}: neither an MCAP nor an sqlite3 file'
-                           + (f' ({reason})' if reason else ''))
+        raise BagReadError(
+            f'{files[0]}: neither an MCAP nor an sqlite3 file' + (f' ({reason})' if reason else '')
+        )
     source.fallback_reason = reason
     return source

@@ -33,22 +33,29 @@ DEMO_TOPICS = {
 class DemoConfig:
     """The demo scene and its one-sided scan."""
 
-    seed: int = 2_000_017                 # a test-split seed: never seen in training
-    min_classes: int = 4                  # the first seed from `seed` on with this many classes
-    scene: SceneConfig = field(default_factory=lambda: SceneConfig(
-        render_width=640, render_height=480, num_frames=60,
-        room=RoomConfig(min_size_m=4.0, max_size_m=5.5, min_objects=6, max_objects=9,
-                        max_clutter=1)))
+    seed: int = 2_000_017  # a test-split seed: never seen in training
+    min_classes: int = 4  # the first seed from `seed` on with this many classes
+    scene: SceneConfig = field(
+        default_factory=lambda: SceneConfig(
+            render_width=640,
+            render_height=480,
+            num_frames=60,
+            room=RoomConfig(
+                min_size_m=4.0, max_size_m=5.5, min_objects=6, max_objects=9, max_clutter=1
+            ),
+        )
+    )
     camera_height_m: float = 1.5
-    preview_elev_deg: float = 40.0        # the preview looks from the far (+y) side
+    preview_elev_deg: float = 40.0  # the preview looks from the far (+y) side
     preview_azim_deg: float = 70.0
     frame_rate_hz: float = 15.0
     camera_frame: str = 'camera_color_optical_frame'
     world_frame: str = 'map'
 
 
-def one_sided_trajectory(rng: np.random.Generator, room, num_frames: int,
-                         height_m: float = 1.5) -> np.ndarray:
+def one_sided_trajectory(
+    rng: np.random.Generator, room, num_frames: int, height_m: float = 1.5
+) -> np.ndarray:
     """
     Poses ``(num_frames, 4, 4)`` walking along the ``y = 0`` wall, looking into the room.
 
@@ -62,7 +69,7 @@ def one_sided_trajectory(rng: np.random.Generator, room, num_frames: int,
     for i, x in enumerate(xs):
         free = free_mask(room, np.stack([np.full_like(ys, x), ys], axis=1), 0.2)
         y = ys[int(np.argmax(free))] if free.any() else 0.3
-        sweep = 0.5 * np.sin(2 * np.pi * i / max(num_frames - 1, 1))   # pan left and right
+        sweep = 0.5 * np.sin(2 * np.pi * i / max(num_frames - 1, 1))  # pan left and right
         target = np.array([x + sweep * W * 0.4, 0.65 * D, 0.45])
         poses[i] = look_at(np.array([x, y, height_m]), target)
     return poses
@@ -80,8 +87,7 @@ def pick_demo_seed(config: DemoConfig) -> int:
     raise ValueError(f'no room with {config.min_classes} classes in seeds {config.seed}+1000')
 
 
-def record_demo_bag(bag_path: str, config: DemoConfig = DemoConfig(),
-                    device='cpu') -> SceneSample:
+def record_demo_bag(bag_path: str, config: DemoConfig = DemoConfig(), device='cpu') -> SceneSample:
     """
     Generate the demo scene, write its scan to ``bag_path`` (MCAP) and return the ground truth.
 
@@ -100,8 +106,10 @@ def record_demo_bag(bag_path: str, config: DemoConfig = DemoConfig(),
     types = rosbags_types()
     writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
-    conns = {k: writer.add_connection(t, m, typestore=types.typestore)
-             for k, (t, m) in DEMO_TOPICS.items()}
+    conns = {
+        k: writer.add_connection(t, m, typestore=types.typestore)
+        for k, (t, m) in DEMO_TOPICS.items()
+    }
     period_ns = int(1e9 / config.frame_rate_hz)
     frame_index = [0]
     cam, world = config.camera_frame, config.world_frame
@@ -111,8 +119,9 @@ def record_demo_bag(bag_path: str, config: DemoConfig = DemoConfig(),
         frame_index[0] += 1
         H, W = depth_m.shape
         messages = {
-            'info': camera_info_from_intrinsics(K, W, H, frame_id=cam, stamp_ns=stamp,
-                                                types=types),
+            'info': camera_info_from_intrinsics(
+                K, W, H, frame_id=cam, stamp_ns=stamp, types=types
+            ),
             'pose': pose_stamped_from_matrix(T_world_cam, world, stamp, types=types),
             'color': image_from_array(color_rgb, 'rgb8', cam, stamp, types=types),
             'depth': image_from_depth_m(depth_m, '16UC1', cam, stamp, types=types),
@@ -127,8 +136,14 @@ def record_demo_bag(bag_path: str, config: DemoConfig = DemoConfig(),
         return one_sided_trajectory(rng, room, num_frames, config.camera_height_m)
 
     try:
-        sample = generate_scene(seed, config.scene, name=f'demo_{seed}', device=device,
-                                trajectory=trajectory, on_frame=write_frame)
+        sample = generate_scene(
+            seed,
+            config.scene,
+            name=f'demo_{seed}',
+            device=device,
+            trajectory=trajectory,
+            on_frame=write_frame,
+        )
     finally:
         writer.close()
     return sample
@@ -154,44 +169,64 @@ def compare_with_ground_truth(objects, sample: SceneSample) -> dict:
     completion_iou = mask_iou(pred_masks, gt_masks)
     box_iou = box_iou_m(
         np.array([np.concatenate([o.box_min_m, o.box_max_m]) for o in objects]).reshape(-1, 6),
-        np.array([a.box_m for a in gt]).reshape(-1, 6))
+        np.array([a.box_m for a in gt]).reshape(-1, 6),
+    )
     detections, matched = [], set()
     for i, obj in enumerate(objects):
-        row = {'id': obj.id, 'class': obj.class_name, 'score': round(float(obj.score), 3),
-               'observed_fraction': round(obj.observed_fraction, 3), 'gt_class': None,
-               'box_iou': 0.0, 'completion_iou': 0.0, 'gt_observed_fraction': None}
+        row = {
+            'id': obj.id,
+            'class': obj.class_name,
+            'score': round(float(obj.score), 3),
+            'observed_fraction': round(obj.observed_fraction, 3),
+            'gt_class': None,
+            'box_iou': 0.0,
+            'completion_iou': 0.0,
+            'gt_observed_fraction': None,
+        }
         if len(gt):
             j = int(np.argmax(completion_iou[i] + 1e-6 * box_iou[i]))
             if box_iou[i, j] > 0:
                 matched.add(j)
-                row.update(gt_class=CLASS_NAMES[gt[j].class_id],
-                           box_iou=round(float(box_iou[i, j]), 3),
-                           completion_iou=round(float(completion_iou[i, j]), 3),
-                           gt_observed_fraction=round(float(gt[j].observed_fraction), 3))
+                row.update(
+                    gt_class=CLASS_NAMES[gt[j].class_id],
+                    box_iou=round(float(box_iou[i, j]), 3),
+                    completion_iou=round(float(completion_iou[i, j]), 3),
+                    gt_observed_fraction=round(float(gt[j].observed_fraction), 3),
+                )
         detections.append(row)
-    missed = [{'class': CLASS_NAMES[a.class_id],
-               'box_m': [round(float(v), 3) for v in a.box_m],
-               'observed_fraction': round(float(a.observed_fraction), 3)}
-              for j, a in enumerate(gt) if j not in matched]
+    missed = [
+        {
+            'class': CLASS_NAMES[a.class_id],
+            'box_m': [round(float(v), 3) for v in a.box_m],
+            'observed_fraction': round(float(a.observed_fraction), 3),
+        }
+        for j, a in enumerate(gt)
+        if j not in matched
+    ]
     return {'detections': detections, 'missed': missed}
 
 
 def report_table(comparison: dict) -> str:
     """Markdown table of the detections and the missed ground-truth objects."""
-    lines = ['| id | class | score | gt class | box IoU | completion IoU | observed |',
-             '|---:|---|---:|---|---:|---:|---:|']
+    lines = [
+        '| id | class | score | gt class | box IoU | completion IoU | observed |',
+        '|---:|---|---:|---|---:|---:|---:|',
+    ]
     for d in comparison['detections']:
         ok = '' if d['gt_class'] in (None, d['class']) else ' (wrong class)'
-        lines.append(f"| {d['id']} | {d['class']} | {d['score']:.2f} | {d['gt_class'] or '-'}"
-                     f"{ok} | {d['box_iou']:.2f} | {d['completion_iou']:.2f} | "
-                     f"{d['observed_fraction']:.2f} |")
+        lines.append(
+            f'| {d["id"]} | {d["class"]} | {d["score"]:.2f} | {d["gt_class"] or "-"}'
+            f'{ok} | {d["box_iou"]:.2f} | {d["completion_iou"]:.2f} | '
+            f'{d["observed_fraction"]:.2f} |'
+        )
     for m in comparison['missed']:
-        lines.append(f"| - | (missed) | - | {m['class']} | - | - | {m['observed_fraction']:.2f} |")
+        lines.append(f'| - | (missed) | - | {m["class"]} | - | - | {m["observed_fraction"]:.2f} |')
     return '\n'.join(lines)
 
 
-def run_demo(out_dir: str, predictor, config: DemoConfig = DemoConfig(),
-             progress: bool = True) -> dict:
+def run_demo(
+    out_dir: str, predictor, config: DemoConfig = DemoConfig(), progress: bool = True
+) -> dict:
     """Record, replay and report; returns the comparison and the paths written."""
     from revealnet_ros.replay import ReplayConfig, run_replay
 
@@ -199,32 +234,50 @@ def run_demo(out_dir: str, predictor, config: DemoConfig = DemoConfig(),
     bag_path = os.path.join(out_dir, 'demo_scan')
     if os.path.exists(bag_path):
         import shutil
+
         shutil.rmtree(bag_path)
     print(f'[1/3] generating and scanning the demo room -> {bag_path}', flush=True)
     sample = record_demo_bag(bag_path, config)
     print(f'[2/3] replaying {bag_path} through fusion + RevealNet', flush=True)
-    result = run_replay(bag_path, out_dir, predictor, replace(
-        ReplayConfig(), progress=progress, world_frame=config.world_frame))
+    result = run_replay(
+        bag_path,
+        out_dir,
+        predictor,
+        replace(ReplayConfig(), progress=progress, world_frame=config.world_frame),
+    )
     # Redraw the preview from behind the objects, where the scan never looked.
     import trimesh
 
     from revealnet_core.export import ExportConfig, write_preview
+
     scene_mesh = trimesh.load(os.path.join(out_dir, 'scene_mesh.ply'), process=False)
-    write_preview(os.path.join(out_dir, 'preview.png'), result.objects, scene_mesh,
-                  ExportConfig(preview_elev_deg=config.preview_elev_deg,
-                               preview_azim_deg=config.preview_azim_deg))
+    write_preview(
+        os.path.join(out_dir, 'preview.png'),
+        result.objects,
+        scene_mesh,
+        ExportConfig(
+            preview_elev_deg=config.preview_elev_deg, preview_azim_deg=config.preview_azim_deg
+        ),
+    )
     print('[3/3] comparing with the ground truth', flush=True)
     comparison = compare_with_ground_truth(result.objects, sample)
     comparison['scene'] = sample.name
     comparison['ground_truth'] = [
-        {'class': CLASS_NAMES[a.class_id], 'box_m': [round(float(v), 3) for v in a.box_m],
-         'observed_fraction': round(float(a.observed_fraction), 3)} for a in sample.objects]
+        {
+            'class': CLASS_NAMES[a.class_id],
+            'box_m': [round(float(v), 3) for v in a.box_m],
+            'observed_fraction': round(float(a.observed_fraction), 3),
+        }
+        for a in sample.objects
+    ]
     table = report_table(comparison)
     with open(os.path.join(out_dir, 'report.json'), 'w') as f:
         json.dump(comparison, f, indent=2)
     with open(os.path.join(out_dir, 'report.md'), 'w') as f:
-        f.write(f'# RevealNet demo: {sample.name}\n\n{len(sample.objects)} ground-truth objects, '
-                f'{len(result.objects)} detections.\n\n{table}\n')
+        f.write(
+            f'# RevealNet demo: {sample.name}\n\n{len(sample.objects)} ground-truth objects, '
+            f'{len(result.objects)} detections.\n\n{table}\n'
+        )
     comparison['table'] = table
     comparison['bag'] = bag_path
     return comparison

@@ -5,15 +5,25 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', default='demo_out', help='output directory (default demo_out)')
-    parser.add_argument('--weights', default=None,
-                        help='RevealNet checkpoint (default: the shipped lite weights)')
+    parser.add_argument(
+        '--weights', default=None, help='RevealNet checkpoint (default: the shipped lite weights)'
+    )
     parser.add_argument('--device', default='cpu', help='torch device, e.g. cpu or cuda')
     parser.add_argument('--seed', type=int, default=None, help='demo scene seed')
-    parser.add_argument('--score-threshold', type=float, default=None,
-                        help='minimum detection score (default: the predictor default)')
-    parser.add_argument('--augmentations', type=int, default=None, choices=(1, 2, 4, 8),
-                        help='network passes on flipped / rotated copies of the scene, fused '
-                             '(default: the predictor default, 8; 1 is ~8x faster)')
+    parser.add_argument(
+        '--score-threshold',
+        type=float,
+        default=None,
+        help='minimum detection score (default: the predictor default)',
+    )
+    parser.add_argument(
+        '--augmentations',
+        type=int,
+        default=None,
+        choices=(1, 2, 4, 8),
+        help='network passes on flipped / rotated copies of the scene, fused '
+        '(default: the predictor default, 8; 1 is ~8x faster)',
+    )
     parser.add_argument('--no-progress', action='store_true', help='hide progress bars')
 
 
@@ -39,11 +49,19 @@ def run(args: argparse.Namespace) -> int:
     config = DemoConfig() if args.seed is None else replace(DemoConfig(), seed=args.seed)
     result = run_demo(args.out, predictor, config, progress=not args.no_progress)
     out = os.path.abspath(args.out)
-    print(f'\n{result["scene"]}: {len(result["ground_truth"])} ground-truth objects, '
-          f'{len(result["detections"])} detections\n')
+    print(
+        f'\n{result["scene"]}: {len(result["ground_truth"])} ground-truth objects, '
+        f'{len(result["detections"])} detections\n'
+    )
     print(result['table'])
     print(f'\nwrote to {out}/ in {time.time() - start:.0f} s:')
-    for name in ('preview.png', 'objects.json', 'objects/', 'scene_mesh.ply', 'report.md',
-                 'demo_scan/'):
+    for name in (
+        'preview.png',
+        'objects.json',
+        'objects/',
+        'scene_mesh.ply',
+        'report.md',
+        'demo_scan/',
+    ):
         print(f'  {os.path.join(out, name)}')
     return 0

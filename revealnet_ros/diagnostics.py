@@ -15,19 +15,19 @@ import numpy as np
 
 # Why an input was dropped or a request refused (the keys of the drop counters).
 DROP_CAUSES = (
-    'bad_encoding',         # image encoding the adapters do not read
-    'size_mismatch',        # depth vs camera info size, or colour vs depth size (colour dropped)
-    'invalid_depth',        # no depth pixel inside [min_depth_m, max_depth_m]
+    'bad_encoding',  # image encoding the adapters do not read
+    'size_mismatch',  # depth vs camera info size, or colour vs depth size (colour dropped)
+    'invalid_depth',  # no depth pixel inside [min_depth_m, max_depth_m]
     'missing_camera_info',  # no usable camera info for the depth image yet
-    'bad_camera_info',      # camera info that cannot be read (K, distortion model)
-    'no_pose',              # no pose within sync_slop_s of the depth stamp (missing or too old)
-    'bad_pose',             # pose with NaN/inf or not a rigid transform
+    'bad_camera_info',  # camera info that cannot be read (K, distortion model)
+    'no_pose',  # no pose within sync_slop_s of the depth stamp (missing or too old)
+    'bad_pose',  # pose with NaN/inf or not a rigid transform
     'pose_frame_mismatch',  # pose not in world_frame
-    'queue_full',           # fusion fell behind; the oldest queued frame was dropped
-    'memory_cap',           # the frame would grow the volume beyond max_memory_mb
-    'fusion_error',         # any other error while fusing a frame
-    'empty_volume',         # completion requested before anything was fused
-    'model_unavailable',    # completion requested but the network could not be loaded
+    'queue_full',  # fusion fell behind; the oldest queued frame was dropped
+    'memory_cap',  # the frame would grow the volume beyond max_memory_mb
+    'fusion_error',  # any other error while fusing a frame
+    'empty_volume',  # completion requested before anything was fused
+    'model_unavailable',  # completion requested but the network could not be loaded
 )
 
 
@@ -63,10 +63,10 @@ class StatsSnapshot:
     pose_received: int
     frames_fused: int
     dropped: dict[str, int]
-    fusion_latency_p50_ms: float      # depth message arrival -> fused
+    fusion_latency_p50_ms: float  # depth message arrival -> fused
     fusion_latency_p95_ms: float
     fusion_latency_max_ms: float
-    integrate_p50_ms: float           # time inside TSDFVolume.integrate
+    integrate_p50_ms: float  # time inside TSDFVolume.integrate
     integrate_p95_ms: float
     completions: int
     completion_last_ms: float
@@ -124,12 +124,12 @@ class NodeStats:
 
     def set_volume(self, memory_bytes: int, min_m, max_m, keyframes: int) -> None:
         """Record the volume's memory and observed extent (``min_m``/``max_m`` None if empty)."""
+
         def to_tuple(v):
             return None if v is None else tuple(float(x) for x in v)
 
         with self._lock:
-            self._volume = (memory_bytes / 2**20, to_tuple(min_m), to_tuple(max_m),
-                            int(keyframes))
+            self._volume = (memory_bytes / 2**20, to_tuple(min_m), to_tuple(max_m), int(keyframes))
 
     def set_model_error(self, message: str) -> None:
         with self._lock:
@@ -139,8 +139,10 @@ class NodeStats:
         with self._lock:
             memory_mb, vmin, vmax, keyframes = self._volume
             return StatsSnapshot(
-                depth_received=self._counts['depth'], color_received=self._counts['color'],
-                pose_received=self._counts['pose'], frames_fused=self._counts['fused'],
+                depth_received=self._counts['depth'],
+                color_received=self._counts['color'],
+                pose_received=self._counts['pose'],
+                frames_fused=self._counts['fused'],
                 dropped=dict(self._dropped),
                 fusion_latency_p50_ms=self._latency.percentile_ms(50),
                 fusion_latency_p95_ms=self._latency.percentile_ms(95),
@@ -149,9 +151,13 @@ class NodeStats:
                 integrate_p95_ms=self._integrate.percentile_ms(95),
                 completions=self._counts['completions'],
                 completion_last_ms=self._completion_last_s * 1e3,
-                objects_last=self._objects_last, volume_memory_mb=memory_mb,
-                volume_min_m=vmin, volume_max_m=vmax, keyframes=keyframes,
-                model_error=self._model_error)
+                objects_last=self._objects_last,
+                volume_memory_mb=memory_mb,
+                volume_min_m=vmin,
+                volume_max_m=vmax,
+                keyframes=keyframes,
+                model_error=self._model_error,
+            )
 
 
 class WarnThrottle:
@@ -182,6 +188,7 @@ class WarnThrottle:
 
 def diagnostic_values(snapshot: StatsSnapshot) -> dict[str, str]:
     """Flat ``{key: value}`` strings of a snapshot (the KeyValue list of the status)."""
+
     def fmt(x: float) -> str:
         return 'nan' if x != x else f'{x:.2f}'
 
@@ -196,28 +203,34 @@ def diagnostic_values(snapshot: StatsSnapshot) -> dict[str, str]:
         'frames_dropped': str(snapshot.dropped_total),
     }
     values.update({f'dropped_{cause}': str(n) for cause, n in snapshot.dropped.items()})
-    values.update({
-        'fusion_latency_p50_ms': fmt(snapshot.fusion_latency_p50_ms),
-        'fusion_latency_p95_ms': fmt(snapshot.fusion_latency_p95_ms),
-        'fusion_latency_max_ms': fmt(snapshot.fusion_latency_max_ms),
-        'integrate_p50_ms': fmt(snapshot.integrate_p50_ms),
-        'integrate_p95_ms': fmt(snapshot.integrate_p95_ms),
-        'completions': str(snapshot.completions),
-        'completion_last_ms': fmt(snapshot.completion_last_ms),
-        'objects_last': str(snapshot.objects_last),
-        'volume_memory_mb': fmt(snapshot.volume_memory_mb),
-        'volume_min_m': fmt_vec(snapshot.volume_min_m),
-        'volume_max_m': fmt_vec(snapshot.volume_max_m),
-        'keyframes': str(snapshot.keyframes),
-        'model_error': snapshot.model_error,
-    })
+    values.update(
+        {
+            'fusion_latency_p50_ms': fmt(snapshot.fusion_latency_p50_ms),
+            'fusion_latency_p95_ms': fmt(snapshot.fusion_latency_p95_ms),
+            'fusion_latency_max_ms': fmt(snapshot.fusion_latency_max_ms),
+            'integrate_p50_ms': fmt(snapshot.integrate_p50_ms),
+            'integrate_p95_ms': fmt(snapshot.integrate_p95_ms),
+            'completions': str(snapshot.completions),
+            'completion_last_ms': fmt(snapshot.completion_last_ms),
+            'objects_last': str(snapshot.objects_last),
+            'volume_memory_mb': fmt(snapshot.volume_memory_mb),
+            'volume_min_m': fmt_vec(snapshot.volume_min_m),
+            'volume_max_m': fmt_vec(snapshot.volume_max_m),
+            'keyframes': str(snapshot.keyframes),
+            'model_error': snapshot.model_error,
+        }
+    )
     values.update({str(k): str(v) for k, v in snapshot.extra.items()})
     return values
 
 
-def diagnostic_array_from_snapshot(snapshot: StatsSnapshot, stamp, name: str = 'revealnet',
-                                   hardware_id: str = 'revealnet',
-                                   previous: StatsSnapshot | None = None):
+def diagnostic_array_from_snapshot(
+    snapshot: StatsSnapshot,
+    stamp,
+    name: str = 'revealnet',
+    hardware_id: str = 'revealnet',
+    previous: StatsSnapshot | None = None,
+):
     """
     ``diagnostic_msgs/DiagnosticArray`` with one status describing ``snapshot``.
 
@@ -226,8 +239,10 @@ def diagnostic_array_from_snapshot(snapshot: StatsSnapshot, stamp, name: str = '
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-    new_drops = {cause: n - (previous.dropped.get(cause, 0) if previous else 0)
-                 for cause, n in snapshot.dropped.items()}
+    new_drops = {
+        cause: n - (previous.dropped.get(cause, 0) if previous else 0)
+        for cause, n in snapshot.dropped.items()
+    }
     new_drops = {cause: n for cause, n in new_drops.items() if n > 0}
     problems = [f'{cause} x{n}' for cause, n in sorted(new_drops.items())]
     if snapshot.model_error:
@@ -236,8 +251,7 @@ def diagnostic_array_from_snapshot(snapshot: StatsSnapshot, stamp, name: str = '
     status.name = name
     status.hardware_id = hardware_id
     status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-    status.message = ('; '.join(problems) if problems
-                      else f'{snapshot.frames_fused} frames fused')
+    status.message = '; '.join(problems) if problems else f'{snapshot.frames_fused} frames fused'
     status.values = [KeyValue(key=k, value=v) for k, v in diagnostic_values(snapshot).items()]
     array = DiagnosticArray()
     array.header.stamp = stamp

@@ -37,14 +37,14 @@ from msg_adapters.pose import matrix_from_translation_quaternion, quaternion_fro
 class SyncConfig:
     """Timestamp pairing of depth, colour and pose."""
 
-    slop_s: float = 0.02              # max |t_depth - t_colour| and |t_depth - t_pose|
-    max_pending: int = 30             # depth frames waiting for colour / pose
-    max_colors: int = 30              # colour frames kept for matching
-    max_poses: int = 400              # poses kept for matching (poses may come at a high rate)
-    color_timeout_s: float = 0.2      # stream time a depth frame waits for a late colour
-    pose_timeout_s: float = 0.5       # stream time a depth frame waits for a late pose
+    slop_s: float = 0.02  # max |t_depth - t_colour| and |t_depth - t_pose|
+    max_pending: int = 30  # depth frames waiting for colour / pose
+    max_colors: int = 30  # colour frames kept for matching
+    max_poses: int = 400  # poses kept for matching (poses may come at a high rate)
+    color_timeout_s: float = 0.2  # stream time a depth frame waits for a late colour
+    pose_timeout_s: float = 0.5  # stream time a depth frame waits for a late pose
     interpolate_poses: bool = True
-    expect_color: bool = False        # wait for colour even before the first colour arrived
+    expect_color: bool = False  # wait for colour even before the first colour arrived
 
     def __post_init__(self):
         if not self.slop_s >= 0:
@@ -63,7 +63,7 @@ class SyncedFrame:
 
     stamp_ns: int
     depth: Any
-    T_world_cam: np.ndarray           # (4, 4) float64 at stamp_ns
+    T_world_cam: np.ndarray  # (4, 4) float64 at stamp_ns
     color: Any = None
     color_stamp_ns: int | None = None
     pose_stamp_ns: int | None = None  # the pose used; None when interpolated
@@ -95,16 +95,16 @@ class FrameSynchronizer:
         self._color_timeout_ns = int(round(config.color_timeout_s * 1e9))
         self._pose_timeout_ns = int(round(config.pose_timeout_s * 1e9))
         self._lock = threading.Lock()
-        self.drops = Counter()        # depth frames not emitted, by reason
-        self.counts = Counter()       # received / emitted per stream
+        self.drops = Counter()  # depth frames not emitted, by reason
+        self.counts = Counter()  # received / emitted per stream
         self.reset()
 
     def reset(self) -> None:
         """Forget all queued messages (counters are kept)."""
         with self._lock:
-            self._depth = []          # sorted (stamp_ns, seq, payload)
-            self._colors = []         # sorted (stamp_ns, seq, payload)
-            self._poses = []          # sorted (stamp_ns, seq, T_world_cam)
+            self._depth = []  # sorted (stamp_ns, seq, payload)
+            self._colors = []  # sorted (stamp_ns, seq, payload)
+            self._poses = []  # sorted (stamp_ns, seq, T_world_cam)
             self._seq = 0
             self._now_ns = None
 
@@ -134,8 +134,9 @@ class FrameSynchronizer:
         """Queue a camera pose ``(4, 4)``; returns the frames completed by it."""
         T_world_cam = np.asarray(T_world_cam, np.float64)
         if T_world_cam.shape != (4, 4) or not np.isfinite(T_world_cam).all():
-            raise ValueError(f'T_world_cam must be a finite (4, 4) matrix, got shape '
-                             f'{T_world_cam.shape}')
+            raise ValueError(
+                f'T_world_cam must be a finite (4, 4) matrix, got shape {T_world_cam.shape}'
+            )
         with self._lock:
             self.counts['pose'] += 1
             self._push(self._poses, stamp_ns, T_world_cam, self.config.max_poses)
@@ -151,7 +152,7 @@ class FrameSynchronizer:
         self._seq += 1
         insort(queue, (stamp_ns, self._seq, payload), key=lambda item: (item[0], item[1]))
         if bound is not None and len(queue) > bound:
-            del queue[:len(queue) - bound]
+            del queue[: len(queue) - bound]
         self._now_ns = stamp_ns if self._now_ns is None else max(self._now_ns, stamp_ns)
 
     def _resolve(self, final: bool) -> list[SyncedFrame]:
@@ -176,9 +177,12 @@ class FrameSynchronizer:
         near = [c for c in self._colors if abs(c[0] - t) <= slop]
         if near:
             color_t, _, color = min(near, key=lambda c: abs(c[0] - t))
-        elif not (final or (not self._colors and not self.config.expect_color)
-                  or (self._colors and self._colors[-1][0] > t + slop)
-                  or now > t + self._color_timeout_ns):
+        elif not (
+            final
+            or (not self._colors and not self.config.expect_color)
+            or (self._colors and self._colors[-1][0] > t + slop)
+            or now > t + self._color_timeout_ns
+        ):
             return None
         # pose
         poses = self._poses
@@ -188,16 +192,17 @@ class FrameSynchronizer:
                 self.drops['pose missing'] += 1
                 return False
             return None
-        i_before = bisect_right(poses, t, key=lambda p: p[0])   # poses[:i_before] are <= t
-        i_after = bisect_left(poses, t, key=lambda p: p[0])     # poses[i_after:] are >= t
+        i_before = bisect_right(poses, t, key=lambda p: p[0])  # poses[:i_before] are <= t
+        i_after = bisect_left(poses, t, key=lambda p: p[0])  # poses[i_after:] are >= t
         p_before = poses[i_before - 1] if i_before > 0 else None
         p_after = poses[i_after] if i_after < len(poses) else None
         if (p_before is None or p_after is None) and not pose_wait_over:
             return None
         ok_before = p_before is not None and t - p_before[0] <= slop
         ok_after = p_after is not None and p_after[0] - t <= slop
-        frame = SyncedFrame(stamp_ns=t, depth=depth, T_world_cam=None, color=color,
-                            color_stamp_ns=color_t)
+        frame = SyncedFrame(
+            stamp_ns=t, depth=depth, T_world_cam=None, color=color, color_stamp_ns=color_t
+        )
         if ok_before and ok_after and p_before[0] != p_after[0] and self.config.interpolate_poses:
             alpha = (t - p_before[0]) / (p_after[0] - p_before[0])
             frame.T_world_cam = interpolate_pose(p_before[2], p_after[2], alpha)

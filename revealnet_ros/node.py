@@ -90,9 +90,9 @@ class DepthFrame:
     """A converted depth image waiting for its pose (and colour)."""
 
     stamp_ns: int
-    depth_m: np.ndarray        # (H, W) float32 metres, 0 = invalid
+    depth_m: np.ndarray  # (H, W) float32 metres, 0 = invalid
     frame_id: str
-    arrival_s: float           # time.monotonic() when the message arrived
+    arrival_s: float  # time.monotonic() when the message arrived
 
 
 @dataclass
@@ -100,9 +100,9 @@ class FusionFrame:
     """A synchronised frame ready to fuse."""
 
     stamp_ns: int
-    depth_m: np.ndarray                # (H, W) float32 metres
-    T_world_cam: np.ndarray            # (4, 4) float64
-    color_rgb: np.ndarray | None       # (H', W', 3) uint8 or None
+    depth_m: np.ndarray  # (H, W) float32 metres
+    T_world_cam: np.ndarray  # (4, 4) float64
+    color_rgb: np.ndarray | None  # (H', W', 3) uint8 or None
     arrival_s: float
 
 
@@ -117,8 +117,11 @@ def is_rigid(T: np.ndarray, atol: float = 1e-3) -> bool:
     if T.shape != (4, 4) or not np.isfinite(T).all():
         return False
     R = T[:3, :3]
-    return (np.allclose(R @ R.T, np.eye(3), atol=atol) and np.linalg.det(R) > 0
-            and np.allclose(T[3], [0, 0, 0, 1], atol=atol))
+    return (
+        np.allclose(R @ R.T, np.eye(3), atol=atol)
+        and np.linalg.det(R) > 0
+        and np.allclose(T[3], [0, 0, 0, 1], atol=atol)
+    )
 
 
 def strided_intrinsics(K: np.ndarray, stride: int) -> np.ndarray:
@@ -137,15 +140,20 @@ def warm_up_fusion(config: TSDFConfig, device: str) -> None:
     """Fuse a tiny frame into a throwaway volume: loads (or compiles) the fusion kernels now."""
     K = np.array([[8.0, 0.0, 3.5], [0.0, 8.0, 3.5], [0.0, 0.0, 1.0]])
     depth = np.full((8, 8), (config.min_depth_m + config.max_depth_m) / 2, np.float32)
-    TSDFVolume(config, device=device).integrate(depth, K, np.eye(4),
-                                                color=np.zeros((8, 8, 3), np.uint8))
+    TSDFVolume(config, device=device).integrate(
+        depth, K, np.eye(4), color=np.zeros((8, 8, 3), np.uint8)
+    )
 
 
 def declare_config(node) -> NodeConfig:
     """Declare every parameter of ``PARAMETERS`` in one call and build the frozen config."""
-    node.declare_parameters('', [
-        (name, default, ParameterDescriptor(description=description))
-        for name, default, description in PARAMETERS])
+    node.declare_parameters(
+        '',
+        [
+            (name, default, ParameterDescriptor(description=description))
+            for name, default, description in PARAMETERS
+        ],
+    )
     values = {name: node.get_parameter(name).value for name, _, _ in PARAMETERS}
     return NodeConfig.from_values(values)
 
@@ -161,19 +169,28 @@ def build_predictor(config: NodeConfig):
     from revealnet_core import inference
 
     if config.untrained_model:
-        predictor = inference.untrained_predictor(device=config.device,
-                                                  score_threshold=config.score_threshold)
-        predictor.config = dataclasses.replace(predictor.config, max_views=config.max_views,
-                                               augmentations=config.augmentations)
+        predictor = inference.untrained_predictor(
+            device=config.device, score_threshold=config.score_threshold
+        )
+        predictor.config = dataclasses.replace(
+            predictor.config, max_views=config.max_views, augmentations=config.augmentations
+        )
     else:
-        predictor = inference.RevealNetPredictor(inference.InferenceConfig(
-            weights_path=config.weights_path or None, device=config.device,
-            score_threshold=config.score_threshold, max_views=config.max_views,
-            augmentations=config.augmentations))
+        predictor = inference.RevealNetPredictor(
+            inference.InferenceConfig(
+                weights_path=config.weights_path or None,
+                device=config.device,
+                score_threshold=config.score_threshold,
+                max_views=config.max_views,
+                augmentations=config.augmentations,
+            )
+        )
     model_voxel_m = float(predictor.model.config.voxel_size_m)
     if abs(model_voxel_m - config.voxel_size_m) > 0.01 * model_voxel_m:
-        raise ValueError(f'the network works at voxel_size_m={model_voxel_m}, the node is set '
-                         f'to {config.voxel_size_m}')
+        raise ValueError(
+            f'the network works at voxel_size_m={model_voxel_m}, the node is set '
+            f'to {config.voxel_size_m}'
+        )
     return predictor
 
 
@@ -199,29 +216,37 @@ class RevealNetNode(Node):
             torch.set_num_threads(cfg.torch_threads)
         self.stats = NodeStats(latency_window=4096)
         self._throttle = WarnThrottle(cfg.warn_throttle_s)
-        self._volume_lock = threading.Lock()       # volume + keyframe store
-        self._input_lock = threading.Lock()        # synchroniser, camera infos, queue
-        self._completion_lock = threading.Lock()   # one completion at a time
+        self._volume_lock = threading.Lock()  # volume + keyframe store
+        self._input_lock = threading.Lock()  # synchroniser, camera infos, queue
+        self._completion_lock = threading.Lock()  # one completion at a time
         self._queue: deque[FusionFrame] = deque()
-        self._frames_queued = threading.Condition(self._input_lock)   # wakes the fusion thread
-        self._jobs: queue.SimpleQueue = queue.SimpleQueue()          # for the worker thread
-        self._jobs_pending: set[str] = set()       # periodic jobs queued (not queued twice)
+        self._frames_queued = threading.Condition(self._input_lock)  # wakes the fusion thread
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()  # for the worker thread
+        self._jobs_pending: set[str] = set()  # periodic jobs queued (not queued twice)
         self._stopping = False
-        self._camera_info = {}                     # 'color'/'depth' -> (K, (H, W))
+        self._camera_info = {}  # 'color'/'depth' -> (K, (H, W))
         self._last_snapshot: StatsSnapshot | None = None
         self._last_objects = []
 
         self._tsdf_config = TSDFConfig(
-            voxel_size_m=cfg.voxel_size_m, truncation_voxels=cfg.truncation_voxels,
-            min_depth_m=cfg.min_depth_m, max_depth_m=cfg.max_depth_m,
-            max_weight=cfg.max_weight, max_memory_mb=cfg.max_memory_mb)
+            voxel_size_m=cfg.voxel_size_m,
+            truncation_voxels=cfg.truncation_voxels,
+            min_depth_m=cfg.min_depth_m,
+            max_depth_m=cfg.max_depth_m,
+            max_weight=cfg.max_weight,
+            max_memory_mb=cfg.max_memory_mb,
+        )
         self.volume = TSDFVolume(self._tsdf_config, device=cfg.device)
         warm_up_fusion(self._tsdf_config, cfg.device)
-        self.keyframe_store = KeyframeStore(KeyframeConfig(
-            max_keyframes=cfg.max_keyframes, image_width=cfg.keyframe_width_px,
-            image_height=cfg.keyframe_height_px,
-            min_translation_m=cfg.keyframe_min_translation_m,
-            min_rotation_deg=cfg.keyframe_min_rotation_deg))
+        self.keyframe_store = KeyframeStore(
+            KeyframeConfig(
+                max_keyframes=cfg.max_keyframes,
+                image_width=cfg.keyframe_width_px,
+                image_height=cfg.keyframe_height_px,
+                min_translation_m=cfg.keyframe_min_translation_m,
+                min_rotation_deg=cfg.keyframe_min_rotation_deg,
+            )
+        )
         self._resume()
         self._sync = FrameSynchronizer(SyncConfig(slop_s=cfg.sync_slop_s))
         self._sync_drops_seen = {}
@@ -234,26 +259,33 @@ class RevealNetNode(Node):
             self.stats.set_model_error(reason)
             self.get_logger().error(
                 f'could not load the network ({reason}); fusing only, ~/complete will '
-                'answer success=False until the node is restarted with usable weights')
+                'answer success=False until the node is restarted with usable weights'
+            )
 
-        reliability = (ReliabilityPolicy.BEST_EFFORT
-                       if cfg.input_qos_reliability == 'best_effort'
-                       else ReliabilityPolicy.RELIABLE)
-        input_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=cfg.input_qos_depth,
-                               reliability=reliability,
-                               durability=DurabilityPolicy.VOLATILE)
-        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        reliability = (
+            ReliabilityPolicy.BEST_EFFORT
+            if cfg.input_qos_reliability == 'best_effort'
+            else ReliabilityPolicy.RELIABLE
+        )
+        input_qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=cfg.input_qos_depth,
+            reliability=reliability,
+            durability=DurabilityPolicy.VOLATILE,
+        )
+        latched = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         pose_msg_type, self._pose_reader = pose_reader(cfg.pose_type)
         # Creation order is the executor's order within one wait: poses and camera infos are
         # taken before the images of the same instant when callbacks lag behind.
         sub = self.create_subscription
         sub(pose_msg_type, 'pose', self._on_pose, input_qos)
-        sub(CameraInfo, 'color/camera_info', lambda m: self._on_camera_info(m, 'color'),
-            input_qos)
-        sub(CameraInfo, 'depth/camera_info', lambda m: self._on_camera_info(m, 'depth'),
-            input_qos)
+        sub(CameraInfo, 'color/camera_info', lambda m: self._on_camera_info(m, 'color'), input_qos)
+        sub(CameraInfo, 'depth/camera_info', lambda m: self._on_camera_info(m, 'depth'), input_qos)
         sub(Image, 'color/image', self._on_color, input_qos)
         sub(Image, 'depth/image', self._on_depth, input_qos)
 
@@ -267,22 +299,27 @@ class RevealNetNode(Node):
         self.create_service(Trigger, '~/save', self._on_save)
 
         if cfg.complete_rate_hz > 0:
-            self.create_timer(1.0 / cfg.complete_rate_hz,
-                              lambda: self._submit(self._complete_if_ready, 'periodic completion'))
+            self.create_timer(
+                1.0 / cfg.complete_rate_hz,
+                lambda: self._submit(self._complete_if_ready, 'periodic completion'),
+            )
         if cfg.mesh_rate_hz > 0:
-            self.create_timer(1.0 / cfg.mesh_rate_hz,
-                              lambda: self._submit(self.publish_mesh, 'mesh'))
+            self.create_timer(
+                1.0 / cfg.mesh_rate_hz, lambda: self._submit(self.publish_mesh, 'mesh')
+            )
         self.create_timer(1.0 / cfg.diagnostics_rate_hz, self.publish_diagnostics)
 
         self._threads = [
             threading.Thread(target=self._fusion_loop, name='revealnet-fusion', daemon=True),
-            threading.Thread(target=self._worker_loop, name='revealnet-worker', daemon=True)]
+            threading.Thread(target=self._worker_loop, name='revealnet-worker', daemon=True),
+        ]
         for thread in self._threads:
             thread.start()
         self.get_logger().info(
             f'revealnet ready: voxel {cfg.voxel_size_m} m, device {cfg.device}, '
             f'model {"ok" if self.predictor is not None else "UNAVAILABLE"}, '
-            f'{self.volume.frames_integrated} frames in the volume')
+            f'{self.volume.frames_integrated} frames in the volume'
+        )
 
     # ---------------------------------------------------------------- helpers
     def _drop(self, cause: str, text: str, n: int = 1) -> None:
@@ -311,18 +348,23 @@ class RevealNetNode(Node):
         self.volume = volume
         if keyframes is not None:
             for i in range(len(keyframes)):
-                self.keyframe_store.add(keyframes.images[i], keyframes.depths_m[i],
-                                        keyframes.K[i], keyframes.T_world_cam[i])
+                self.keyframe_store.add(
+                    keyframes.images[i],
+                    keyframes.depths_m[i],
+                    keyframes.K[i],
+                    keyframes.T_world_cam[i],
+                )
         self.get_logger().info(
             f'resumed from {path}: {volume.frames_integrated} frames, '
-            f'{0 if keyframes is None else len(keyframes)} keyframes')
+            f'{0 if keyframes is None else len(keyframes)} keyframes'
+        )
 
     # ---------------------------------------------------------------- callbacks
     def _on_camera_info(self, msg, which: str) -> None:
         try:
             camera = intrinsics_from_camera_info(msg)
             if camera.is_distorted:
-                undistortion_maps(camera)   # unknown model / coefficient count -> ValueError
+                undistortion_maps(camera)  # unknown model / coefficient count -> ValueError
         except ValueError as e:
             self._drop('bad_camera_info', f'{which}/camera_info: {e}')
             return
@@ -337,8 +379,7 @@ class RevealNetNode(Node):
         except ValueError as e:
             self._drop('bad_encoding', f'depth/image: {e}')
             return
-        frame = DepthFrame(stamp_to_ns(msg.header.stamp), depth_m, msg.header.frame_id,
-                           arrival_s)
+        frame = DepthFrame(stamp_to_ns(msg.header.stamp), depth_m, msg.header.frame_id, arrival_s)
         with self._input_lock:
             self._queue_synced(self._sync.add_depth(frame.stamp_ns, frame))
 
@@ -356,9 +397,11 @@ class RevealNetNode(Node):
         self.stats.received('pose')
         frame_id = msg.header.frame_id
         if frame_id and frame_id.lstrip('/') != self.config.world_frame:
-            self._drop('pose_frame_mismatch',
-                       f'pose in frame {frame_id!r}, expected {self.config.world_frame!r} '
-                       '(there is no tf2 here; publish the pose in the world frame)')
+            self._drop(
+                'pose_frame_mismatch',
+                f'pose in frame {frame_id!r}, expected {self.config.world_frame!r} '
+                '(there is no tf2 here; publish the pose in the world frame)',
+            )
             return
         try:
             T = np.asarray(self._pose_reader(msg), dtype=np.float64)
@@ -378,15 +421,25 @@ class RevealNetNode(Node):
             if new > 0:
                 self._sync_drops_seen[reason] = total
                 cause = 'queue_full' if reason == 'queue overflow' else 'no_pose'
-                self._drop(cause, f'{reason}: depth frame without a pose within '
-                           f'{self.config.sync_slop_s} s', new)
+                self._drop(
+                    cause,
+                    f'{reason}: depth frame without a pose within {self.config.sync_slop_s} s',
+                    new,
+                )
         for synced in frames:
             depth: DepthFrame = synced.depth
             if len(self._queue) >= self.config.queue_size:
                 self._queue.popleft()
                 self._drop('queue_full', 'fusion is behind; dropped the oldest frame')
-            self._queue.append(FusionFrame(depth.stamp_ns, depth.depth_m, synced.T_world_cam,
-                                           synced.color, depth.arrival_s))
+            self._queue.append(
+                FusionFrame(
+                    depth.stamp_ns,
+                    depth.depth_m,
+                    synced.T_world_cam,
+                    synced.color,
+                    depth.arrival_s,
+                )
+            )
         if frames:
             self._frames_queued.notify()
 
@@ -419,7 +472,7 @@ class RevealNetNode(Node):
             try:
                 result = (False, 'the node is shutting down') if stopping else fn()
             except Exception as e:  # noqa: BLE001 - report, keep the worker alive
-                if not self.context.ok():       # shut down meanwhile: publishing fails
+                if not self.context.ok():  # shut down meanwhile: publishing fails
                     return
                 self.get_logger().error(f'{key} failed: {type(e).__name__}: {e}')
                 result = (False, f'{key} failed: {type(e).__name__}: {e}')
@@ -437,7 +490,7 @@ class RevealNetNode(Node):
     def _in_worker(self, fn, key: str) -> Future:
         """Run ``fn`` (returning (success, message)) in the worker; a Future of its result."""
         future = Future(executor=self.executor)
-        future.add_done_callback(lambda _: None)   # setting the result wakes the executor
+        future.add_done_callback(lambda _: None)  # setting the result wakes the executor
         self._jobs.put((fn, key, future))
         return future
 
@@ -458,15 +511,25 @@ class RevealNetNode(Node):
         depth_info, color_info = infos.get('depth'), infos.get('color')
         if depth_info is not None:
             if (depth_info.height, depth_info.width) != (height, width):
-                return None, 'size_mismatch', (
-                    f'depth image {width}x{height} but depth/camera_info '
-                    f'{depth_info.width}x{depth_info.height}')
+                return (
+                    None,
+                    'size_mismatch',
+                    (
+                        f'depth image {width}x{height} but depth/camera_info '
+                        f'{depth_info.width}x{depth_info.height}'
+                    ),
+                )
             return depth_info, None, None
         if color_info is not None:
             if (color_info.height, color_info.width) != (height, width):
-                return None, 'missing_camera_info', (
-                    f'no depth/camera_info, and color/camera_info is '
-                    f'{color_info.width}x{color_info.height} but depth {width}x{height}')
+                return (
+                    None,
+                    'missing_camera_info',
+                    (
+                        f'no depth/camera_info, and color/camera_info is '
+                        f'{color_info.width}x{color_info.height} but depth {width}x{height}'
+                    ),
+                )
             return color_info, None, None
         return None, 'missing_camera_info', 'no camera_info received yet'
 
@@ -480,9 +543,11 @@ class RevealNetNode(Node):
         K = camera.K
         color = frame.color_rgb
         if color is not None and color.shape[:2] != depth_m.shape:
-            self._drop('size_mismatch',
-                       f'colour {color.shape[1]}x{color.shape[0]} is not registered to '
-                       f'depth {depth_m.shape[1]}x{depth_m.shape[0]}; fusing depth only')
+            self._drop(
+                'size_mismatch',
+                f'colour {color.shape[1]}x{color.shape[0]} is not registered to '
+                f'depth {depth_m.shape[1]}x{depth_m.shape[0]}; fusing depth only',
+            )
             color = None
         if camera.is_distorted:
             depth_m = undistort_image(depth_m, camera, interpolation='nearest')
@@ -490,8 +555,9 @@ class RevealNetNode(Node):
                 color = undistort_image(color, camera)
         valid = np.count_nonzero((depth_m >= cfg.min_depth_m) & (depth_m <= cfg.max_depth_m))
         if valid == 0:
-            self._drop('invalid_depth', f'no depth pixel in [{cfg.min_depth_m}, '
-                       f'{cfg.max_depth_m}] m')
+            self._drop(
+                'invalid_depth', f'no depth pixel in [{cfg.min_depth_m}, {cfg.max_depth_m}] m'
+            )
             return
         s = cfg.integrate_stride_px
         depth_s = depth_m[::s, ::s] if s > 1 else depth_m
@@ -538,7 +604,7 @@ class RevealNetNode(Node):
                 return False, f'completion failed: {type(e).__name__}: {e}'
             self._last_objects = objects
             self.publish_objects(objects)
-            self._submit(self.publish_mesh, 'mesh')   # the surface follows, after this call
+            self._submit(self.publish_mesh, 'mesh')  # the surface follows, after this call
             duration_s = time.monotonic() - t0
             self.stats.completed(duration_s, len(objects))
         summary = {
@@ -554,10 +620,12 @@ class RevealNetNode(Node):
         frame = self.config.world_frame
         # CDR bytes from numpy: rclpy message objects would hold the GIL for every voxel.
         cdr = cdr_types()
-        self._markers_pub.publish(serialize(marker_array_from_objects(objects, frame, stamp_ns,
-                                                                      types=cdr)))
-        self._points_pub.publish(serialize(point_cloud_from_objects(objects, frame, stamp_ns,
-                                                                    types=cdr)))
+        self._markers_pub.publish(
+            serialize(marker_array_from_objects(objects, frame, stamp_ns, types=cdr))
+        )
+        self._points_pub.publish(
+            serialize(point_cloud_from_objects(objects, frame, stamp_ns, types=cdr))
+        )
 
     async def _on_complete(self, request, response):
         response.success, response.message = await self._in_worker(self.complete, 'complete')
@@ -578,13 +646,27 @@ class RevealNetNode(Node):
         if crop is None:
             return
         color = crop.color if crop.color.any() else None
-        mesh = mesh_from_tsdf(crop.tsdf_vox, crop.known, color, grid.origin_m, grid.voxel_size_m,
-                              max_step=MESH_MAX_STEP_VOXELS)
+        mesh = mesh_from_tsdf(
+            crop.tsdf_vox,
+            crop.known,
+            color,
+            grid.origin_m,
+            grid.voxel_size_m,
+            max_step=MESH_MAX_STEP_VOXELS,
+        )
         if len(mesh.faces) == 0:
             return
-        self._mesh_pub.publish(serialize(mesh_marker_from_trimesh(
-            mesh, self.config.world_frame, self.get_clock().now().nanoseconds,
-            max_triangles=self.config.mesh_max_triangles, types=cdr_types())))
+        self._mesh_pub.publish(
+            serialize(
+                mesh_marker_from_trimesh(
+                    mesh,
+                    self.config.world_frame,
+                    self.get_clock().now().nanoseconds,
+                    max_triangles=self.config.mesh_max_triangles,
+                    types=cdr_types(),
+                )
+            )
+        )
 
     # ---------------------------------------------------------------- services
     def _on_reset(self, request, response):
@@ -626,23 +708,35 @@ class RevealNetNode(Node):
             grid = self.volume.observed_grid()
             memory = self.volume.memory_bytes
             keyframes = len(self.keyframe_store.keyframes())
-        self.stats.set_volume(memory, None if grid is None else grid.origin_m,
-                              None if grid is None else grid.max_m, keyframes)
+        self.stats.set_volume(
+            memory,
+            None if grid is None else grid.origin_m,
+            None if grid is None else grid.max_m,
+            keyframes,
+        )
         snapshot = self.stats.snapshot()
-        self._diag_pub.publish(diagnostic_array_from_snapshot(
-            snapshot, self._now_msg(), name=f'{NODE_NAME}: fusion and completion',
-            hardware_id=NODE_NAME, previous=self._last_snapshot))
+        self._diag_pub.publish(
+            diagnostic_array_from_snapshot(
+                snapshot,
+                self._now_msg(),
+                name=f'{NODE_NAME}: fusion and completion',
+                hardware_id=NODE_NAME,
+                previous=self._last_snapshot,
+            )
+        )
         self._last_snapshot = snapshot
-
 
 
 def print_help(out=sys.stdout) -> None:
     """What ``revealnet_node --help`` prints: usage and the parameter table."""
-    print('usage: revealnet_node [--ros-args -p NAME:=VALUE ... -r FROM:=TO ...]\n\n'
-          'RevealNet ROS 2 node: fuses RGB-D frames and completes the scanned objects.\n'
-          'Topics in: color/image, depth/image, color/camera_info, depth/camera_info, pose.\n'
-          'Out: ~/objects/markers, ~/objects/points, ~/scene/mesh, /diagnostics.\n'
-          'Services: ~/complete, ~/reset, ~/save (std_srvs/Trigger).\n\nparameters:', file=out)
+    print(
+        'usage: revealnet_node [--ros-args -p NAME:=VALUE ... -r FROM:=TO ...]\n\n'
+        'RevealNet ROS 2 node: fuses RGB-D frames and completes the scanned objects.\n'
+        'Topics in: color/image, depth/image, color/camera_info, depth/camera_info, pose.\n'
+        'Out: ~/objects/markers, ~/objects/points, ~/scene/mesh, /diagnostics.\n'
+        'Services: ~/complete, ~/reset, ~/save (std_srvs/Trigger).\n\nparameters:',
+        file=out,
+    )
     for name, default, description in PARAMETERS:
         print(f'  {name} (default {default!r}): {description}', file=out)
 

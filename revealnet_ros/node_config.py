@@ -15,55 +15,98 @@ RELIABILITIES = ('best_effort', 'reliable')
 
 # (name, default, description). The default's Python type is the parameter's ROS type.
 PARAMETERS: tuple[tuple[str, object, str], ...] = (
-    ('world_frame', 'map',
-     'Fixed frame of the poses and of every output; poses in another frame are dropped.'),
-    ('pose_type', 'pose_stamped',
-     'Message type on the pose topic: pose_stamped, transform_stamped or odometry. The pose is '
-     'T_world_cam of the depth camera optical frame (no tf2 here, so it comes on a topic).'),
+    (
+        'world_frame',
+        'map',
+        'Fixed frame of the poses and of every output; poses in another frame are dropped.',
+    ),
+    (
+        'pose_type',
+        'pose_stamped',
+        'Message type on the pose topic: pose_stamped, transform_stamped or odometry. The pose is '
+        'T_world_cam of the depth camera optical frame (no tf2 here, so it comes on a topic).',
+    ),
     ('voxel_size_m', 0.0469, 'TSDF voxel edge length (the paper uses 4.69 cm).'),
     ('truncation_voxels', 3.0, 'TSDF truncation distance in voxels.'),
     ('min_depth_m', 0.1, 'Depth readings closer than this are ignored.'),
     ('max_depth_m', 4.0, 'Depth readings farther than this are ignored.'),
     ('max_weight', 64.0, 'Cap of the per-voxel fusion weight (running average window).'),
-    ('max_memory_mb', 4096.0,
-     'Volume memory cap; frames that would grow the volume past it are dropped.'),
-    ('integrate_stride_px', 1,
-     'Fuse every n-th depth pixel in each direction (1 = full resolution).'),
-    ('sync_slop_s', 0.02,
-     'Largest stamp difference between paired depth, colour and pose messages.'),
-    ('queue_size', 15,
-     'Synchronised frames waiting for fusion; when full the oldest frame is dropped.'),
-    ('input_qos_reliability', 'best_effort',
-     'Reliability of the input subscriptions: best_effort (sensor data) or reliable.'),
+    (
+        'max_memory_mb',
+        4096.0,
+        'Volume memory cap; frames that would grow the volume past it are dropped.',
+    ),
+    (
+        'integrate_stride_px',
+        1,
+        'Fuse every n-th depth pixel in each direction (1 = full resolution).',
+    ),
+    (
+        'sync_slop_s',
+        0.02,
+        'Largest stamp difference between paired depth, colour and pose messages.',
+    ),
+    (
+        'queue_size',
+        15,
+        'Synchronised frames waiting for fusion; when full the oldest frame is dropped.',
+    ),
+    (
+        'input_qos_reliability',
+        'best_effort',
+        'Reliability of the input subscriptions: best_effort (sensor data) or reliable.',
+    ),
     ('input_qos_depth', 10, 'History depth of the input subscriptions.'),
     ('max_keyframes', 60, 'Colour keyframes kept for the network colour stream.'),
     ('keyframe_width_px', 160, 'Keyframes are stored resized to this width.'),
     ('keyframe_height_px', 120, 'Keyframes are stored resized to this height.'),
-    ('keyframe_min_translation_m', 0.25,
-     'A frame becomes a keyframe after the camera moved this far ...'),
+    (
+        'keyframe_min_translation_m',
+        0.25,
+        'A frame becomes a keyframe after the camera moved this far ...',
+    ),
     ('keyframe_min_rotation_deg', 15.0, '... or turned this much since the last keyframe.'),
     ('weights_path', '', "Network checkpoint; '' = the shipped weights."),
-    ('untrained_model', False,
-     'Use a small randomly initialised network instead of weights (tests, no weights).'),
+    (
+        'untrained_model',
+        False,
+        'Use a small randomly initialised network instead of weights (tests, no weights).',
+    ),
     ('device', 'cpu', 'Torch device for fusion and inference (cpu, cuda, cuda:0, ...).'),
-    ('torch_threads', 1,
-     'Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared CPU: '
-     'with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.'),
+    (
+        'torch_threads',
+        1,
+        'Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared CPU: '
+        'with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.',
+    ),
     ('score_threshold', 0.5, 'Detections scoring below this are not reported.'),
     ('max_views', 20, 'Keyframes the network back-projects colour features from.'),
-    ('augmentations', 8,
-     'Network passes on flipped / rotated copies of the scene, fused (1, 2, 4 or 8): 8 is the '
-     'most accurate, 1 about 8x faster.'),
+    (
+        'augmentations',
+        8,
+        'Network passes on flipped / rotated copies of the scene, fused (1, 2, 4 or 8): 8 is the '
+        'most accurate, 1 about 8x faster.',
+    ),
     ('complete_rate_hz', 0.0, 'Run completion periodically at this rate; 0 = only on ~/complete.'),
-    ('mesh_rate_hz', 0.0,
-     'Also publish the fused surface on ~/scene/mesh at this rate (it is always published after '
-     'a completion); 0 = only after completions.'),
+    (
+        'mesh_rate_hz',
+        0.0,
+        'Also publish the fused surface on ~/scene/mesh at this rate (it is always published '
+        'after '
+        'a completion); 0 = only after completions.',
+    ),
     ('mesh_max_triangles', 20000, 'Most triangles in the ~/scene/mesh marker (evenly thinned).'),
     ('diagnostics_rate_hz', 1.0, 'Publish /diagnostics at this rate.'),
-    ('volume_path', '',
-     "Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none."),
-    ('warn_throttle_s', 10.0,
-     'A warning for the same cause is repeated at most once per this period.'),
+    (
+        'volume_path',
+        '',
+        "Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none.",
+    ),
+    (
+        'warn_throttle_s',
+        10.0,
+        'A warning for the same cause is repeated at most once per this period.',
+    ),
 )
 
 PARAMETER_NAMES = tuple(name for name, _, _ in PARAMETERS)
@@ -109,24 +152,46 @@ class NodeConfig:
         if self.pose_type not in POSE_TYPES:
             raise ValueError(f'pose_type must be one of {POSE_TYPES}, got {self.pose_type!r}')
         if self.input_qos_reliability not in RELIABILITIES:
-            raise ValueError(f'input_qos_reliability must be one of {RELIABILITIES}, '
-                             f'got {self.input_qos_reliability!r}')
-        positive = ('voxel_size_m', 'truncation_voxels', 'max_depth_m', 'max_weight',
-                    'max_memory_mb', 'integrate_stride_px', 'queue_size', 'input_qos_depth',
-                    'max_keyframes', 'keyframe_width_px', 'keyframe_height_px', 'max_views',
-                    'diagnostics_rate_hz')
+            raise ValueError(
+                f'input_qos_reliability must be one of {RELIABILITIES}, '
+                f'got {self.input_qos_reliability!r}'
+            )
+        positive = (
+            'voxel_size_m',
+            'truncation_voxels',
+            'max_depth_m',
+            'max_weight',
+            'max_memory_mb',
+            'integrate_stride_px',
+            'queue_size',
+            'input_qos_depth',
+            'max_keyframes',
+            'keyframe_width_px',
+            'keyframe_height_px',
+            'max_views',
+            'diagnostics_rate_hz',
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)!r}')
-        non_negative = ('min_depth_m', 'sync_slop_s', 'keyframe_min_translation_m',
-                        'keyframe_min_rotation_deg', 'complete_rate_hz', 'mesh_rate_hz',
-                        'warn_throttle_s', 'mesh_max_triangles', 'torch_threads')
+        non_negative = (
+            'min_depth_m',
+            'sync_slop_s',
+            'keyframe_min_translation_m',
+            'keyframe_min_rotation_deg',
+            'complete_rate_hz',
+            'mesh_rate_hz',
+            'warn_throttle_s',
+            'mesh_max_triangles',
+            'torch_threads',
+        )
         for name in non_negative:
             if getattr(self, name) < 0:
                 raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')
         if self.min_depth_m >= self.max_depth_m:
-            raise ValueError(f'min_depth_m ({self.min_depth_m}) must be below max_depth_m '
-                             f'({self.max_depth_m})')
+            raise ValueError(
+                f'min_depth_m ({self.min_depth_m}) must be below max_depth_m ({self.max_depth_m})'
+            )
         if self.augmentations not in (1, 2, 4, 8):
             raise ValueError(f'augmentations must be 1, 2, 4 or 8, got {self.augmentations!r}')
         if not self.world_frame:
@@ -145,8 +210,11 @@ class NodeConfig:
         types = {f.name: f.type for f in fields(cls)}
         converted = {}
         for name, value in values.items():
-            if types[name] in (float, 'float') and isinstance(value, int) \
-                    and not isinstance(value, bool):
+            if (
+                types[name] in (float, 'float')
+                and isinstance(value, int)
+                and not isinstance(value, bool)
+            ):
                 value = float(value)
             converted[name] = value
         return cls(**converted)
@@ -156,8 +224,9 @@ def parameters_yaml(node_name: str = '/**') -> str:
     """The text of ``config/revealnet.yaml``: every parameter with its default and description."""
     lines = [f'{node_name}:', '  ros__parameters:']
     for name, default, description in PARAMETERS:
-        lines.extend(textwrap.wrap(description, 95, initial_indent='    # ',
-                                   subsequent_indent='    # '))
+        lines.extend(
+            textwrap.wrap(description, 95, initial_indent='    # ', subsequent_indent='    # ')
+        )
         lines.append(f'    {name}: {_yaml_scalar(default)}')
     return '\n'.join(lines) + '\n'
 

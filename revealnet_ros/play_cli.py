@@ -14,16 +14,32 @@ import time
 def add_arguments(parser) -> None:
     parser.add_argument('bag', metavar='BAG', help='rosbag2 folder or .mcap / .db3 file')
     parser.add_argument('--rate', type=float, default=1.0, help='speed factor (2 = twice as fast)')
-    parser.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
-                        help='publish only these topics (default: all)')
-    parser.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO',
-                        help='publish topic FROM under the name TO')
-    parser.add_argument('--start-delay-s', type=float, default=1.0,
-                        help='wait this long after creating the publishers (discovery)')
+    parser.add_argument(
+        '--topics',
+        nargs='+',
+        default=None,
+        metavar='TOPIC',
+        help='publish only these topics (default: all)',
+    )
+    parser.add_argument(
+        '--remap',
+        nargs='+',
+        default=[],
+        metavar='FROM:=TO',
+        help='publish topic FROM under the name TO',
+    )
+    parser.add_argument(
+        '--start-delay-s',
+        type=float,
+        default=1.0,
+        help='wait this long after creating the publishers (discovery)',
+    )
     parser.add_argument('--qos-depth', type=int, default=10)
-    parser.add_argument('--best-effort', action='store_true',
-                        help='publish best effort (default reliable, which also reaches '
-                        'best-effort subscribers)')
+    parser.add_argument(
+        '--best-effort',
+        action='store_true',
+        help='publish best effort (default reliable, which also reaches best-effort subscribers)',
+    )
     parser.add_argument('--loop', action='store_true', help='start again at the end')
 
 
@@ -41,6 +57,7 @@ def parse_remaps(remaps: list[str]) -> dict[str, str]:
 def message_class(msgtype: str):
     """The rclpy class of ``'pkg/msg/Name'``."""
     from msg_adapters.types import rclpy_types
+
     return rclpy_types().cls(msgtype)
 
 
@@ -71,15 +88,22 @@ def run(args) -> int:
     topics = [t for t in source.topics if args.topics is None or t.name in args.topics]
     missing = sorted(set(args.topics or ()) - {t.name for t in source.topics})
     if missing or not topics:
-        print(f'revealnet play: error: topics {missing or args.topics} not in {args.bag}; '
-              f'topics: {", ".join(t.name for t in source.topics)}', file=sys.stderr)
+        print(
+            f'revealnet play: error: topics {missing or args.topics} not in {args.bag}; '
+            f'topics: {", ".join(t.name for t in source.topics)}',
+            file=sys.stderr,
+        )
         return 2
     rclpy.init()
     node = rclpy.create_node('revealnet_play')
     status = 0
     try:
-        qos = QoSProfile(depth=args.qos_depth, reliability=(
-            ReliabilityPolicy.BEST_EFFORT if args.best_effort else ReliabilityPolicy.RELIABLE))
+        qos = QoSProfile(
+            depth=args.qos_depth,
+            reliability=(
+                ReliabilityPolicy.BEST_EFFORT if args.best_effort else ReliabilityPolicy.RELIABLE
+            ),
+        )
         publishers = {}
         for topic in topics:
             try:
@@ -88,14 +112,16 @@ def run(args) -> int:
                 node.get_logger().warning(f'{topic.name}: no rclpy type {topic.msgtype}, skipped')
                 continue
             publishers[topic.name] = node.create_publisher(
-                cls, remaps.get(topic.name, topic.name), qos)
+                cls, remaps.get(topic.name, topic.name), qos
+            )
         time.sleep(max(args.start_delay_s, 0.0))
         while True:
             published, error = _play_once(source, publishers, args.rate)
             node.get_logger().info(f'published {published} messages from {args.bag}')
             if error:
-                node.get_logger().error(f'{args.bag}: {error}; published {published} messages '
-                                        'before the damage')
+                node.get_logger().error(
+                    f'{args.bag}: {error}; published {published} messages before the damage'
+                )
                 status = 1
                 break
             if not args.loop:
@@ -123,7 +149,7 @@ def _play_once(source, publishers: dict, rate: float) -> tuple[int, str | None]:
             topic, stamp_ns, raw = next(messages)
         except StopIteration:
             return published, None
-        except Exception as err:   # damaged storage: stop, report
+        except Exception as err:  # damaged storage: stop, report
             return published, str(err)
         t0 = stamp_ns if t0 is None else t0
         due = start_wall + schedule([t0, stamp_ns], rate)[1]

@@ -46,16 +46,16 @@ class ReplayConfig:
     depth_topic: str | None = None
     camera_info_topic: str | None = None
     pose_topic: str | None = None
-    voxel_size_m: float | None = None     # None: the predictor's voxel size
+    voxel_size_m: float | None = None  # None: the predictor's voxel size
     min_depth_m: float = 0.1
     max_depth_m: float = 4.0
     max_memory_mb: float = 4096.0
     slop_s: float = 0.02
-    complete_every: int = 0               # also complete every N fused frames (0: only at the end)
-    max_frames: int | None = None         # stop after this many fused frames
+    complete_every: int = 0  # also complete every N fused frames (0: only at the end)
+    max_frames: int | None = None  # stop after this many fused frames
     undistort: bool = True
-    world_frame: str | None = None        # None: the pose messages' frame id
-    out_bag: str | None = None            # MCAP bag of the output topics
+    world_frame: str | None = None  # None: the pose messages' frame id
+    out_bag: str | None = None  # MCAP bag of the output topics
     progress: bool = True
 
     def __post_init__(self):
@@ -70,9 +70,9 @@ class ReplayConfig:
 @dataclass
 class ReplayResult:
     objects: list
-    summary: dict                      # what objects.json holds
+    summary: dict  # what objects.json holds
     counts: Counter = field(default_factory=Counter)
-    error: str | None = None           # damage met while reading the bag
+    error: str | None = None  # damage met while reading the bag
 
 
 def _has(name: str, *words: str) -> bool:
@@ -87,8 +87,10 @@ def _pick(role: str, candidates: list, prefer) -> str | None:
     if len(preferred) == 1:
         return preferred[0].name
     listing = ', '.join(f'{t.name} ({t.msgtype})' for t in candidates)
-    raise ValueError(f'ambiguous {role} topic: candidates {listing}; choose one with '
-                     f'--{role.replace(" ", "-")}-topic')
+    raise ValueError(
+        f'ambiguous {role} topic: candidates {listing}; choose one with '
+        f'--{role.replace(" ", "-")}-topic'
+    )
 
 
 def _namespace(topic: str | None) -> str:
@@ -107,28 +109,38 @@ def select_topics(topics: list, config: ReplayConfig = ReplayConfig()) -> dict[s
     """
     by_name = {t.name: t for t in topics}
     listing = ', '.join(f'{t.name} ({t.msgtype})' for t in topics) or 'none'
-    roles = {'color': (config.color_topic, (IMAGE,)), 'depth': (config.depth_topic, (IMAGE,)),
-             'camera_info': (config.camera_info_topic, (CAMERA_INFO,)),
-             'pose': (config.pose_topic, POSE_TYPES)}
+    roles = {
+        'color': (config.color_topic, (IMAGE,)),
+        'depth': (config.depth_topic, (IMAGE,)),
+        'camera_info': (config.camera_info_topic, (CAMERA_INFO,)),
+        'pose': (config.pose_topic, POSE_TYPES),
+    }
     chosen = {}
     for role, (override, types) in roles.items():
         if override is None:
             continue
         if override not in by_name:
-            raise ValueError(f'--{role.replace("_", "-")}-topic {override} is not in the bag; '
-                             f'topics: {listing}')
+            raise ValueError(
+                f'--{role.replace("_", "-")}-topic {override} is not in the bag; topics: {listing}'
+            )
         if by_name[override].msgtype not in types:
-            raise ValueError(f'{override} has type {by_name[override].msgtype}, expected '
-                             f'{" or ".join(types)}')
+            raise ValueError(
+                f'{override} has type {by_name[override].msgtype}, expected {" or ".join(types)}'
+            )
         chosen[role] = override
     images = [t for t in topics if t.msgtype == IMAGE and t.name not in chosen.values()]
     if 'depth' not in chosen:
-        chosen['depth'] = _pick('depth', [t for t in images if _has(t.name, 'depth')],
-                                lambda n: not _has(n, 'color', 'rgb'))
+        chosen['depth'] = _pick(
+            'depth',
+            [t for t in images if _has(t.name, 'depth')],
+            lambda n: not _has(n, 'color', 'rgb'),
+        )
     if 'color' not in chosen:
-        chosen['color'] = _pick('color', [t for t in images if not _has(t.name, 'depth')
-                                          and t.name != chosen['depth']],
-                                lambda n: _has(n, 'color', 'colour', 'rgb'))
+        chosen['color'] = _pick(
+            'color',
+            [t for t in images if not _has(t.name, 'depth') and t.name != chosen['depth']],
+            lambda n: _has(n, 'color', 'colour', 'rgb'),
+        )
     if 'camera_info' not in chosen:
         infos = [t for t in topics if t.msgtype == CAMERA_INFO]
         for anchor in (chosen['depth'], chosen['color']):
@@ -139,8 +151,11 @@ def select_topics(topics: list, config: ReplayConfig = ReplayConfig()) -> dict[s
         else:
             chosen['camera_info'] = _pick('camera info', infos, lambda n: False)
     if 'pose' not in chosen:
-        chosen['pose'] = _pick('pose', [t for t in topics if t.msgtype in POSE_TYPES],
-                               lambda n: n.rstrip('/').endswith('pose'))
+        chosen['pose'] = _pick(
+            'pose',
+            [t for t in topics if t.msgtype in POSE_TYPES],
+            lambda n: n.rstrip('/').endswith('pose'),
+        )
     for role in ('depth', 'camera_info', 'pose'):
         if chosen[role] is None:
             raise ValueError(f'no {role.replace("_", " ")} topic in the bag; topics: {listing}')
@@ -154,6 +169,7 @@ class _OutputBag:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         from msg_adapters.types import rosbags_types
+
         if os.path.exists(path):
             raise ValueError(f'--out-bag {path} already exists')
         self.types = rosbags_types()
@@ -161,7 +177,8 @@ class _OutputBag:
         self._writer.open()
         self._connections = {
             key: self._writer.add_connection(topic, msgtype, typestore=self.types.typestore)
-            for key, (topic, msgtype) in OUTPUT_TOPICS.items()}
+            for key, (topic, msgtype) in OUTPUT_TOPICS.items()
+        }
         self.messages = 0
 
     def write(self, key: str, stamp_ns: int, msg) -> None:
@@ -181,14 +198,20 @@ class Replayer:
         import torch
 
         from revealnet_core.fusion import KeyframeStore, TSDFConfig, TSDFVolume
+
         self.config = config
         self.predictor = predictor
         voxel = config.voxel_size_m or float(predictor.model.config.voxel_size_m)
         device = getattr(predictor, 'device', 'cpu')
-        self.volume = TSDFVolume(TSDFConfig(voxel_size_m=voxel, min_depth_m=config.min_depth_m,
-                                            max_depth_m=config.max_depth_m,
-                                            max_memory_mb=config.max_memory_mb),
-                                 device=torch.device(device))
+        self.volume = TSDFVolume(
+            TSDFConfig(
+                voxel_size_m=voxel,
+                min_depth_m=config.min_depth_m,
+                max_depth_m=config.max_depth_m,
+                max_memory_mb=config.max_memory_mb,
+            ),
+            device=torch.device(device),
+        )
         self.keyframes = KeyframeStore()
         self.sync = FrameSynchronizer(SyncConfig(slop_s=config.slop_s, expect_color=expect_color))
         self.counts = Counter()
@@ -227,6 +250,7 @@ class Replayer:
     def fuse(self, frame) -> bool:
         """Integrate one synced frame; False (and counted) when it had to be dropped."""
         from revealnet_core.fusion import VolumeMemoryError
+
         camera = self.camera
         if camera is None:
             self._drop('camera info missing')
@@ -273,9 +297,14 @@ class Replayer:
         start = time.perf_counter()
         objects = self.predictor.predict_volume(self.volume, self.keyframes.keyframes())
         seconds = time.perf_counter() - start
-        self.completions.append({'frames_fused': self.counts['frames fused'],
-                                 'stamp_ns': self.last_stamp_ns, 'objects': len(objects),
-                                 'seconds': round(seconds, 3)})
+        self.completions.append(
+            {
+                'frames_fused': self.counts['frames fused'],
+                'stamp_ns': self.last_stamp_ns,
+                'objects': len(objects),
+                'seconds': round(seconds, 3),
+            }
+        )
         self.objects = objects
         return objects
 
@@ -288,8 +317,9 @@ def _write_outputs(out_bag: _OutputBag, replayer: Replayer, objects) -> None:
     out_bag.write('points', stamp, point_cloud_from_objects(objects, frame, stamp, types=types))
 
 
-def run_replay(bag_path: str, out_dir: str, predictor, config: ReplayConfig = ReplayConfig()
-               ) -> ReplayResult:
+def run_replay(
+    bag_path: str, out_dir: str, predictor, config: ReplayConfig = ReplayConfig()
+) -> ReplayResult:
     """
     Replay ``bag_path`` into ``out_dir`` (see the module docstring).
 
@@ -304,8 +334,9 @@ def run_replay(bag_path: str, out_dir: str, predictor, config: ReplayConfig = Re
 
     source = open_bag(bag_path)
     if getattr(source, 'fallback_reason', None):
-        log.warning('%s: %s; scanning the storage files directly', bag_path,
-                    source.fallback_reason)
+        log.warning(
+            '%s: %s; scanning the storage files directly', bag_path, source.fallback_reason
+        )
     try:
         roles = select_topics(source.topics, config)
         topic_role = {topic: role for role, topic in roles.items() if topic}
@@ -315,8 +346,11 @@ def run_replay(bag_path: str, out_dir: str, predictor, config: ReplayConfig = Re
         replayer.pose_type = msgtypes[roles['pose']]
         out_bag = _OutputBag(config.out_bag) if config.out_bag else None
         counts = {t.name: t.count for t in source.topics}
-        total = sum(counts[t] or 0 for t in topic_role) if all(
-            counts[t] is not None for t in topic_role) else None
+        total = (
+            sum(counts[t] or 0 for t in topic_role)
+            if all(counts[t] is not None for t in topic_role)
+            else None
+        )
         read = 0
         error = None
         stop = False
@@ -327,10 +361,12 @@ def run_replay(bag_path: str, out_dir: str, predictor, config: ReplayConfig = Re
                     item = next(messages)
                 except StopIteration:
                     break
-                except Exception as err:   # damaged storage: keep what was read
-                    error = (f'{bag_path}: {err if isinstance(err, BagReadError) else repr(err)}'
-                             f'; read {read} messages and fused '
-                             f'{replayer.counts["frames fused"]} frames before the damage')
+                except Exception as err:  # damaged storage: keep what was read
+                    error = (
+                        f'{bag_path}: {err if isinstance(err, BagReadError) else repr(err)}'
+                        f'; read {read} messages and fused '
+                        f'{replayer.counts["frames fused"]} frames before the damage'
+                    )
                     log.error('%s', error)
                     break
                 read += 1
@@ -357,24 +393,45 @@ def run_replay(bag_path: str, out_dir: str, predictor, config: ReplayConfig = Re
                 out_bag.close()
             raise BagReadError(
                 f'{bag_path}: no frame could be fused (read {read} messages; '
-                f'{dict(replayer.counts)})' + (f'; {error}' if error else ''))
+                f'{dict(replayer.counts)})' + (f'; {error}' if error else '')
+            )
         done = bool(replayer.completions) and (
-            replayer.completions[-1]['frames_fused'] == replayer.counts['frames fused'])
+            replayer.completions[-1]['frames_fused'] == replayer.counts['frames fused']
+        )
         objects = replayer.objects if done else replayer.complete()
         if out_bag is not None:
             if not done:
                 _write_outputs(out_bag, replayer, objects)
             mesh = replayer.volume.extract_mesh()
-            out_bag.write('mesh', replayer.last_stamp_ns, mesh_marker_from_trimesh(
-                mesh, replayer.world_frame or 'world', replayer.last_stamp_ns,
-                types=out_bag.types))
+            out_bag.write(
+                'mesh',
+                replayer.last_stamp_ns,
+                mesh_marker_from_trimesh(
+                    mesh,
+                    replayer.world_frame or 'world',
+                    replayer.last_stamp_ns,
+                    types=out_bag.types,
+                ),
+            )
             out_bag.close()
-        run = {'bag': os.path.abspath(bag_path), 'reader': source.method, 'topics': roles,
-               'world_frame': replayer.world_frame or 'world', 'completions': replayer.completions,
-               'error': error, 'out_bag': config.out_bag}
+        run = {
+            'bag': os.path.abspath(bag_path),
+            'reader': source.method,
+            'topics': roles,
+            'world_frame': replayer.world_frame or 'world',
+            'completions': replayer.completions,
+            'error': error,
+            'out_bag': config.out_bag,
+        }
         frame_counts = {k: int(v) for k, v in sorted(replayer.counts.items())}
-        summary = write_results(out_dir, objects, replayer.volume, replayer.keyframes.keyframes(),
-                                frame_counts=frame_counts, extra=run)
+        summary = write_results(
+            out_dir,
+            objects,
+            replayer.volume,
+            replayer.keyframes.keyframes(),
+            frame_counts=frame_counts,
+            extra=run,
+        )
         return ReplayResult(objects, summary, replayer.counts, error)
     finally:
         source.close()
@@ -397,10 +454,19 @@ def frame_stats(result: ReplayResult) -> str:
     """One line for the terminal."""
     c = result.counts
     drops = sum(v for k, v in c.items() if k.startswith('dropped'))
-    return (f'{c["messages read"]} messages, {c["frames fused"]} frames fused '
-            f'({c["frames fused without color"]} without colour), {drops} dropped, '
-            f'{len(result.objects)} objects')
+    return (
+        f'{c["messages read"]} messages, {c["frames fused"]} frames fused '
+        f'({c["frames fused without color"]} without colour), {drops} dropped, '
+        f'{len(result.objects)} objects'
+    )
 
 
-__all__ = ['OUTPUT_TOPICS', 'ReplayConfig', 'ReplayResult', 'Replayer', 'frame_stats',
-           'run_replay', 'select_topics']
+__all__ = [
+    'OUTPUT_TOPICS',
+    'ReplayConfig',
+    'ReplayResult',
+    'Replayer',
+    'frame_stats',
+    'run_replay',
+    'select_topics',
+]

@@ -10,50 +10,85 @@ import sys
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument('bag', metavar='BAG', help='rosbag2 folder (MCAP or sqlite3) or a '
-                        '.mcap / .db3 file')
+    parser.add_argument(
+        'bag', metavar='BAG', help='rosbag2 folder (MCAP or sqlite3) or a .mcap / .db3 file'
+    )
     parser.add_argument('--out', required=True, metavar='DIR', help='output folder')
     topics = parser.add_argument_group('topics (default: found by type and name)')
     for role in ('color', 'depth', 'camera-info', 'pose'):
         topics.add_argument(f'--{role}-topic', default=None, metavar='TOPIC')
     model = parser.add_argument_group('completion')
-    model.add_argument('--weights', default=None, metavar='PATH',
-                       help='checkpoint (default: the shipped weights)')
+    model.add_argument(
+        '--weights', default=None, metavar='PATH', help='checkpoint (default: the shipped weights)'
+    )
     model.add_argument('--device', default='cpu', help="torch device, e.g. 'cpu', 'cuda'")
     model.add_argument('--score-threshold', type=float, default=0.5)
-    model.add_argument('--augmentations', type=int, default=8, choices=(1, 2, 4, 8),
-                       help='network passes on flipped / rotated copies of the scene, fused '
-                            '(default 8; 1 is ~8x faster)')
-    model.add_argument('--complete-every', type=int, default=0, metavar='N',
-                       help='also complete every N fused frames (written to --out-bag)')
+    model.add_argument(
+        '--augmentations',
+        type=int,
+        default=8,
+        choices=(1, 2, 4, 8),
+        help='network passes on flipped / rotated copies of the scene, fused '
+        '(default 8; 1 is ~8x faster)',
+    )
+    model.add_argument(
+        '--complete-every',
+        type=int,
+        default=0,
+        metavar='N',
+        help='also complete every N fused frames (written to --out-bag)',
+    )
     fusion = parser.add_argument_group('fusion')
-    fusion.add_argument('--voxel-size-m', type=float, default=None,
-                        help="TSDF voxel size (default: the model's)")
+    fusion.add_argument(
+        '--voxel-size-m', type=float, default=None, help="TSDF voxel size (default: the model's)"
+    )
     fusion.add_argument('--min-depth-m', type=float, default=0.1)
     fusion.add_argument('--max-depth-m', type=float, default=4.0)
     fusion.add_argument('--max-memory-mb', type=float, default=4096.0)
-    fusion.add_argument('--slop-s', type=float, default=0.02,
-                        help='max timestamp difference of depth, colour and pose')
+    fusion.add_argument(
+        '--slop-s',
+        type=float,
+        default=0.02,
+        help='max timestamp difference of depth, colour and pose',
+    )
     fusion.add_argument('--max-frames', type=int, default=None)
-    fusion.add_argument('--no-undistort', action='store_true',
-                        help='fuse distorted images as they are')
-    parser.add_argument('--world-frame', default=None,
-                        help="frame id of the outputs (default: the poses' frame id)")
-    parser.add_argument('--out-bag', default=None, metavar='PATH',
-                        help='also write an MCAP bag of the output topics')
+    fusion.add_argument(
+        '--no-undistort', action='store_true', help='fuse distorted images as they are'
+    )
+    parser.add_argument(
+        '--world-frame',
+        default=None,
+        help="frame id of the outputs (default: the poses' frame id)",
+    )
+    parser.add_argument(
+        '--out-bag',
+        default=None,
+        metavar='PATH',
+        help='also write an MCAP bag of the output topics',
+    )
     parser.add_argument('--no-progress', action='store_true')
 
 
 def config_from_args(args):
     from revealnet_ros.replay import ReplayConfig
+
     return ReplayConfig(
-        color_topic=args.color_topic, depth_topic=args.depth_topic,
-        camera_info_topic=args.camera_info_topic, pose_topic=args.pose_topic,
-        voxel_size_m=args.voxel_size_m, min_depth_m=args.min_depth_m,
-        max_depth_m=args.max_depth_m, max_memory_mb=args.max_memory_mb, slop_s=args.slop_s,
-        complete_every=args.complete_every, max_frames=args.max_frames,
-        undistort=not args.no_undistort, world_frame=args.world_frame, out_bag=args.out_bag,
-        progress=not args.no_progress)
+        color_topic=args.color_topic,
+        depth_topic=args.depth_topic,
+        camera_info_topic=args.camera_info_topic,
+        pose_topic=args.pose_topic,
+        voxel_size_m=args.voxel_size_m,
+        min_depth_m=args.min_depth_m,
+        max_depth_m=args.max_depth_m,
+        max_memory_mb=args.max_memory_mb,
+        slop_s=args.slop_s,
+        complete_every=args.complete_every,
+        max_frames=args.max_frames,
+        undistort=not args.no_undistort,
+        world_frame=args.world_frame,
+        out_bag=args.out_bag,
+        progress=not args.no_progress,
+    )
 
 
 def run(args) -> int:
@@ -65,18 +100,27 @@ def run(args) -> int:
     logging.basicConfig(level=logging.INFO, format='%(levelname)s %(name)s: %(message)s')
     try:
         config = config_from_args(args)
-        predictor = RevealNetPredictor(InferenceConfig(
-            weights_path=args.weights, device=args.device, score_threshold=args.score_threshold,
-            augmentations=args.augmentations))
+        predictor = RevealNetPredictor(
+            InferenceConfig(
+                weights_path=args.weights,
+                device=args.device,
+                score_threshold=args.score_threshold,
+                augmentations=args.augmentations,
+            )
+        )
         result = run_replay(args.bag, args.out, predictor, config)
     except (ValueError, FileNotFoundError) as err:
         print(f'revealnet replay: error: {err}', file=sys.stderr)
         return 2
-    print(f'{frame_stats(result)}; wrote {args.out}'
-          + (f' and {args.out_bag}' if args.out_bag else ''))
+    print(
+        f'{frame_stats(result)}; wrote {args.out}'
+        + (f' and {args.out_bag}' if args.out_bag else '')
+    )
     for entry in result.summary['objects']:
-        print(f"  {entry['id']:3d} {entry['class']:10s} score {entry['score']:.2f} "
-              f"voxels {entry['voxels']:6d} observed {entry['observed_fraction']:.2f}")
+        print(
+            f'  {entry["id"]:3d} {entry["class"]:10s} score {entry["score"]:.2f} '
+            f'voxels {entry["voxels"]:6d} observed {entry["observed_fraction"]:.2f}'
+        )
     if result.error:
         print(f'revealnet replay: error: {result.error}', file=sys.stderr)
         return 1

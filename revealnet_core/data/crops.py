@@ -35,33 +35,34 @@ class CropConfig:
     min_inside_fraction: float = 0.5
     max_views: int = 5
     augment: bool = True
-    object_bias: float = 0.9              # probability of centring the crop on an object
-    depth_tolerance_vox: float = 1.0      # view selection: depth match within this many voxels
-    max_view_points: int = 4000           # points used for view selection (subsampled)
-    cache_scenes: int = 8                 # loaded scenes kept in memory
+    object_bias: float = 0.9  # probability of centring the crop on an object
+    depth_tolerance_vox: float = 1.0  # view selection: depth match within this many voxels
+    max_view_points: int = 4000  # points used for view selection (subsampled)
+    cache_scenes: int = 8  # loaded scenes kept in memory
 
     def __post_init__(self):
         if len(self.size_vox) != 3 or min(self.size_vox) < 1:
             raise ValueError(f'size_vox must be three positive ints, got {self.size_vox}')
         if not 0.0 < self.min_inside_fraction <= 1.0:
-            raise ValueError(f'min_inside_fraction must be in (0, 1], got '
-                             f'{self.min_inside_fraction}')
+            raise ValueError(
+                f'min_inside_fraction must be in (0, 1], got {self.min_inside_fraction}'
+            )
         if self.max_views < 0:
             raise ValueError(f'max_views must be >= 0, got {self.max_views}')
 
 
 @dataclass
 class TrainingCrop:
-    input: np.ndarray          # (2, X, Y, Z) float32 network input
-    grid: Grid                 # world grid of the crop (after augmentation: an augmented world)
-    keyframes: Keyframes       # <= max_views, poses consistent with the augmented crop
-    boxes_vox: np.ndarray      # (N, 6) float32 in crop voxel coordinates
-    classes: np.ndarray        # (N,) int64
-    complete: np.ndarray       # (N, X, Y, Z) bool
-    observed: np.ndarray       # (N, X, Y, Z) bool
+    input: np.ndarray  # (2, X, Y, Z) float32 network input
+    grid: Grid  # world grid of the crop (after augmentation: an augmented world)
+    keyframes: Keyframes  # <= max_views, poses consistent with the augmented crop
+    boxes_vox: np.ndarray  # (N, 6) float32 in crop voxel coordinates
+    classes: np.ndarray  # (N,) int64
+    complete: np.ndarray  # (N, X, Y, Z) bool
+    observed: np.ndarray  # (N, X, Y, Z) bool
     scene_name: str = ''
-    augmentation: tuple[bool, int] = (False, 0)   # (flip_x, quarter turns)
-    A_aug_world: np.ndarray | None = None          # (4, 4) world -> augmented world
+    augmentation: tuple[bool, int] = (False, 0)  # (flip_x, quarter turns)
+    A_aug_world: np.ndarray | None = None  # (4, 4) world -> augmented world
 
 
 def _slice_padded(array: np.ndarray, start, size, fill) -> np.ndarray:
@@ -79,8 +80,13 @@ def _slice_padded(array: np.ndarray, start, size, fill) -> np.ndarray:
     return out
 
 
-def make_crop(sample: SceneSample, start_vox, config: CropConfig = CropConfig(),
-              flip_x: bool = False, quarter_turns: int = 0) -> TrainingCrop:
+def make_crop(
+    sample: SceneSample,
+    start_vox,
+    config: CropConfig = CropConfig(),
+    flip_x: bool = False,
+    quarter_turns: int = 0,
+) -> TrainingCrop:
     """
     The crop of ``sample`` whose voxel (0, 0, 0) is scene voxel ``start_vox`` (may lie outside
     the scene), with the given augmentation (see the module docstring).
@@ -123,12 +129,14 @@ def make_crop(sample: SceneSample, start_vox, config: CropConfig = CropConfig(),
         if len(pts) > config.max_view_points:
             step = int(np.ceil(len(pts) / config.max_view_points))
             pts = pts[::step]
-        chosen = (select_keyframes(kf, pts, config.max_views, config.depth_tolerance_vox * v)
-                  if len(pts) else np.zeros(0, np.int64))
+        chosen = (
+            select_keyframes(kf, pts, config.max_views, config.depth_tolerance_vox * v)
+            if len(pts)
+            else np.zeros(0, np.int64)
+        )
     else:
         chosen = np.zeros(0, np.int64)
-    views = Keyframes(kf.images[chosen], kf.depths_m[chosen], kf.K[chosen],
-                      kf.T_world_cam[chosen])
+    views = Keyframes(kf.images[chosen], kf.depths_m[chosen], kf.K[chosen], kf.T_world_cam[chosen])
     M, dims_aug = augmentation_matrix_vox(size, flip_x, quarter_turns)
     A = world_matrix(M, grid)
     if flip_x or quarter_turns % 4:
@@ -138,10 +146,17 @@ def make_crop(sample: SceneSample, start_vox, config: CropConfig = CropConfig(),
         boxes_a = augment_boxes(boxes_a, M)
         views = augment_keyframes(views, A)
     return TrainingCrop(
-        input=inp.astype(np.float32), grid=Grid(origin, v, tuple(dims_aug)), keyframes=views,
-        boxes_vox=boxes_a.astype(np.float32), classes=np.asarray(classes, np.int64),
-        complete=complete_a, observed=observed_a, scene_name=sample.name,
-        augmentation=(bool(flip_x), int(quarter_turns) % 4), A_aug_world=A)
+        input=inp.astype(np.float32),
+        grid=Grid(origin, v, tuple(dims_aug)),
+        keyframes=views,
+        boxes_vox=boxes_a.astype(np.float32),
+        classes=np.asarray(classes, np.int64),
+        complete=complete_a,
+        observed=observed_a,
+        scene_name=sample.name,
+        augmentation=(bool(flip_x), int(quarter_turns) % 4),
+        A_aug_world=A,
+    )
 
 
 class CropSampler:
@@ -201,8 +216,13 @@ class CropDataset:
     ``i`` of epoch ``epoch`` is drawn with ``np.random.default_rng([seed, epoch, i])``.
     """
 
-    def __init__(self, sample_paths: list[str], length: int, config: CropConfig = CropConfig(),
-                 seed: int = 0):
+    def __init__(
+        self,
+        sample_paths: list[str],
+        length: int,
+        config: CropConfig = CropConfig(),
+        seed: int = 0,
+    ):
         if length < 1:
             raise ValueError(f'length must be >= 1, got {length}')
         self.sampler = CropSampler(sample_paths, config, seed)

@@ -13,8 +13,9 @@ def add_arguments(parser) -> None:
     parser.add_argument('--split', required=True, choices=('train', 'val', 'test'))
     parser.add_argument('--scenes', type=int, required=True, help='number of scenes')
     parser.add_argument('--out', required=True, help='output directory (split subfolder added)')
-    parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
-                        help='processes (default: all cores)')
+    parser.add_argument(
+        '--workers', type=int, default=os.cpu_count() or 1, help='processes (default: all cores)'
+    )
     parser.add_argument('--frames', type=int, default=None, help='frames per scene')
     parser.add_argument('--filled', action='store_true', help='complete masks with interiors')
 
@@ -37,8 +38,9 @@ def _generate_one(job) -> tuple[int, float]:
     return seed, time.perf_counter() - t0
 
 
-def generate_split(split: str, num_scenes: int, out_dir: str, workers: int = 1, config=None,
-                   progress: bool = True) -> dict:
+def generate_split(
+    split: str, num_scenes: int, out_dir: str, workers: int = 1, config=None, progress: bool = True
+) -> dict:
     """
     Generate the first ``num_scenes`` scenes of ``split`` into ``out_dir/<split>/``.
 
@@ -81,8 +83,12 @@ def generate_split(split: str, num_scenes: int, out_dir: str, workers: int = 1, 
     bar.close()
     seconds = time.perf_counter() - t0
     rate = len(jobs) / seconds * 60 if jobs and seconds > 0 else 0.0
-    return {'written': len(jobs), 'skipped': skipped, 'seconds': seconds,
-            'scenes_per_minute': rate}
+    return {
+        'written': len(jobs),
+        'skipped': skipped,
+        'seconds': seconds,
+        'scenes_per_minute': rate,
+    }
 
 
 def run(args) -> int:
@@ -99,7 +105,9 @@ def run(args) -> int:
     if args.filled:
         config = dataclasses.replace(config, filled_gt=True)
     stats = generate_split(args.split, args.scenes, args.out, args.workers, config)
-    print(f"wrote {stats['written']} scenes, skipped {stats['skipped']} existing, "
-          f"{stats['seconds']:.1f} s, {stats['scenes_per_minute']:.1f} scenes/min "
-          f'with {args.workers} workers')
+    print(
+        f'wrote {stats["written"]} scenes, skipped {stats["skipped"]} existing, '
+        f'{stats["seconds"]:.1f} s, {stats["scenes_per_minute"]:.1f} scenes/min '
+        f'with {args.workers} workers'
+    )
     return 0

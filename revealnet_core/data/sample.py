@@ -40,12 +40,24 @@ FORMAT_VERSION = 1
 
 _KEYS = {
     # key: (dtype kind, ndim or None)
-    'format_version': ('i', 0), 'name': ('U', 0), 'grid_origin_m': ('f', 1),
-    'grid_voxel_size_m': ('f', 0), 'grid_dims': ('i', 1), 'tsdf_vox': ('f', 3),
-    'known': ('b', 3), 'kf_images': ('u', 4), 'kf_depths_m': ('f', 3), 'kf_K': ('f', 3),
-    'kf_T_world_cam': ('f', 3), 'obj_class_id': ('i', 1), 'obj_box_m': ('f', 2),
-    'obj_offset_vox': ('i', 2), 'obj_dims': ('i', 2), 'obj_observed_fraction': ('f', 1),
-    'obj_complete': ('b', 1), 'obj_observed': ('b', 1),
+    'format_version': ('i', 0),
+    'name': ('U', 0),
+    'grid_origin_m': ('f', 1),
+    'grid_voxel_size_m': ('f', 0),
+    'grid_dims': ('i', 1),
+    'tsdf_vox': ('f', 3),
+    'known': ('b', 3),
+    'kf_images': ('u', 4),
+    'kf_depths_m': ('f', 3),
+    'kf_K': ('f', 3),
+    'kf_T_world_cam': ('f', 3),
+    'obj_class_id': ('i', 1),
+    'obj_box_m': ('f', 2),
+    'obj_offset_vox': ('i', 2),
+    'obj_dims': ('i', 2),
+    'obj_observed_fraction': ('f', 1),
+    'obj_complete': ('b', 1),
+    'obj_observed': ('b', 1),
 }
 
 
@@ -54,11 +66,11 @@ class ObjectAnnotation:
     """Ground truth of one object of a scene (masks are local to the object, on the scene grid)."""
 
     class_id: int
-    box_m: np.ndarray          # (6,) world (min_xyz, max_xyz), tight box of the complete object
-    offset_vox: np.ndarray     # (3,) int64 index in the scene grid of the masks' voxel (0, 0, 0)
-    complete: np.ndarray       # (dx, dy, dz) bool complete occupancy (surface voxels)
-    observed: np.ndarray       # (dx, dy, dz) bool, subset of complete: the part seen in the scan
-    observed_fraction: float   # fraction of the object's surface that was observed
+    box_m: np.ndarray  # (6,) world (min_xyz, max_xyz), tight box of the complete object
+    offset_vox: np.ndarray  # (3,) int64 index in the scene grid of the masks' voxel (0, 0, 0)
+    complete: np.ndarray  # (dx, dy, dz) bool complete occupancy (surface voxels)
+    observed: np.ndarray  # (dx, dy, dz) bool, subset of complete: the part seen in the scan
+    observed_fraction: float  # fraction of the object's surface that was observed
 
 
 @dataclass
@@ -66,9 +78,9 @@ class SceneSample:
     """A fused scan of a scene with its keyframes and per-object complete ground truth."""
 
     name: str
-    grid: Grid                 # scene grid (lattice aligned)
-    tsdf_vox: np.ndarray       # (X, Y, Z) float32 (network channel 0 semantics)
-    known: np.ndarray          # (X, Y, Z) bool
+    grid: Grid  # scene grid (lattice aligned)
+    tsdf_vox: np.ndarray  # (X, Y, Z) float32 (network channel 0 semantics)
+    known: np.ndarray  # (X, Y, Z) bool
     keyframes: Keyframes
     objects: list[ObjectAnnotation]
 
@@ -122,12 +134,16 @@ def save_sample(path, sample: SceneSample) -> None:
     objs = sample.objects
     for i, o in enumerate(objs):
         if o.complete.shape != o.observed.shape or o.complete.ndim != 3:
-            raise ValueError(f'object {i}: complete {o.complete.shape} and observed '
-                             f'{o.observed.shape} must be equal 3D shapes')
+            raise ValueError(
+                f'object {i}: complete {o.complete.shape} and observed '
+                f'{o.observed.shape} must be equal 3D shapes'
+            )
     X = sample.grid.dims
     if sample.tsdf_vox.shape != tuple(X) or sample.known.shape != tuple(X):
-        raise ValueError(f'tsdf_vox {sample.tsdf_vox.shape} and known {sample.known.shape} must '
-                         f'match grid dims {X}')
+        raise ValueError(
+            f'tsdf_vox {sample.tsdf_vox.shape} and known {sample.known.shape} must '
+            f'match grid dims {X}'
+        )
     kf = sample.keyframes
     arrays = {
         'format_version': np.array(FORMAT_VERSION, np.int64),
@@ -142,16 +158,20 @@ def save_sample(path, sample: SceneSample) -> None:
         'kf_K': np.ascontiguousarray(kf.K, np.float32),
         'kf_T_world_cam': np.ascontiguousarray(kf.T_world_cam, np.float64),
         'obj_class_id': np.array([o.class_id for o in objs], np.int64),
-        'obj_box_m': np.array([np.asarray(o.box_m, np.float64) for o in objs],
-                              np.float64).reshape(-1, 6),
-        'obj_offset_vox': np.array([np.asarray(o.offset_vox, np.int64) for o in objs],
-                                   np.int64).reshape(-1, 3),
+        'obj_box_m': np.array([np.asarray(o.box_m, np.float64) for o in objs], np.float64).reshape(
+            -1, 6
+        ),
+        'obj_offset_vox': np.array(
+            [np.asarray(o.offset_vox, np.int64) for o in objs], np.int64
+        ).reshape(-1, 3),
         'obj_dims': np.array([o.complete.shape for o in objs], np.int64).reshape(-1, 3),
         'obj_observed_fraction': np.array([o.observed_fraction for o in objs], np.float64),
-        'obj_complete': np.concatenate([o.complete.reshape(-1) for o in objs]
-                                       + [np.zeros(0, bool)]).astype(bool),
-        'obj_observed': np.concatenate([o.observed.reshape(-1) for o in objs]
-                                       + [np.zeros(0, bool)]).astype(bool),
+        'obj_complete': np.concatenate(
+            [o.complete.reshape(-1) for o in objs] + [np.zeros(0, bool)]
+        ).astype(bool),
+        'obj_observed': np.concatenate(
+            [o.observed.reshape(-1) for o in objs] + [np.zeros(0, bool)]
+        ).astype(bool),
     }
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
@@ -175,13 +195,15 @@ def _field(data, path: str, key: str) -> np.ndarray:
         raise ValueError(f'{path}: missing key {key!r} (is this a RevealNet scene sample?)')
     try:
         value = data[key]
-    except Exception as exc:   # zlib / zip / format errors of a damaged member
+    except Exception as exc:  # zlib / zip / format errors of a damaged member
         raise ValueError(f'{path}: key {key!r} cannot be read ({exc})') from exc
     kind, ndim = _KEYS[key]
     ok_kind = {'i': 'iu', 'u': 'u', 'f': 'f', 'b': 'b', 'U': 'U'}[kind]
     if value.dtype.kind not in ok_kind or value.ndim != ndim:
-        raise ValueError(f'{path}: key {key!r} has dtype {value.dtype} and shape {value.shape}, '
-                         f'expected kind {kind!r} with {ndim} dims')
+        raise ValueError(
+            f'{path}: key {key!r} has dtype {value.dtype} and shape {value.shape}, '
+            f'expected kind {kind!r} with {ndim} dims'
+        )
     return value
 
 
@@ -205,8 +227,9 @@ def load_sample(path) -> SceneSample:
         f = {key: _field(data, path, key) for key in _KEYS}
     version = int(f['format_version'])
     if version != FORMAT_VERSION:
-        raise ValueError(f"{path}: key 'format_version' is {version}, this code reads "
-                         f'{FORMAT_VERSION}')
+        raise ValueError(
+            f"{path}: key 'format_version' is {version}, this code reads {FORMAT_VERSION}"
+        )
     dims = tuple(int(d) for d in f['grid_dims'])
     if len(dims) != 3 or f['grid_origin_m'].shape != (3,):
         raise ValueError(f"{path}: key 'grid_dims'/'grid_origin_m' must have 3 entries")
@@ -219,16 +242,21 @@ def load_sample(path) -> SceneSample:
     except ValueError as exc:
         raise ValueError(f"{path}: keys 'kf_*' are inconsistent: {exc}") from exc
     n = len(f['obj_class_id'])
-    for key, shape in (('obj_box_m', (n, 6)), ('obj_offset_vox', (n, 3)), ('obj_dims', (n, 3)),
-                       ('obj_observed_fraction', (n,))):
+    for key, shape in (
+        ('obj_box_m', (n, 6)),
+        ('obj_offset_vox', (n, 3)),
+        ('obj_dims', (n, 3)),
+        ('obj_observed_fraction', (n,)),
+    ):
         if f[key].shape != shape:
             raise ValueError(f'{path}: key {key!r} has shape {f[key].shape}, expected {shape}')
     sizes = np.prod(f['obj_dims'], axis=1) if n else np.zeros(0, np.int64)
     total = int(sizes.sum())
     for key in ('obj_complete', 'obj_observed'):
         if f[key].shape != (total,):
-            raise ValueError(f'{path}: key {key!r} has {f[key].shape[0]} values, obj_dims need '
-                             f'{total}')
+            raise ValueError(
+                f'{path}: key {key!r} has {f[key].shape[0]} values, obj_dims need {total}'
+            )
     if np.any(f['obj_dims'] < 0):
         raise ValueError(f"{path}: key 'obj_dims' has negative entries")
     objects = []
@@ -236,12 +264,22 @@ def load_sample(path) -> SceneSample:
     for i in range(n):
         shape = tuple(int(d) for d in f['obj_dims'][i])
         stop = start + int(sizes[i])
-        objects.append(ObjectAnnotation(
-            class_id=int(f['obj_class_id'][i]), box_m=f['obj_box_m'][i].copy(),
-            offset_vox=f['obj_offset_vox'][i].astype(np.int64),
-            complete=f['obj_complete'][start:stop].reshape(shape),
-            observed=f['obj_observed'][start:stop].reshape(shape),
-            observed_fraction=float(f['obj_observed_fraction'][i])))
+        objects.append(
+            ObjectAnnotation(
+                class_id=int(f['obj_class_id'][i]),
+                box_m=f['obj_box_m'][i].copy(),
+                offset_vox=f['obj_offset_vox'][i].astype(np.int64),
+                complete=f['obj_complete'][start:stop].reshape(shape),
+                observed=f['obj_observed'][start:stop].reshape(shape),
+                observed_fraction=float(f['obj_observed_fraction'][i]),
+            )
+        )
         start = stop
-    return SceneSample(str(f['name']), grid, f['tsdf_vox'].astype(np.float32),
-                       f['known'].astype(bool), keyframes, objects)
+    return SceneSample(
+        str(f['name']),
+        grid,
+        f['tsdf_vox'].astype(np.float32),
+        f['known'].astype(bool),
+        keyframes,
+        objects,
+    )

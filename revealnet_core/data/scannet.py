@@ -49,8 +49,9 @@ class _Reader:
     def read(self, n: int, what: str) -> bytes:
         data = self.f.read(n)
         if len(data) != n:
-            raise ValueError(f'{self.path}: truncated while reading {what} '
-                             f'(wanted {n} bytes, got {len(data)})')
+            raise ValueError(
+                f'{self.path}: truncated while reading {what} (wanted {n} bytes, got {len(data)})'
+            )
         return data
 
     def unpack(self, fmt: str, what: str):
@@ -67,7 +68,7 @@ class SensHeader:
     path: str
     version: int
     sensor_name: str
-    intrinsic_color: np.ndarray      # (4, 4) float32
+    intrinsic_color: np.ndarray  # (4, 4) float32
     extrinsic_color: np.ndarray
     intrinsic_depth: np.ndarray
     extrinsic_depth: np.ndarray
@@ -77,7 +78,7 @@ class SensHeader:
     color_height: int
     depth_width: int
     depth_height: int
-    depth_shift: float               # depth units per metre (1000: millimetres)
+    depth_shift: float  # depth units per metre (1000: millimetres)
     num_frames: int
 
     @property
@@ -93,7 +94,7 @@ class SensHeader:
 @dataclass
 class SensFrame:
     index: int
-    T_world_cam: np.ndarray | None   # (4, 4) float64, None where the pose is invalid (-inf)
+    T_world_cam: np.ndarray | None  # (4, 4) float64, None where the pose is invalid (-inf)
     timestamp_color: int
     timestamp_depth: int
     color_data: bytes
@@ -106,16 +107,20 @@ class SensFrame:
             try:
                 raw = zlib.decompress(self.depth_data)
             except zlib.error as exc:
-                raise ValueError(f'{header.path}: frame {self.index} depth_data is not valid '
-                                 f'zlib ({exc})') from exc
+                raise ValueError(
+                    f'{header.path}: frame {self.index} depth_data is not valid zlib ({exc})'
+                ) from exc
         elif header.depth_compression == 'raw_ushort':
             raw = self.depth_data
         else:
-            raise ValueError(f'{header.path}: depth_compression {header.depth_compression!r} '
-                             'is not supported')
+            raise ValueError(
+                f'{header.path}: depth_compression {header.depth_compression!r} is not supported'
+            )
         if len(raw) != h * w * 2:
-            raise ValueError(f'{header.path}: frame {self.index} depth_data holds {len(raw)} '
-                             f'bytes, expected {h * w * 2} for {w} x {h} uint16')
+            raise ValueError(
+                f'{header.path}: frame {self.index} depth_data holds {len(raw)} '
+                f'bytes, expected {h * w * 2} for {w} x {h} uint16'
+            )
         depth = np.frombuffer(raw, '<u2').reshape(h, w)
         return (depth.astype(np.float32) / np.float32(header.depth_shift)).astype(np.float32)
 
@@ -127,44 +132,60 @@ class SensFrame:
         if header.color_compression in ('jpeg', 'png'):
             img = cv2.imdecode(np.frombuffer(self.color_data, np.uint8), cv2.IMREAD_COLOR)
             if img is None:
-                raise ValueError(f'{header.path}: frame {self.index} color_data is not a valid '
-                                 f'{header.color_compression} image')
+                raise ValueError(
+                    f'{header.path}: frame {self.index} color_data is not a valid '
+                    f'{header.color_compression} image'
+                )
             img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
         elif header.color_compression == 'raw':
             if len(self.color_data) != h * w * 3:
-                raise ValueError(f'{header.path}: frame {self.index} color_data holds '
-                                 f'{len(self.color_data)} bytes, expected {h * w * 3}')
+                raise ValueError(
+                    f'{header.path}: frame {self.index} color_data holds '
+                    f'{len(self.color_data)} bytes, expected {h * w * 3}'
+                )
             img = np.frombuffer(self.color_data, np.uint8).reshape(h, w, 3).copy()
         else:
-            raise ValueError(f'{header.path}: color_compression {header.color_compression!r} '
-                             'is not supported')
+            raise ValueError(
+                f'{header.path}: color_compression {header.color_compression!r} is not supported'
+            )
         if img.shape[:2] != (h, w):
-            raise ValueError(f'{header.path}: frame {self.index} colour is {img.shape[1]} x '
-                             f'{img.shape[0]}, header says {w} x {h}')
+            raise ValueError(
+                f'{header.path}: frame {self.index} colour is {img.shape[1]} x '
+                f'{img.shape[0]}, header says {w} x {h}'
+            )
         return img
 
 
 def _read_header(r: _Reader) -> SensHeader:
     version = r.unpack('I', 'version')
     if version != SENS_VERSION:
-        raise ValueError(f'{r.path}: version is {version}, only version {SENS_VERSION} .sens '
-                         'files are supported')
+        raise ValueError(
+            f'{r.path}: version is {version}, only version {SENS_VERSION} .sens '
+            'files are supported'
+        )
     n = r.unpack('Q', 'sensor_name length')
     if n > 4096:
         raise ValueError(f'{r.path}: sensor_name length {n} is implausible (corrupt header)')
     name = r.read(n, 'sensor_name').decode('utf-8', errors='replace')
-    mats = [r.matrix(w) for w in ('intrinsic_color', 'extrinsic_color', 'intrinsic_depth',
-                                  'extrinsic_depth')]
+    mats = [
+        r.matrix(w)
+        for w in ('intrinsic_color', 'extrinsic_color', 'intrinsic_depth', 'extrinsic_depth')
+    ]
     ctype = r.unpack('i', 'color_compression_type')
     dtype = r.unpack('i', 'depth_compression_type')
     if ctype not in (0, 1, 2):
-        raise ValueError(f'{r.path}: color_compression_type {ctype} '
-                         f'({COLOR_COMPRESSION.get(ctype, "invalid")}) is not supported')
+        raise ValueError(
+            f'{r.path}: color_compression_type {ctype} '
+            f'({COLOR_COMPRESSION.get(ctype, "invalid")}) is not supported'
+        )
     if dtype not in (0, 1):
-        raise ValueError(f'{r.path}: depth_compression_type {dtype} '
-                         f'({DEPTH_COMPRESSION.get(dtype, "invalid")}) is not supported')
-    cw, ch, dw, dh = (r.unpack('I', f) for f in ('color_width', 'color_height', 'depth_width',
-                                                 'depth_height'))
+        raise ValueError(
+            f'{r.path}: depth_compression_type {dtype} '
+            f'({DEPTH_COMPRESSION.get(dtype, "invalid")}) is not supported'
+        )
+    cw, ch, dw, dh = (
+        r.unpack('I', f) for f in ('color_width', 'color_height', 'depth_width', 'depth_height')
+    )
     shift = r.unpack('f', 'depth_shift')
     if not shift > 0:
         raise ValueError(f'{r.path}: depth_shift must be positive, got {shift}')
@@ -174,8 +195,20 @@ def _read_header(r: _Reader) -> SensHeader:
     K = mats[2][:3, :3]
     if not (np.isfinite(K).all() and K[0, 0] > 0 and K[1, 1] > 0):
         raise ValueError(f'{r.path}: intrinsic_depth is not a valid camera matrix: {K.tolist()}')
-    return SensHeader(r.path, version, name, *mats, COLOR_COMPRESSION[ctype],
-                      DEPTH_COMPRESSION[dtype], cw, ch, dw, dh, float(shift), int(frames))
+    return SensHeader(
+        r.path,
+        version,
+        name,
+        *mats,
+        COLOR_COMPRESSION[ctype],
+        DEPTH_COMPRESSION[dtype],
+        cw,
+        ch,
+        dw,
+        dh,
+        float(shift),
+        int(frames),
+    )
 
 
 def _read_frame(r: _Reader, index: int) -> SensFrame:
@@ -186,8 +219,10 @@ def _read_frame(r: _Reader, index: int) -> SensFrame:
     nd = r.unpack('Q', f'frame {index} depth_size_bytes')
     limit = 1 << 30
     if nc > limit or nd > limit:
-        raise ValueError(f'{r.path}: frame {index} color/depth_size_bytes {nc}/{nd} is '
-                         'implausible (corrupt file)')
+        raise ValueError(
+            f'{r.path}: frame {index} color/depth_size_bytes {nc}/{nd} is '
+            'implausible (corrupt file)'
+        )
     color = r.read(nc, f'frame {index} color_data')
     depth = r.read(nd, f'frame {index} depth_data')
     valid = bool(np.isfinite(pose).all())
@@ -223,9 +258,14 @@ def iter_sens_frames(path, stride: int = 1, max_frames: int | None = None):
                     return
 
 
-def write_sens(path, frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-               K_depth: np.ndarray, K_color: np.ndarray | None = None,
-               depth_shift: float = 1000.0, sensor_name: str = 'revealnet') -> None:
+def write_sens(
+    path,
+    frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    K_depth: np.ndarray,
+    K_color: np.ndarray | None = None,
+    depth_shift: float = 1000.0,
+    sensor_name: str = 'revealnet',
+) -> None:
     """
     Write a version 4 ``.sens`` file (jpeg colour, zlib_ushort depth), e.g. for tests.
 
@@ -249,8 +289,9 @@ def write_sens(path, frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
         out.append(np.asarray(m, '<f4').tobytes())
     out.append(struct.pack('<iiIIIIfQ', 2, 1, cw, ch, dw, dh, depth_shift, len(frames)))
     for i, (color, depth, T) in enumerate(frames):
-        ok, jpg = cv2.imencode('.jpg', cv2.cvtColor(color, cv2.COLOR_RGB2BGR),
-                               [cv2.IMWRITE_JPEG_QUALITY, 95])
+        ok, jpg = cv2.imencode(
+            '.jpg', cv2.cvtColor(color, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95]
+        )
         if not ok:
             raise ValueError(f'frame {i}: colour could not be jpeg-encoded')
         units = np.clip(np.rint(np.asarray(depth) * depth_shift), 0, 65535).astype('<u2')
@@ -265,6 +306,7 @@ def write_sens(path, frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
 
 # --- Scan2CAD -----------------------------------------------------------------------------------
 
+
 def matrix_from_trs(trs: dict, where: str = 'trs') -> np.ndarray:
     """``M = T * R * S`` ``(4, 4)`` from a Scan2CAD ``trs`` (quaternion ``[qw, qx, qy, qz]``)."""
     try:
@@ -274,17 +316,23 @@ def matrix_from_trs(trs: dict, where: str = 'trs') -> np.ndarray:
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f'{where}: needs translation, rotation and scale ({exc!r})') from exc
     if t.shape != (3,) or q.shape != (4,) or s.shape != (3,):
-        raise ValueError(f'{where}: translation (3,), rotation (4,) and scale (3,) expected, got '
-                         f'{t.shape}, {q.shape}, {s.shape}')
+        raise ValueError(
+            f'{where}: translation (3,), rotation (4,) and scale (3,) expected, got '
+            f'{t.shape}, {q.shape}, {s.shape}'
+        )
     if not (np.isfinite(t).all() and np.isfinite(q).all() and np.isfinite(s).all()):
         raise ValueError(f'{where}: contains non-finite values')
     norm = np.linalg.norm(q)
     if norm < 1e-9:
         raise ValueError(f'{where}: rotation quaternion is zero')
     w, x, y, z = q / norm
-    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     M = np.eye(4)
     M[:3, :3] = R * s[None, :]
     M[:3, 3] = t
@@ -295,17 +343,17 @@ def matrix_from_trs(trs: dict, where: str = 'trs') -> np.ndarray:
 class CADAlignment:
     catid_cad: str
     id_cad: str
-    class_id: int | None          # None: not one of the eight classes
-    M_cad: np.ndarray             # (4, 4) CAD -> Scan2CAD alignment frame
-    bbox: np.ndarray              # (3,) half extents in CAD coordinates
-    center: np.ndarray            # (3,) box centre in CAD coordinates
+    class_id: int | None  # None: not one of the eight classes
+    M_cad: np.ndarray  # (4, 4) CAD -> Scan2CAD alignment frame
+    bbox: np.ndarray  # (3,) half extents in CAD coordinates
+    center: np.ndarray  # (3,) box centre in CAD coordinates
     sym: str
 
 
 @dataclass
 class Scan2CADScan:
     id_scan: str
-    M_scan: np.ndarray            # (4, 4) scan -> alignment frame
+    M_scan: np.ndarray  # (4, 4) scan -> alignment frame
     models: list[CADAlignment] = field(default_factory=list)
 
     def T_world_cad(self, model: CADAlignment) -> np.ndarray:
@@ -320,8 +368,9 @@ def parse_scan2cad_entry(entry: dict, source: str = 'annotation') -> Scan2CADSca
     for key in ('id_scan', 'trs', 'aligned_models'):
         if key not in entry:
             raise ValueError(f'{source}: entry misses {key!r}')
-    scan = Scan2CADScan(str(entry['id_scan']),
-                        matrix_from_trs(entry['trs'], f'{source}: {entry["id_scan"]} trs'))
+    scan = Scan2CADScan(
+        str(entry['id_scan']), matrix_from_trs(entry['trs'], f'{source}: {entry["id_scan"]} trs')
+    )
     if not isinstance(entry['aligned_models'], list):
         raise ValueError(f'{source}: {scan.id_scan} aligned_models must be a list')
     for i, m in enumerate(entry['aligned_models']):
@@ -332,11 +381,17 @@ def parse_scan2cad_entry(entry: dict, source: str = 'annotation') -> Scan2CADSca
             if key not in m:
                 raise ValueError(f'{where} misses {key!r}')
         catid = str(m['catid_cad'])
-        scan.models.append(CADAlignment(
-            catid, str(m['id_cad']), SYNSET_TO_CLASS.get(catid),
-            matrix_from_trs(m['trs'], f'{where}.trs'),
-            np.asarray(m.get('bbox', [0, 0, 0]), np.float64),
-            np.asarray(m.get('center', [0, 0, 0]), np.float64), str(m.get('sym', ''))))
+        scan.models.append(
+            CADAlignment(
+                catid,
+                str(m['id_cad']),
+                SYNSET_TO_CLASS.get(catid),
+                matrix_from_trs(m['trs'], f'{where}.trs'),
+                np.asarray(m.get('bbox', [0, 0, 0]), np.float64),
+                np.asarray(m.get('center', [0, 0, 0]), np.float64),
+                str(m.get('sym', '')),
+            )
+        )
     return scan
 
 
@@ -395,7 +450,7 @@ class ScanNetConfig:
     voxel_size_m: float = 0.0469
     truncation_voxels: float = 3.0
     max_depth_m: float = 4.0
-    frame_stride: int = 10               # ScanNet runs at 30 Hz: fuse every 10th frame
+    frame_stride: int = 10  # ScanNet runs at 30 Hz: fuse every 10th frame
     max_frames: int | None = None
     max_keyframes: int = 40
     keyframe_width: int = 160
@@ -403,8 +458,13 @@ class ScanNetConfig:
     margin_voxels: int = 2
 
 
-def scene_from_scannet(sens_path, scan: Scan2CADScan, shapenet_root,
-                       config: ScanNetConfig = ScanNetConfig(), device='cpu'):
+def scene_from_scannet(
+    sens_path,
+    scan: Scan2CADScan,
+    shapenet_root,
+    config: ScanNetConfig = ScanNetConfig(),
+    device='cpu',
+):
     """Fuse a ``.sens`` scan and voxelise its Scan2CAD models (module docstring) -> SceneSample."""
     import cv2
 
@@ -413,20 +473,32 @@ def scene_from_scannet(sens_path, scan: Scan2CADScan, shapenet_root,
     from revealnet_core.fusion import KeyframeConfig, KeyframeStore, TSDFConfig, TSDFVolume
     from revealnet_core.fusion.surface import observed_surface
 
-    volume = TSDFVolume(TSDFConfig(voxel_size_m=config.voxel_size_m,
-                                   truncation_voxels=config.truncation_voxels,
-                                   max_depth_m=config.max_depth_m), device=device)
-    store = KeyframeStore(KeyframeConfig(max_keyframes=config.max_keyframes,
-                                         image_width=config.keyframe_width,
-                                         image_height=config.keyframe_height))
+    volume = TSDFVolume(
+        TSDFConfig(
+            voxel_size_m=config.voxel_size_m,
+            truncation_voxels=config.truncation_voxels,
+            max_depth_m=config.max_depth_m,
+        ),
+        device=device,
+    )
+    store = KeyframeStore(
+        KeyframeConfig(
+            max_keyframes=config.max_keyframes,
+            image_width=config.keyframe_width,
+            image_height=config.keyframe_height,
+        )
+    )
     for header, frame in iter_sens_frames(sens_path, config.frame_stride, config.max_frames):
         if frame.T_world_cam is None:
             continue
         T = frame.T_world_cam.copy()
         T[:3, :3] = _orthonormalise(T[:3, :3])
         depth = frame.depth_m(header)
-        color = cv2.resize(frame.color_rgb(header), (header.depth_width, header.depth_height),
-                           interpolation=cv2.INTER_AREA)
+        color = cv2.resize(
+            frame.color_rgb(header),
+            (header.depth_width, header.depth_height),
+            interpolation=cv2.INTER_AREA,
+        )
         volume.integrate(depth, header.K_depth, T)
         store.add(color, depth, header.K_depth, T)
     grid = volume.observed_grid(config.margin_voxels)
@@ -456,12 +528,24 @@ def scene_from_scannet(sens_path, scan: Scan2CADScan, shapenet_root,
         n = int(complete.sum())
         if n == 0:
             continue
-        objects.append(ObjectAnnotation(
-            class_id=int(model.class_id), box_m=np.concatenate([world.min(0), world.max(0)]),
-            offset_vox=lo.astype(np.int64), complete=complete, observed=observed,
-            observed_fraction=float(observed.sum() / n)))
-    return SceneSample(scan.id_scan, grid, crop.tsdf_vox.astype(np.float32),
-                       crop.known.astype(bool), store.keyframes(), objects)
+        objects.append(
+            ObjectAnnotation(
+                class_id=int(model.class_id),
+                box_m=np.concatenate([world.min(0), world.max(0)]),
+                offset_vox=lo.astype(np.int64),
+                complete=complete,
+                observed=observed,
+                observed_fraction=float(observed.sum() / n),
+            )
+        )
+    return SceneSample(
+        scan.id_scan,
+        grid,
+        crop.tsdf_vox.astype(np.float32),
+        crop.known.astype(bool),
+        store.keyframes(),
+        objects,
+    )
 
 
 def _orthonormalise(R: np.ndarray) -> np.ndarray:

@@ -4,8 +4,9 @@
 def add_arguments(parser) -> None:
     parser.add_argument('scene', help='scene sample (.npz) written by revealnet generate')
     parser.add_argument('--out', required=True, help='PNG file to write')
-    parser.add_argument('--max-points', type=int, default=20000,
-                        help='points drawn per 3D panel (subsampled)')
+    parser.add_argument(
+        '--max-points', type=int, default=20000, help='points drawn per 3D panel (subsampled)'
+    )
 
 
 def render_overview(sample, out_path: str, max_points: int = 20000) -> None:
@@ -58,7 +59,7 @@ def render_overview(sample, out_path: str, max_points: int = 20000) -> None:
         p = centres(full)
         c = np.tile(np.asarray(CLASS_COLORS[o.class_id]), (len(p), 1))
         observed = paste_mask(o.observed, o.offset_vox, grid.dims)[full]
-        c[~observed] *= 0.55   # unseen parts darker
+        c[~observed] *= 0.55  # unseen parts darker
         obj_pts.append(p)
         obj_cols.append(c)
     P = np.concatenate(obj_pts) if obj_pts else np.zeros((0, 3))
@@ -69,8 +70,11 @@ def render_overview(sample, out_path: str, max_points: int = 20000) -> None:
     counts = {}
     for o in sample.objects:
         counts[CLASS_NAMES[o.class_id]] = counts.get(CLASS_NAMES[o.class_id], 0) + 1
-    ax3.set_title('complete GT by class (unseen darker)\n'
-                  + ', '.join(f'{n} {k}' for k, n in counts.items()), fontsize=9)
+    ax3.set_title(
+        'complete GT by class (unseen darker)\n'
+        + ', '.join(f'{n} {k}' for k, n in counts.items()),
+        fontsize=9,
+    )
     for a in fig.axes[1:]:
         a.set_xlim(lo[0], hi[0])
         a.set_ylim(lo[1], hi[1])

@@ -34,23 +34,24 @@ def surface_points(vertices: np.ndarray, faces: np.ndarray, spacing_m: float) ->
         raise ValueError(f'spacing_m must be positive, got {spacing_m}')
     if len(faces) == 0:
         return np.zeros((0, 3))
-    tri = vertices[faces]                                                  # (F, 3, 3)
+    tri = vertices[faces]  # (F, 3, 3)
     edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=-1).max(axis=1)
-    steps = np.maximum(1, np.ceil(edges / spacing_m).astype(np.int64))    # (F,)
+    steps = np.maximum(1, np.ceil(edges / spacing_m).astype(np.int64))  # (F,)
     out = []
     for n in np.unique(steps):
         i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing='ij')
         keep = i + j <= n
         a = i[keep] / n
         b = j[keep] / n
-        bary = np.stack([1 - a - b, a, b], axis=1)                        # (M, 3)
-        t = tri[steps == n]                                               # (T, 3, 3)
+        bary = np.stack([1 - a - b, a, b], axis=1)  # (M, 3)
+        t = tri[steps == n]  # (T, 3, 3)
         out.append(np.einsum('mk,tkd->tmd', bary, t).reshape(-1, 3))
     return np.concatenate(out)
 
 
-def voxelize_mesh(vertices: np.ndarray, faces: np.ndarray, voxel_size_m: float,
-                  filled: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def voxelize_mesh(
+    vertices: np.ndarray, faces: np.ndarray, voxel_size_m: float, filled: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """
     Occupancy of a mesh on the lattice of ``voxel_size_m``.
 
@@ -82,5 +83,6 @@ def lattice_offset(origin_m, voxel_size_m: float) -> np.ndarray:
     r = np.round(o)
     if np.abs(o - r).max() > 1e-4:
         raise ValueError(
-            f'origin_m {list(origin_m)} is not on the lattice of voxel size {voxel_size_m}')
+            f'origin_m {list(origin_m)} is not on the lattice of voxel size {voxel_size_m}'
+        )
     return r.astype(np.int64)

@@ -27,7 +27,7 @@ from revealnet_core.geometry.grid import Grid
 class EvaluationConfig:
     """How predictions are scored."""
 
-    iou_threshold: float = 0.5          # a match needs IoU >= this (mAP@0.5)
+    iou_threshold: float = 0.5  # a match needs IoU >= this (mAP@0.5)
     # Bins of the ground truth's observed fraction: [e0, e1), ..., [e_{n-1}, e_n].
     observed_fraction_edges: tuple[float, ...] = DEFAULT_OBSERVED_FRACTION_EDGES
 
@@ -62,8 +62,9 @@ class EvaluationAccumulator:
     def num_scenes(self) -> int:
         return len(self._matches[TASKS[0]])
 
-    def add(self, scene_predictions: Sequence, scene_gt: Sequence,
-            grid: Grid) -> dict[str, TaskMatches]:
+    def add(
+        self, scene_predictions: Sequence, scene_gt: Sequence, grid: Grid
+    ) -> dict[str, TaskMatches]:
         """
         Match one scene and keep the result.
 
@@ -91,14 +92,16 @@ class EvaluationAccumulator:
     def num_gt(self, task: str) -> dict[str, int]:
         """Ground-truth objects per class counted by one task."""
         matches = self._task_matches(task)
-        gt_class = (np.concatenate([m.gt_class for m in matches]) if matches
-                    else np.zeros(0, np.int64))
+        gt_class = (
+            np.concatenate([m.gt_class for m in matches]) if matches else np.zeros(0, np.int64)
+        )
         return {name: int(np.sum(gt_class == c)) for c, name in enumerate(CLASS_NAMES)}
 
     def observed_fraction_split(self) -> dict[str, dict[str, float]]:
         """Completion AP per observed-fraction bin (see ``split_by_observed_fraction``)."""
-        return split_by_observed_fraction(self._matches['completion'],
-                                          self.config.observed_fraction_edges)
+        return split_by_observed_fraction(
+            self._matches['completion'], self.config.observed_fraction_edges
+        )
 
     def compute(self) -> dict[str, float]:
         """

@@ -23,31 +23,77 @@ SHIPPED_LABEL = 'RevealNet (shipped)'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--data', default=None, metavar='DIR',
-                        help='folder of scene .npz files; overrides --split / --data-root')
-    parser.add_argument('--split', default='test', choices=('train', 'val', 'test'),
-                        help='split to evaluate: DATA_ROOT/SPLIT (default: test)')
-    parser.add_argument('--data-root', default='data', metavar='DIR',
-                        help='folder holding the split folders (default: data)')
-    parser.add_argument('--weights', nargs='+', default=None, metavar='PATH',
-                        help='checkpoint(s), one table row each (default: the shipped weights)')
-    parser.add_argument('--labels', nargs='+', default=None, metavar='NAME',
-                        help='table row names, one per checkpoint (default: file names)')
+    parser.add_argument(
+        '--data',
+        default=None,
+        metavar='DIR',
+        help='folder of scene .npz files; overrides --split / --data-root',
+    )
+    parser.add_argument(
+        '--split',
+        default='test',
+        choices=('train', 'val', 'test'),
+        help='split to evaluate: DATA_ROOT/SPLIT (default: test)',
+    )
+    parser.add_argument(
+        '--data-root',
+        default='data',
+        metavar='DIR',
+        help='folder holding the split folders (default: data)',
+    )
+    parser.add_argument(
+        '--weights',
+        nargs='+',
+        default=None,
+        metavar='PATH',
+        help='checkpoint(s), one table row each (default: the shipped weights)',
+    )
+    parser.add_argument(
+        '--labels',
+        nargs='+',
+        default=None,
+        metavar='NAME',
+        help='table row names, one per checkpoint (default: file names)',
+    )
     parser.add_argument('--device', default='cpu', help='torch device (default: cpu)')
-    parser.add_argument('--out', default=None, metavar='DIR',
-                        help='output folder (default: eval_out/<split or data folder name>)')
-    parser.add_argument('--max-scenes', type=int, default=None, metavar='N',
-                        help='evaluate only the first N scenes (sorted by file name)')
-    parser.add_argument('--score-threshold', type=float, default=0.05,
-                        help="predictor's minimum score (default 0.05: mAP needs the full "
-                             'precision-recall curve; the node and replay report at 0.5)')
-    parser.add_argument('--augmentations', type=int, default=None, choices=(1, 2, 4, 8),
-                        help='network passes on flipped / rotated copies of each scene, fused '
-                             "(default: InferenceConfig's, 8; 1 is ~8x faster)")
-    parser.add_argument('--max-objects', type=int, default=None, metavar='N',
-                        help="predictor's maximum objects per scene (default: InferenceConfig's)")
-    parser.add_argument('--iou-threshold', type=float, default=0.5,
-                        help='IoU needed for a match (default: 0.5)')
+    parser.add_argument(
+        '--out',
+        default=None,
+        metavar='DIR',
+        help='output folder (default: eval_out/<split or data folder name>)',
+    )
+    parser.add_argument(
+        '--max-scenes',
+        type=int,
+        default=None,
+        metavar='N',
+        help='evaluate only the first N scenes (sorted by file name)',
+    )
+    parser.add_argument(
+        '--score-threshold',
+        type=float,
+        default=0.05,
+        help="predictor's minimum score (default 0.05: mAP needs the full "
+        'precision-recall curve; the node and replay report at 0.5)',
+    )
+    parser.add_argument(
+        '--augmentations',
+        type=int,
+        default=None,
+        choices=(1, 2, 4, 8),
+        help='network passes on flipped / rotated copies of each scene, fused '
+        "(default: InferenceConfig's, 8; 1 is ~8x faster)",
+    )
+    parser.add_argument(
+        '--max-objects',
+        type=int,
+        default=None,
+        metavar='N',
+        help="predictor's maximum objects per scene (default: InferenceConfig's)",
+    )
+    parser.add_argument(
+        '--iou-threshold', type=float, default=0.5, help='IoU needed for a match (default: 0.5)'
+    )
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
@@ -64,17 +110,23 @@ def find_scenes(data_dir: str, max_scenes: int | None = None) -> list[str]:
     if not os.path.isdir(data_dir):
         raise FileNotFoundError(
             f'data folder not found: {data_dir} (write one with '
-            f"'revealnet generate --split SPLIT --scenes N --out DIR', or pass --data)")
-    paths = sorted(os.path.join(data_dir, name) for name in os.listdir(data_dir)
-                   if name.endswith('.npz'))
+            f"'revealnet generate --split SPLIT --scenes N --out DIR', or pass --data)"
+        )
+    paths = sorted(
+        os.path.join(data_dir, name) for name in os.listdir(data_dir) if name.endswith('.npz')
+    )
     if not paths:
         raise FileNotFoundError(f'no scene .npz files in {data_dir}')
     return paths[:max_scenes] if max_scenes is not None else paths
 
 
-def evaluate_predictors(predictors: Mapping[str, object], samples: Iterable,
-                        config=None, progress: bool = False,
-                        total: int | None = None) -> tuple[dict, dict]:
+def evaluate_predictors(
+    predictors: Mapping[str, object],
+    samples: Iterable,
+    config=None,
+    progress: bool = False,
+    total: int | None = None,
+) -> tuple[dict, dict]:
     """
     Run each predictor on each scene and accumulate its matches.
 
@@ -100,23 +152,31 @@ def evaluate_predictors(predictors: Mapping[str, object], samples: Iterable,
     accumulators = {label: EvaluationAccumulator(config) for label in predictors}
     seconds = {label: 0.0 for label in predictors}
     objects = {label: 0 for label in predictors}
-    bar = tqdm(samples, total=total, desc='evaluate', unit='scene', disable=not progress,
-               file=sys.stderr)
+    bar = tqdm(
+        samples, total=total, desc='evaluate', unit='scene', disable=not progress, file=sys.stderr
+    )
     for sample in bar:
         for label, predictor in predictors.items():
             start = time.perf_counter()
-            predictions = predictor.predict(sample.tsdf_vox, sample.known, sample.grid,
-                                            sample.keyframes)
+            predictions = predictor.predict(
+                sample.tsdf_vox, sample.known, sample.grid, sample.keyframes
+            )
             seconds[label] += time.perf_counter() - start
             objects[label] += len(predictions)
             accumulators[label].add(predictions, sample.objects, sample.grid)
         first = next(iter(accumulators.values()))
-        bar.set_postfix(objects=objects[next(iter(objects))],
-                        gt=sum(first.num_gt('completion').values()))
+        bar.set_postfix(
+            objects=objects[next(iter(objects))], gt=sum(first.num_gt('completion').values())
+        )
     bar.close()
     num_scenes = next(iter(accumulators.values())).num_scenes
-    stats = {label: {'seconds_per_scene': seconds[label] / max(num_scenes, 1),
-                     'objects': objects[label]} for label in predictors}
+    stats = {
+        label: {
+            'seconds_per_scene': seconds[label] / max(num_scenes, 1),
+            'objects': objects[label],
+        }
+        for label in predictors
+    }
     return accumulators, stats
 
 
@@ -137,14 +197,19 @@ def _label_metrics(acc, stats: Mapping, weights: str | None) -> dict:
         out[task] = {k: _json_value(v) for k, v in acc.task_ap(task).items()}
     out['completion_by_observed_fraction'] = {
         label: {k: (int(v) if k == 'num_gt' else _json_value(v)) for k, v in row.items()}
-        for label, row in acc.observed_fraction_split().items()}
+        for label, row in acc.observed_fraction_split().items()
+    }
     out['num_gt'] = {task: acc.num_gt(task) for task in TASKS}
     return out
 
 
-def write_report(accumulators: Mapping, stats: Mapping, out_dir: str,
-                 weights: Mapping[str, str | None] | None = None,
-                 data_dir: str = '') -> str:
+def write_report(
+    accumulators: Mapping,
+    stats: Mapping,
+    out_dir: str,
+    weights: Mapping[str, str | None] | None = None,
+    data_dir: str = '',
+) -> str:
     """
     Write ``metrics.json``, ``report.md`` and the PNGs under ``out_dir``; return the report text.
 
@@ -166,39 +231,62 @@ def write_report(accumulators: Mapping, stats: Mapping, out_dir: str,
     first = accumulators[labels[0]]
     weights = weights or {}
     iou = first.config.iou_threshold
-    lines = [f'## RevealNet evaluation: {first.num_scenes} scenes of {data_dir or "-"}, '
-             f'mAP@{iou:g} (%)', '']
-    per_task = {task: {label: accumulators[label].task_ap(task) for label in labels}
-                for task in TASKS}
+    lines = [
+        f'## RevealNet evaluation: {first.num_scenes} scenes of {data_dir or "-"}, '
+        f'mAP@{iou:g} (%)',
+        '',
+    ]
+    per_task = {
+        task: {label: accumulators[label].task_ap(task) for label in labels} for task in TASKS
+    }
     for task in TASKS:
         lines += [f'### {TASK_TITLES[task]}', '', class_table(per_task[task]), '']
-    lines += ['### Summary (mean over classes with ground truth)', '',
-              summary_table({label: {task: per_task[task][label]['mAP'] for task in TASKS}
-                             for label in labels}), '']
+    lines += [
+        '### Summary (mean over classes with ground truth)',
+        '',
+        summary_table(
+            {label: {task: per_task[task][label]['mAP'] for task in TASKS} for label in labels}
+        ),
+        '',
+    ]
     for label in labels:
-        lines += [f'### Semantic instance completion by observed fraction: {label}', '',
-                  observed_fraction_table(accumulators[label].observed_fraction_split()), '']
+        lines += [
+            f'### Semantic instance completion by observed fraction: {label}',
+            '',
+            observed_fraction_table(accumulators[label].observed_fraction_split()),
+            '',
+        ]
 
-    metrics = {'data': data_dir, 'num_scenes': first.num_scenes, 'iou_threshold': iou,
-               'units': 'percent', 'results': {}}
+    metrics = {
+        'data': data_dir,
+        'num_scenes': first.num_scenes,
+        'iou_threshold': iou,
+        'units': 'percent',
+        'results': {},
+    }
     for label in labels:
         acc = accumulators[label]
         folder = out_dir if len(labels) == 1 else os.path.join(out_dir, _slug(label))
         for task in TASKS:
-            plot_pr_curves(acc.pr_curves(task), per_task[task][label],
-                           f'{TASK_TITLES[task]}: {label} (IoU {iou:g})',
-                           os.path.join(folder, f'pr_{task}.png'))
-        plot_observed_fraction(acc.observed_fraction_split(),
-                               f'Completion mAP@{iou:g} by observed fraction: {label}',
-                               os.path.join(folder, 'observed_fraction.png'))
-        metrics['results'][label] = _label_metrics(acc, stats.get(label, {}),
-                                                   weights.get(label))
+            plot_pr_curves(
+                acc.pr_curves(task),
+                per_task[task][label],
+                f'{TASK_TITLES[task]}: {label} (IoU {iou:g})',
+                os.path.join(folder, f'pr_{task}.png'),
+            )
+        plot_observed_fraction(
+            acc.observed_fraction_split(),
+            f'Completion mAP@{iou:g} by observed fraction: {label}',
+            os.path.join(folder, 'observed_fraction.png'),
+        )
+        metrics['results'][label] = _label_metrics(acc, stats.get(label, {}), weights.get(label))
     completion_map = per_task['completion'][labels[0]]['mAP']
     metrics['completion_map50'] = _json_value(completion_map)
     with open(os.path.join(out_dir, 'metrics.json'), 'w') as f:
         json.dump(metrics, f, indent=2)
     final = 'completion_map50: ' + (
-        'nan' if math.isnan(completion_map) else format_percent(completion_map))
+        'nan' if math.isnan(completion_map) else format_percent(completion_map)
+    )
     text = '\n'.join(lines + [final])
     with open(os.path.join(out_dir, 'report.md'), 'w') as f:
         f.write(text + '\n')
@@ -272,12 +360,17 @@ def run(args: argparse.Namespace) -> int:
             return fail(f'cannot load weights {path or "(shipped default)"}: {e}')
     try:
         accumulators, stats = evaluate_predictors(
-            predictors, _load_samples(paths, load_sample), config,
-            progress=not args.no_progress, total=len(paths))
+            predictors,
+            _load_samples(paths, load_sample),
+            config,
+            progress=not args.no_progress,
+            total=len(paths),
+        )
     except SceneLoadError as e:
         return fail(str(e))
-    text = write_report(accumulators, stats, out_dir,
-                        weights=dict(zip(labels, weights)), data_dir=data_dir)
+    text = write_report(
+        accumulators, stats, out_dir, weights=dict(zip(labels, weights)), data_dir=data_dir
+    )
     print(f'wrote {os.path.join(out_dir, "metrics.json")} and the PR curves to {out_dir}')
     print(text)
     return 0

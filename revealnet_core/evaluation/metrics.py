@@ -55,17 +55,19 @@ class LatticeMask:
     centre is at ``(offset_vox + (i, j, k) + 0.5) * voxel_size_m`` in the world frame.
     """
 
-    offset_vox: np.ndarray   # (3,) int64 global lattice index of mask voxel (0, 0, 0)
-    mask: np.ndarray         # (dx, dy, dz) bool
+    offset_vox: np.ndarray  # (3,) int64 global lattice index of mask voxel (0, 0, 0)
+    mask: np.ndarray  # (dx, dy, dz) bool
 
     def __post_init__(self):
         offset = np.asarray(self.offset_vox)
         if offset.shape != (3,) or not np.issubdtype(offset.dtype, np.integer):
             raise ValueError(
-                f'offset_vox must be (3,) integers, got {offset.shape} {offset.dtype}')
+                f'offset_vox must be (3,) integers, got {offset.shape} {offset.dtype}'
+            )
         if self.mask.ndim != 3 or self.mask.dtype != np.bool_:
             raise ValueError(
-                f'mask must be a (dx, dy, dz) bool array, got {self.mask.shape} {self.mask.dtype}')
+                f'mask must be a (dx, dy, dz) bool array, got {self.mask.shape} {self.mask.dtype}'
+            )
 
 
 def lattice_offset_vox(origin_m, voxel_size_m: float) -> np.ndarray:
@@ -84,7 +86,8 @@ def lattice_offset_vox(origin_m, voxel_size_m: float) -> np.ndarray:
     offset = np.round(continuous)
     if np.max(np.abs(continuous - offset)) > _LATTICE_TOLERANCE_VOX:
         raise ValueError(
-            f'origin_m {origin_m.tolist()} is not on the lattice of voxel size {voxel_size_m}')
+            f'origin_m {origin_m.tolist()} is not on the lattice of voxel size {voxel_size_m}'
+        )
     return offset.astype(np.int64)
 
 
@@ -92,7 +95,8 @@ def _check_voxel_size(voxel_size_m: float, grid: Grid) -> None:
     if abs(voxel_size_m - grid.voxel_size_m) > 1e-6 * grid.voxel_size_m:
         raise ValueError(
             f'prediction voxel_size_m {voxel_size_m} differs from the scene grid voxel size '
-            f'{grid.voxel_size_m}')
+            f'{grid.voxel_size_m}'
+        )
 
 
 def prediction_masks(prediction, grid: Grid) -> tuple[LatticeMask, LatticeMask]:
@@ -109,19 +113,22 @@ def prediction_masks(prediction, grid: Grid) -> tuple[LatticeMask, LatticeMask]:
     observed = np.asarray(prediction.observed, dtype=bool)
     if observed.shape != occupancy.shape:
         raise ValueError(
-            f'observed {observed.shape} and occupancy {occupancy.shape} shapes differ')
+            f'observed {observed.shape} and occupancy {occupancy.shape} shapes differ'
+        )
     return LatticeMask(offset, occupancy), LatticeMask(offset, occupancy & observed)
 
 
 def annotation_masks(annotation, grid: Grid) -> tuple[LatticeMask, LatticeMask]:
     """Complete and observed masks ``(complete, observed)`` of one ``ObjectAnnotation``."""
     offset = lattice_offset_vox(grid.origin_m, grid.voxel_size_m) + np.asarray(
-        annotation.offset_vox, dtype=np.int64)
+        annotation.offset_vox, dtype=np.int64
+    )
     complete = np.asarray(annotation.complete, dtype=bool)
     observed = np.asarray(annotation.observed, dtype=bool)
     if observed.shape != complete.shape:
         raise ValueError(
-            f'annotation observed {observed.shape} and complete {complete.shape} shapes differ')
+            f'annotation observed {observed.shape} and complete {complete.shape} shapes differ'
+        )
     return LatticeMask(offset, complete), LatticeMask(offset, observed)
 
 
@@ -135,15 +142,15 @@ def mask_iou(masks_a: Sequence[LatticeMask], masks_b: Sequence[LatticeMask]) -> 
     iou = np.zeros((n, m), np.float64)
     if n == 0 or m == 0:
         return iou
-    lo_a = np.stack([np.asarray(a.offset_vox, np.int64) for a in masks_a])          # (N, 3)
-    lo_b = np.stack([np.asarray(b.offset_vox, np.int64) for b in masks_b])          # (M, 3)
+    lo_a = np.stack([np.asarray(a.offset_vox, np.int64) for a in masks_a])  # (N, 3)
+    lo_b = np.stack([np.asarray(b.offset_vox, np.int64) for b in masks_b])  # (M, 3)
     hi_a = lo_a + np.array([a.mask.shape for a in masks_a], np.int64).reshape(n, 3)
     hi_b = lo_b + np.array([b.mask.shape for b in masks_b], np.int64).reshape(m, 3)
-    count_a = np.array([np.count_nonzero(a.mask) for a in masks_a], np.float64)    # (N,)
-    count_b = np.array([np.count_nonzero(b.mask) for b in masks_b], np.float64)    # (M,)
-    lo = np.maximum(lo_a[:, None], lo_b[None])                                       # (N, M, 3)
+    count_a = np.array([np.count_nonzero(a.mask) for a in masks_a], np.float64)  # (N,)
+    count_b = np.array([np.count_nonzero(b.mask) for b in masks_b], np.float64)  # (M,)
+    lo = np.maximum(lo_a[:, None], lo_b[None])  # (N, M, 3)
     hi = np.minimum(hi_a[:, None], hi_b[None])
-    overlapping = (np.all(hi > lo, axis=-1) & (count_a[:, None] > 0) & (count_b[None] > 0))
+    overlapping = np.all(hi > lo, axis=-1) & (count_a[:, None] > 0) & (count_b[None] > 0)
     inter = np.zeros((n, m), np.float64)
     for i, j in np.argwhere(overlapping):
         region_lo, region_hi = lo[i, j], hi[i, j]
@@ -165,15 +172,19 @@ def box_iou_m(boxes_a_m: np.ndarray, boxes_b_m: np.ndarray) -> np.ndarray:
     """
     boxes_a_m, boxes_b_m = (np.asarray(b, np.float64) for b in (boxes_a_m, boxes_b_m))
     boxes_a_m, boxes_b_m = (b.reshape(0, 6) if b.size == 0 else b for b in (boxes_a_m, boxes_b_m))
-    if boxes_a_m.ndim != 2 or boxes_b_m.ndim != 2 or boxes_a_m.shape[1] != 6 \
-            or boxes_b_m.shape[1] != 6:
+    if (
+        boxes_a_m.ndim != 2
+        or boxes_b_m.ndim != 2
+        or boxes_a_m.shape[1] != 6
+        or boxes_b_m.shape[1] != 6
+    ):
         raise ValueError(
-            f'boxes must have shape (N, 6), got {boxes_a_m.shape} and {boxes_b_m.shape}')
+            f'boxes must have shape (N, 6), got {boxes_a_m.shape} and {boxes_b_m.shape}'
+        )
     return box_iou(torch.from_numpy(boxes_a_m), torch.from_numpy(boxes_b_m)).numpy()
 
 
-def greedy_match(iou: np.ndarray, scores: np.ndarray,
-                 iou_threshold: float = 0.5) -> np.ndarray:
+def greedy_match(iou: np.ndarray, scores: np.ndarray, iou_threshold: float = 0.5) -> np.ndarray:
     """
     Greedy matching by confidence of ``P`` predictions to ``G`` ground-truth objects.
 
@@ -207,8 +218,9 @@ def greedy_match(iou: np.ndarray, scores: np.ndarray,
     return matched
 
 
-def precision_recall(scores: np.ndarray, is_tp: np.ndarray,
-                     num_gt: int) -> tuple[np.ndarray, np.ndarray]:
+def precision_recall(
+    scores: np.ndarray, is_tp: np.ndarray, num_gt: int
+) -> tuple[np.ndarray, np.ndarray]:
     """
     Precision and recall ``(P,)`` after each prediction, by decreasing score (stable sort).
 
@@ -276,17 +288,22 @@ class TaskMatches:
     it attributes false positives to observed-fraction bins.
     """
 
-    pred_class: np.ndarray            # (P,) int64
-    pred_score: np.ndarray            # (P,) float64
-    pred_gt: np.ndarray               # (P,) int64 matched ground-truth index, -1 = false positive
-    pred_best_gt: np.ndarray          # (P,) int64 most overlapping same-class ground truth, or -1
-    gt_class: np.ndarray              # (G,) int64
+    pred_class: np.ndarray  # (P,) int64
+    pred_score: np.ndarray  # (P,) float64
+    pred_gt: np.ndarray  # (P,) int64 matched ground-truth index, -1 = false positive
+    pred_best_gt: np.ndarray  # (P,) int64 most overlapping same-class ground truth, or -1
+    gt_class: np.ndarray  # (G,) int64
     gt_observed_fraction: np.ndarray  # (G,) float64
 
 
-def match_task(iou: np.ndarray, pred_class: np.ndarray, pred_score: np.ndarray,
-               gt_class: np.ndarray, gt_observed_fraction: np.ndarray,
-               iou_threshold: float = 0.5) -> TaskMatches:
+def match_task(
+    iou: np.ndarray,
+    pred_class: np.ndarray,
+    pred_score: np.ndarray,
+    gt_class: np.ndarray,
+    gt_observed_fraction: np.ndarray,
+    iou_threshold: float = 0.5,
+) -> TaskMatches:
     """
     Match the predictions of one scene to its ground truth, class by class.
 
@@ -306,7 +323,8 @@ def match_task(iou: np.ndarray, pred_class: np.ndarray, pred_score: np.ndarray,
     if pred_score.shape != pred_class.shape or gt_observed_fraction.shape != gt_class.shape:
         raise ValueError(
             f'pred_class {pred_class.shape} / pred_score {pred_score.shape} and gt_class '
-            f'{gt_class.shape} / gt_observed_fraction {gt_observed_fraction.shape} must match')
+            f'{gt_class.shape} / gt_observed_fraction {gt_observed_fraction.shape} must match'
+        )
     for name, classes in (('pred_class', pred_class), ('gt_class', gt_class)):
         if classes.size and (classes.min() < 0 or classes.max() >= NUM_CLASSES):
             raise ValueError(f'{name} must be in [0, {NUM_CLASSES}), got {classes.tolist()}')
@@ -322,12 +340,14 @@ def match_task(iou: np.ndarray, pred_class: np.ndarray, pred_score: np.ndarray,
         pred_gt[p_idx] = np.where(local >= 0, g_idx[np.maximum(local, 0)], -1)
         best = np.argmax(sub, axis=1)
         pred_best_gt[p_idx] = np.where(sub[np.arange(len(p_idx)), best] > 0, g_idx[best], -1)
-    return TaskMatches(pred_class, pred_score, pred_gt, pred_best_gt, gt_class,
-                       gt_observed_fraction)
+    return TaskMatches(
+        pred_class, pred_score, pred_gt, pred_best_gt, gt_class, gt_observed_fraction
+    )
 
 
-def match_scene(predictions: Sequence, gt_objects: Sequence, grid: Grid,
-                iou_threshold: float = 0.5) -> dict[str, TaskMatches]:
+def match_scene(
+    predictions: Sequence, gt_objects: Sequence, grid: Grid, iou_threshold: float = 0.5
+) -> dict[str, TaskMatches]:
     """
     Match one scene's predictions to its ground truth for the three tasks.
 
@@ -345,22 +365,31 @@ def match_scene(predictions: Sequence, gt_objects: Sequence, grid: Grid,
     gt_fraction = np.array([g.observed_fraction for g in gt_objects], np.float64)
     pred_masks = [prediction_masks(p, grid) for p in predictions]
     gt_masks = [annotation_masks(g, grid) for g in gt_objects]
-    pred_boxes = np.array([np.concatenate([p.box_min_m, p.box_max_m]) for p in predictions],
-                          np.float64).reshape(-1, 6)
+    pred_boxes = np.array(
+        [np.concatenate([p.box_min_m, p.box_max_m]) for p in predictions], np.float64
+    ).reshape(-1, 6)
     gt_boxes = np.array([np.asarray(g.box_m, np.float64) for g in gt_objects]).reshape(-1, 6)
 
     complete_iou = mask_iou([m[0] for m in pred_masks], [m[0] for m in gt_masks])
     result = {
-        'completion': match_task(complete_iou, pred_class, pred_score, gt_class, gt_fraction,
-                                 iou_threshold),
-        'detection': match_task(box_iou_m(pred_boxes, gt_boxes), pred_class, pred_score,
-                                gt_class, gt_fraction, iou_threshold),
+        'completion': match_task(
+            complete_iou, pred_class, pred_score, gt_class, gt_fraction, iou_threshold
+        ),
+        'detection': match_task(
+            box_iou_m(pred_boxes, gt_boxes),
+            pred_class,
+            pred_score,
+            gt_class,
+            gt_fraction,
+            iou_threshold,
+        ),
     }
     # Instance segmentation: only objects seen in the scan are instances of it.
     seen = np.array([np.any(m[1].mask) for m in gt_masks], bool).reshape(-1)
     seg_iou = mask_iou([m[1] for m in pred_masks], [m[1] for m, s in zip(gt_masks, seen) if s])
-    result['segmentation'] = match_task(seg_iou, pred_class, pred_score, gt_class[seen],
-                                        gt_fraction[seen], iou_threshold)
+    result['segmentation'] = match_task(
+        seg_iou, pred_class, pred_score, gt_class[seen], gt_fraction[seen], iou_threshold
+    )
     return result
 
 
@@ -370,10 +399,12 @@ def _cat(parts: list[np.ndarray], dtype) -> np.ndarray:
 
 def _concat(matches: Sequence[TaskMatches]) -> tuple[np.ndarray, ...]:
     """Concatenate scenes: pred class, score, is_tp, gt class (all scenes, input order)."""
-    return (_cat([m.pred_class for m in matches], np.int64),
-            _cat([m.pred_score for m in matches], np.float64),
-            _cat([m.pred_gt >= 0 for m in matches], bool),
-            _cat([m.gt_class for m in matches], np.int64))
+    return (
+        _cat([m.pred_class for m in matches], np.int64),
+        _cat([m.pred_score for m in matches], np.float64),
+        _cat([m.pred_gt >= 0 for m in matches], bool),
+        _cat([m.gt_class for m in matches], np.int64),
+    )
 
 
 def class_average_precision(matches: Sequence[TaskMatches]) -> dict[str, float]:
@@ -388,8 +419,7 @@ def class_average_precision(matches: Sequence[TaskMatches]) -> dict[str, float]:
     result = {}
     for c, name in enumerate(CLASS_NAMES):
         sel = pred_class == c
-        result[name] = average_precision(pred_score[sel], pred_tp[sel],
-                                         int(np.sum(gt_class == c)))
+        result[name] = average_precision(pred_score[sel], pred_tp[sel], int(np.sum(gt_class == c)))
     result['mAP'] = mean_ignoring_nan(result[name] for name in CLASS_NAMES)
     return result
 
@@ -406,8 +436,9 @@ def class_pr_curves(matches: Sequence[TaskMatches]) -> dict[str, tuple[np.ndarra
     return curves
 
 
-def observed_fraction_bin(fractions: np.ndarray,
-                          edges: Sequence[float] = DEFAULT_OBSERVED_FRACTION_EDGES) -> np.ndarray:
+def observed_fraction_bin(
+    fractions: np.ndarray, edges: Sequence[float] = DEFAULT_OBSERVED_FRACTION_EDGES
+) -> np.ndarray:
     """Bin index ``(G,)`` int64 of observed fractions: ``[e0, e1), ..., [e_{n-1}, e_n]``."""
     edges = np.asarray(edges, np.float64)
     if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
@@ -423,8 +454,8 @@ def bin_labels(edges: Sequence[float] = DEFAULT_OBSERVED_FRACTION_EDGES) -> list
 
 
 def split_by_observed_fraction(
-        matches: Sequence[TaskMatches],
-        edges: Sequence[float] = DEFAULT_OBSERVED_FRACTION_EDGES) -> dict[str, dict[str, float]]:
+    matches: Sequence[TaskMatches], edges: Sequence[float] = DEFAULT_OBSERVED_FRACTION_EDGES
+) -> dict[str, dict[str, float]]:
     """
     Per-class AP split by the ground truth's observed fraction (the appendix's Fig. 5).
 
@@ -461,16 +492,21 @@ def split_by_observed_fraction(
         row = {}
         for c, name in enumerate(CLASS_NAMES):
             sel = in_bin & (pred_class == c)
-            row[name] = average_precision(pred_score[sel], pred_tp[sel],
-                                          int(np.sum((gt_class == c) & (gt_bin == b))))
+            row[name] = average_precision(
+                pred_score[sel], pred_tp[sel], int(np.sum((gt_class == c) & (gt_bin == b)))
+            )
         row['mAP'] = mean_ignoring_nan(row[name] for name in CLASS_NAMES)
         row['num_gt'] = float(np.sum(gt_bin == b))
         result[label] = row
     return result
 
 
-def evaluate_scenes(scene_predictions: Sequence[Sequence], scene_gt: Sequence[Sequence],
-                    grids: Sequence[Grid], iou_threshold: float = 0.5) -> dict[str, float]:
+def evaluate_scenes(
+    scene_predictions: Sequence[Sequence],
+    scene_gt: Sequence[Sequence],
+    grids: Sequence[Grid],
+    iou_threshold: float = 0.5,
+) -> dict[str, float]:
     """
     mAP of the three tasks over a list of scenes (a pure function; see ``EvaluationAccumulator``).
 
@@ -481,9 +517,12 @@ def evaluate_scenes(scene_predictions: Sequence[Sequence], scene_gt: Sequence[Se
     if not len(scene_predictions) == len(scene_gt) == len(grids):
         raise ValueError(
             f'{len(scene_predictions)} prediction lists, {len(scene_gt)} ground-truth lists and '
-            f'{len(grids)} grids')
-    per_scene = [match_scene(p, g, grid, iou_threshold)
-                 for p, g, grid in zip(scene_predictions, scene_gt, grids)]
+            f'{len(grids)} grids'
+        )
+    per_scene = [
+        match_scene(p, g, grid, iou_threshold)
+        for p, g, grid in zip(scene_predictions, scene_gt, grids)
+    ]
     result = {}
     for task in TASKS:
         for key, value in class_average_precision([s[task] for s in per_scene]).items():

@@ -23,8 +23,12 @@ def _save(fig, path: str) -> str:
     return path
 
 
-def plot_pr_curves(curves: Mapping[str, tuple[np.ndarray, np.ndarray]],
-                   ap: Mapping[str, float], title: str, path: str) -> str:
+def plot_pr_curves(
+    curves: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    ap: Mapping[str, float],
+    title: str,
+    path: str,
+) -> str:
     """
     Write one PNG with the precision-recall curve of each class (raw and interpolated precision).
 
@@ -66,8 +70,7 @@ def plot_pr_curves(curves: Mapping[str, tuple[np.ndarray, np.ndarray]],
     return _save(fig, path)
 
 
-def plot_observed_fraction(split: Mapping[str, Mapping[str, float]], title: str,
-                           path: str) -> str:
+def plot_observed_fraction(split: Mapping[str, Mapping[str, float]], title: str, path: str) -> str:
     """
     Bar chart of the completion mAP per observed-fraction bin (like the appendix's Fig. 5).
 
@@ -83,9 +86,13 @@ def plot_observed_fraction(split: Mapping[str, Mapping[str, float]], title: str,
     bars = ax.bar(range(len(labels)), values, color=(0.2, 0.45, 0.7))
     for bar, b in zip(bars, labels):
         text = '-' if math.isnan(split[b]['mAP']) else f'{bar.get_height():.1f}'
-        ax.annotate(f'{text}\n(n={int(split[b].get("num_gt", 0))})',
-                    (bar.get_x() + bar.get_width() / 2, bar.get_height()),
-                    ha='center', va='bottom', fontsize=8)
+        ax.annotate(
+            f'{text}\n(n={int(split[b].get("num_gt", 0))})',
+            (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+            ha='center',
+            va='bottom',
+            fontsize=8,
+        )
     ax.set_xticks(range(len(labels)), labels)
     ax.set_xlabel('observed fraction of the object')
     ax.set_ylabel('completion mAP@0.5 (%)')

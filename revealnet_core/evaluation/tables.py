@@ -39,8 +39,14 @@ def class_table(rows: Mapping[str, Mapping[str, float]], first_column: str = 'me
         first_column: header of the label column.
     """
     header = [first_column, *CLASS_NAMES, '**avg**']
-    body = [[label, *(format_percent(row.get(name)) for name in CLASS_NAMES),
-             format_percent(row.get('mAP'))] for label, row in rows.items()]
+    body = [
+        [
+            label,
+            *(format_percent(row.get(name)) for name in CLASS_NAMES),
+            format_percent(row.get('mAP')),
+        ]
+        for label, row in rows.items()
+    ]
     return _markdown(header, body)
 
 
@@ -65,7 +71,13 @@ def observed_fraction_table(split: Mapping[str, Mapping[str, float]]) -> str:
         split: ``{bin_label: {class_name: AP, ..., 'mAP': mean, 'num_gt': count}}``.
     """
     header = ['observed fraction', 'objects', *CLASS_NAMES, '**avg**']
-    body = [[label, str(int(row.get('num_gt', 0))),
-             *(format_percent(row.get(name)) for name in CLASS_NAMES),
-             format_percent(row.get('mAP'))] for label, row in split.items()]
+    body = [
+        [
+            label,
+            str(int(row.get('num_gt', 0))),
+            *(format_percent(row.get(name)) for name in CLASS_NAMES),
+            format_percent(row.get('mAP')),
+        ]
+        for label, row in split.items()
+    ]
     return _markdown(header, body)

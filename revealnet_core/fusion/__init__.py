@@ -10,6 +10,12 @@ from revealnet_core.fusion.tsdf import (
 )
 
 __all__ = [
-    'IntegrationStats', 'KeyframeConfig', 'KeyframeStore', 'TSDFConfig', 'TSDFVolume',
-    'VolumeCrop', 'VolumeMemoryError', 'select_keyframes',
+    'IntegrationStats',
+    'KeyframeConfig',
+    'KeyframeStore',
+    'TSDFConfig',
+    'TSDFVolume',
+    'VolumeCrop',
+    'VolumeMemoryError',
+    'select_keyframes',
 ]

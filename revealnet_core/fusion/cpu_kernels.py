@@ -13,8 +13,14 @@ from revealnet_core.fusion.jit import njit
 
 
 @njit()
-def clean_depth(depth: np.ndarray, min_depth_m: np.float32, max_depth_m: np.float32,
-                tile_px: int, out: np.ndarray, tile_max: np.ndarray) -> None:
+def clean_depth(
+    depth: np.ndarray,
+    min_depth_m: np.float32,
+    max_depth_m: np.float32,
+    tile_px: int,
+    out: np.ndarray,
+    tile_max: np.ndarray,
+) -> None:
     """
     Valid depth, -inf elsewhere, and the largest valid depth of every image tile.
 
@@ -51,10 +57,20 @@ def _segment_max(row: np.ndarray, start: int, stop: int) -> np.float32:
 
 
 @njit()
-def fuse_blocks(tsdf: np.ndarray, weight: np.ndarray, color: np.ndarray, rgb: np.ndarray,
-                depth: np.ndarray, blocks: np.ndarray, block_voxels: int, M: np.ndarray,
-                c: np.ndarray, min_depth_m: float, truncation_m: float,
-                max_weight: float) -> tuple[int, int]:
+def fuse_blocks(
+    tsdf: np.ndarray,
+    weight: np.ndarray,
+    color: np.ndarray,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    blocks: np.ndarray,
+    block_voxels: int,
+    M: np.ndarray,
+    c: np.ndarray,
+    min_depth_m: float,
+    truncation_m: float,
+    max_weight: float,
+) -> tuple[int, int]:
     """
     Curless-Levoy update of the voxels of ``blocks`` from one frame.
 
@@ -96,8 +112,8 @@ def fuse_blocks(tsdf: np.ndarray, weight: np.ndarray, color: np.ndarray, rgb: np
                     vf = (ry + M[1, 2] * k) / z
                     if not (uf >= 0.0 and uf < W and vf >= 0.0 and vf < H):
                         continue
-                    u, v = int(uf), int(vf)          # floor: both are non-negative
-                    sdf = depth[v, u] - z            # -inf where the pixel is invalid
+                    u, v = int(uf), int(vf)  # floor: both are non-negative
+                    sdf = depth[v, u] - z  # -inf where the pixel is invalid
                     if sdf < -truncation_m:
                         continue
                     n_upd += 1
@@ -105,7 +121,7 @@ def fuse_blocks(tsdf: np.ndarray, weight: np.ndarray, color: np.ndarray, rgb: np
                     t = tsdf[i, j, k]
                     tsdf[i, j, k] = t + (min(sdf, truncation_m) - t) / w1
                     weight[i, j, k] = min(w1, max_weight)
-                    if with_color and sdf < truncation_m:    # observed near the surface
+                    if with_color and sdf < truncation_m:  # observed near the surface
                         for ch in range(3):
                             cur = np.float32(color[i, j, k, ch])
                             new = cur + (np.float32(rgb[v, u, ch]) - cur) / w1
@@ -119,4 +135,3 @@ def as_array(tensor) -> np.ndarray:
     if not array.flags.c_contiguous:
         raise ValueError('TSDF storage must be contiguous')
     return array
-

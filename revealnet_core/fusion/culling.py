@@ -18,7 +18,7 @@ import numpy as np
 
 from revealnet_core.fusion.jit import njit
 
-TILE_PX = 16        # depth-image tiles whose maxima bound the depth range of a block
+TILE_PX = 16  # depth-image tiles whose maxima bound the depth range of a block
 
 
 @njit()
@@ -50,7 +50,7 @@ def tile_max_pyramid(tile_max: np.ndarray) -> np.ndarray:
     rows = np.empty((ty, tx), dtype=np.float64)
     radius = 0
     for level in range(1, n_levels):
-        s = radius + 1              # windows at -s, 0, +s of radius R cover radius 2R + 1
+        s = radius + 1  # windows at -s, 0, +s of radius R cover radius 2R + 1
         a = out[level - 1]
         for i in range(ty):
             for j in range(tx):
@@ -74,10 +74,21 @@ def tile_max_pyramid(tile_max: np.ndarray) -> np.ndarray:
 
 
 @njit()
-def select_blocks(b_lo: np.ndarray, b_hi: np.ndarray, center0_m: np.ndarray, step_m: float,
-                  radius_m: float, R: np.ndarray, t: np.ndarray, K: np.ndarray, height: int,
-                  width: int, min_depth_m: float, truncation_m: float,
-                  pyramid: np.ndarray) -> np.ndarray:
+def select_blocks(
+    b_lo: np.ndarray,
+    b_hi: np.ndarray,
+    center0_m: np.ndarray,
+    step_m: float,
+    radius_m: float,
+    R: np.ndarray,
+    t: np.ndarray,
+    K: np.ndarray,
+    height: int,
+    width: int,
+    min_depth_m: float,
+    truncation_m: float,
+    pyramid: np.ndarray,
+) -> np.ndarray:
     """
     The blocks of the index box ``[b_lo, b_hi)`` a frame may update.
 
@@ -121,8 +132,12 @@ def select_blocks(b_lo: np.ndarray, b_hi: np.ndarray, center0_m: np.ndarray, ste
                 z = R[0, 2] * wx + R[1, 2] * wy + R[2, 2] * wz
                 if not z + r > min_depth_m:
                     continue
-                if (a_l * x + c_l * z < -r * n_l or a_r * x + c_r * z < -r * n_r
-                        or a_t * y + c_t * z < -r * n_t or a_b * y + c_b * z < -r * n_b):
+                if (
+                    a_l * x + c_l * z < -r * n_l
+                    or a_r * x + c_r * z < -r * n_r
+                    or a_t * y + c_t * z < -r * n_t
+                    or a_b * y + c_b * z < -r * n_b
+                ):
                     continue
                 near = z - r
                 if near > 1e-3:
@@ -137,7 +152,7 @@ def select_blocks(b_lo: np.ndarray, b_hi: np.ndarray, center0_m: np.ndarray, ste
                     v = np.floor((fy * y / z + cy + 0.5) / TILE_PX)
                     tu = int(min(max(u, 0.0), tx - 1.0))
                     tv = int(min(max(v, 0.0), ty - 1.0))
-                else:                              # the sphere reaches the camera plane
+                else:  # the sphere reaches the camera plane
                     level, tu, tv = n_levels - 1, 0, 0
                 if near > pyramid[level, tv, tu] + truncation_m:
                     continue
@@ -147,8 +162,16 @@ def select_blocks(b_lo: np.ndarray, b_hi: np.ndarray, center0_m: np.ndarray, ste
 
 
 @njit()
-def frustum_box(tile_max: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, height: int,
-                width: int, truncation_m: float, voxel_size_m: float) -> np.ndarray:
+def frustum_box(
+    tile_max: np.ndarray,
+    K: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    height: int,
+    width: int,
+    truncation_m: float,
+    voxel_size_m: float,
+) -> np.ndarray:
     """
     Lattice box holding every voxel centre a frame may update.
 
@@ -166,7 +189,7 @@ def frustum_box(tile_max: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarra
     """
     ty, tx = tile_max.shape
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    lo = t.copy()                                   # the apex: the camera centre
+    lo = t.copy()  # the apex: the camera centre
     hi = t.copy()
     found = False
     for i in range(ty):

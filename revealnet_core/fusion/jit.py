@@ -10,9 +10,11 @@ def njit(**options):
     numba refuses ``cache=True`` when no cache directory is writable (a read-only install
     without a writable home); the kernels then compile once per process instead.
     """
+
     def wrap(fn):
         try:
             return numba.njit(cache=True, nogil=True, **options)(fn)
         except RuntimeError:
             return numba.njit(nogil=True, **options)(fn)
+
     return wrap

@@ -20,21 +20,23 @@ class KeyframeConfig:
     """Keyframe store parameters."""
 
     max_keyframes: int = 60
-    image_width: int = 160          # stored resolution; K is scaled to it
+    image_width: int = 160  # stored resolution; K is scaled to it
     image_height: int = 120
-    min_translation_m: float = 0.25   # a new frame is kept if it is at least this far ...
-    min_rotation_deg: float = 15.0    # ... or this rotated from every kept frame
+    min_translation_m: float = 0.25  # a new frame is kept if it is at least this far ...
+    min_rotation_deg: float = 15.0  # ... or this rotated from every kept frame
 
     def __post_init__(self):
         if self.max_keyframes < 1:
             raise ValueError(f'max_keyframes must be >= 1, got {self.max_keyframes}')
         if self.image_width < 1 or self.image_height < 1:
             raise ValueError(
-                f'image size must be positive, got {self.image_width} x {self.image_height}')
+                f'image size must be positive, got {self.image_width} x {self.image_height}'
+            )
         if self.min_translation_m < 0 or self.min_rotation_deg < 0:
             raise ValueError(
                 f'min_translation_m and min_rotation_deg must be >= 0, got '
-                f'{self.min_translation_m}, {self.min_rotation_deg}')
+                f'{self.min_translation_m}, {self.min_rotation_deg}'
+            )
 
 
 def _to_numpy(x, name: str) -> np.ndarray:
@@ -81,8 +83,11 @@ class KeyframeStore:
         """Pose separation in units of the thresholds (>= 1 means far enough)."""
         cfg = self.config
         st = dt / cfg.min_translation_m if cfg.min_translation_m > 0 else np.full_like(dt, np.inf)
-        sr = (angle / cfg.min_rotation_deg if cfg.min_rotation_deg > 0
-              else np.full_like(angle, np.inf))
+        sr = (
+            angle / cfg.min_rotation_deg
+            if cfg.min_rotation_deg > 0
+            else np.full_like(angle, np.inf)
+        )
         return np.maximum(st, sr)
 
     def add(self, color_rgb, depth_m, K, T_world_cam) -> bool:
@@ -103,20 +108,25 @@ class KeyframeStore:
         color = _to_numpy(color_rgb, 'color_rgb')
         depth = _to_numpy(depth_m, 'depth_m')
         if color.ndim != 3 or color.shape[2] != 3 or color.dtype != np.uint8:
-            raise ValueError(
-                f'color_rgb must be (H, W, 3) uint8, got {color.shape} {color.dtype}')
+            raise ValueError(f'color_rgb must be (H, W, 3) uint8, got {color.shape} {color.dtype}')
         if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.floating):
             raise ValueError(
-                f'depth_m must be (H, W) float metres, got {depth.shape} {depth.dtype}')
+                f'depth_m must be (H, W) float metres, got {depth.shape} {depth.dtype}'
+            )
         if depth.shape != color.shape[:2]:
             raise ValueError(
-                f'depth_m size {depth.shape} differs from color_rgb size {color.shape[:2]}')
+                f'depth_m size {depth.shape} differs from color_rgb size {color.shape[:2]}'
+            )
         K = np.asarray(_to_numpy(K, 'K') if not isinstance(K, (list, tuple)) else K, np.float64)
         if K.shape != (3, 3):
             raise ValueError(f'K must have shape (3, 3), got {K.shape}')
         check_intrinsics(torch.from_numpy(K))
-        T = np.asarray(_to_numpy(T_world_cam, 'T_world_cam')
-                       if not isinstance(T_world_cam, (list, tuple)) else T_world_cam, np.float64)
+        T = np.asarray(
+            _to_numpy(T_world_cam, 'T_world_cam')
+            if not isinstance(T_world_cam, (list, tuple))
+            else T_world_cam,
+            np.float64,
+        )
         if T.shape != (4, 4):
             raise ValueError(f'T_world_cam must have shape (4, 4), got {T.shape}')
         check_rigid(torch.from_numpy(T))
@@ -132,9 +142,14 @@ class KeyframeStore:
         img = cv2.resize(color, size, interpolation=cv2.INTER_AREA)
         d = np.where(np.isfinite(depth), depth, 0).astype(np.float32)
         d = cv2.resize(d, size, interpolation=cv2.INTER_NEAREST)
-        K_small = np.array([[K[0, 0] * sx, 0, (K[0, 2] + 0.5) * sx - 0.5],
-                            [0, K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5],
-                            [0, 0, 1]], dtype=np.float32)
+        K_small = np.array(
+            [
+                [K[0, 0] * sx, 0, (K[0, 2] + 0.5) * sx - 0.5],
+                [0, K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5],
+                [0, 0, 1],
+            ],
+            dtype=np.float32,
+        )
         self._images.append(img)
         self._depths.append(d)
         self._K.append(K_small)
@@ -158,8 +173,9 @@ class KeyframeStore:
         cfg = self.config
         if not self._T:
             return Keyframes.empty(cfg.image_height, cfg.image_width)
-        return Keyframes(np.stack(self._images), np.stack(self._depths), np.stack(self._K),
-                         np.stack(self._T))
+        return Keyframes(
+            np.stack(self._images), np.stack(self._depths), np.stack(self._K), np.stack(self._T)
+        )
 
 
 def visibility(keyframes: Keyframes, points_m: np.ndarray, depth_tolerance_m: float) -> np.ndarray:
@@ -176,7 +192,7 @@ def visibility(keyframes: Keyframes, points_m: np.ndarray, depth_tolerance_m: fl
     out = np.zeros((V, len(points_m)), dtype=bool)
     for i in range(V):
         T = keyframes.T_world_cam[i]
-        p = (points_m - T[:3, 3]) @ T[:3, :3]            # world -> camera: R^T (p - t)
+        p = (points_m - T[:3, 3]) @ T[:3, :3]  # world -> camera: R^T (p - t)
         K = keyframes.K[i].astype(np.float64)
         z = p[:, 2]
         with np.errstate(divide='ignore', invalid='ignore'):
@@ -190,8 +206,9 @@ def visibility(keyframes: Keyframes, points_m: np.ndarray, depth_tolerance_m: fl
     return out
 
 
-def select_keyframes(keyframes: Keyframes, points_m: np.ndarray, max_views: int,
-                     depth_tolerance_m: float) -> np.ndarray:
+def select_keyframes(
+    keyframes: Keyframes, points_m: np.ndarray, max_views: int, depth_tolerance_m: float
+) -> np.ndarray:
     """
     Greedy maximum coverage: indices of at most ``max_views`` keyframes that see the points.
 

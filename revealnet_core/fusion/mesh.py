@@ -4,9 +4,14 @@ import numpy as np
 import trimesh
 
 
-def mesh_from_tsdf(tsdf_m: np.ndarray, known: np.ndarray, color: np.ndarray | None,
-                   origin_m, voxel_size_m: float, max_step: float | None = None
-                   ) -> trimesh.Trimesh:
+def mesh_from_tsdf(
+    tsdf_m: np.ndarray,
+    known: np.ndarray,
+    color: np.ndarray | None,
+    origin_m,
+    voxel_size_m: float,
+    max_step: float | None = None,
+) -> trimesh.Trimesh:
     """
     Triangle mesh of the zero crossing of ``tsdf_m`` between observed voxels.
 
@@ -32,7 +37,8 @@ def mesh_from_tsdf(tsdf_m: np.ndarray, known: np.ndarray, color: np.ndarray | No
     if tsdf_m.ndim != 3 or known.shape != tsdf_m.shape:
         raise ValueError(
             f'tsdf_m must be (X, Y, Z) and known the same shape, got {tsdf_m.shape} and '
-            f'{known.shape}')
+            f'{known.shape}'
+        )
     if color is not None and color.shape != tsdf_m.shape + (3,):
         raise ValueError(f'color must have shape {tsdf_m.shape + (3,)}, got {color.shape}')
     empty = trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), process=False)

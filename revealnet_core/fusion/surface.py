@@ -11,8 +11,7 @@ of the step; that ratio does not depend on the projective scale.
 import numpy as np
 
 
-def observed_surface(tsdf_vox: np.ndarray, known: np.ndarray,
-                     band_vox: float = 1.0) -> np.ndarray:
+def observed_surface(tsdf_vox: np.ndarray, known: np.ndarray, band_vox: float = 1.0) -> np.ndarray:
     """
     ``(X, Y, Z)`` bool: known voxels with ``|tsdf| < band_vox``, or through which the zero
     crossing to a known, opposite-signed 6-neighbour passes (``d / (d - d_n) <= 0.5``).
@@ -25,8 +24,9 @@ def observed_surface(tsdf_vox: np.ndarray, known: np.ndarray,
     tsdf = np.asarray(tsdf_vox, dtype=np.float32)
     known = np.asarray(known, dtype=bool)
     if tsdf.ndim != 3 or tsdf.shape != known.shape:
-        raise ValueError(f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf.shape} and '
-                         f'{known.shape}')
+        raise ValueError(
+            f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf.shape} and {known.shape}'
+        )
     surface = known & (np.abs(tsdf) < band_vox)
     for axis in range(3):
         n = tsdf.shape[axis]
@@ -38,8 +38,8 @@ def observed_surface(tsdf_vox: np.ndarray, known: np.ndarray,
         a, b = tuple(a), tuple(b)
         d_a, d_b = tsdf[a], tsdf[b]
         crossing = known[a] & known[b] & (np.sign(d_a) != np.sign(d_b))
-        step = np.where(crossing, d_a - d_b, 1.0)           # != 0 wherever crossing
-        t = d_a / step                                      # crossing at a + t (b - a)
+        step = np.where(crossing, d_a - d_b, 1.0)  # != 0 wherever crossing
+        t = d_a / step  # crossing at a + t (b - a)
         surface[a] |= crossing & (t <= 0.5)
         surface[b] |= crossing & (t >= 0.5)
     return surface

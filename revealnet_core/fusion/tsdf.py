@@ -31,11 +31,11 @@ from revealnet_core.fusion.culling import frustum_box, select_blocks, tile_max_p
 from revealnet_core.geometry import check_intrinsics, check_rigid, Grid
 from revealnet_core.objects import Keyframes
 
-CHUNK_VOXELS = 16           # the allocated block grows in lattice-aligned chunks of this size
-_TILE_PX = TILE_PX          # image tiles used to bound the frustum region of a frame
+CHUNK_VOXELS = 16  # the allocated block grows in lattice-aligned chunks of this size
+_TILE_PX = TILE_PX  # image tiles used to bound the frustum region of a frame
 MESH_MAX_STEP_VOXELS = 2.5  # extract_mesh drops crossings between voxels differing by more
-BLOCK_VOXELS = 4            # frames are culled and processed in blocks of BLOCK_VOXELS^3 voxels
-_FILE_MAGIC = 'revealnet-tsdf-volume'   # also checked by volume_io.read_volume_file
+BLOCK_VOXELS = 4  # frames are culled and processed in blocks of BLOCK_VOXELS^3 voxels
+_FILE_MAGIC = 'revealnet-tsdf-volume'  # also checked by volume_io.read_volume_file
 _FILE_VERSION = 1
 
 
@@ -48,9 +48,9 @@ class TSDFConfig:
     min_depth_m: float = 0.1
     max_depth_m: float = 4.0
     max_weight: float = 64.0
-    bounds_min_m: tuple[float, float, float] | None = None   # optional fixed region (world)
+    bounds_min_m: tuple[float, float, float] | None = None  # optional fixed region (world)
     bounds_max_m: tuple[float, float, float] | None = None
-    max_memory_mb: float = 4096.0                              # cap on the volume's storage
+    max_memory_mb: float = 4096.0  # cap on the volume's storage
 
     def __post_init__(self):
         if not self.voxel_size_m > 0:
@@ -59,7 +59,8 @@ class TSDFConfig:
             raise ValueError(f'truncation_voxels must be positive, got {self.truncation_voxels}')
         if not 0 < self.min_depth_m < self.max_depth_m:
             raise ValueError(
-                f'need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}')
+                f'need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}'
+            )
         if not self.max_weight >= 1:
             raise ValueError(f'max_weight must be >= 1, got {self.max_weight}')
         if not self.max_memory_mb > 0:
@@ -72,7 +73,8 @@ class TSDFConfig:
             if lo.shape != (3,) or hi.shape != (3,) or not (hi > lo).all():
                 raise ValueError(
                     f'bounds must be two 3-vectors with max > min, got {self.bounds_min_m} '
-                    f'and {self.bounds_max_m}')
+                    f'and {self.bounds_max_m}'
+                )
 
     @property
     def truncation_m(self) -> float:
@@ -104,9 +106,9 @@ class VolumeCrop:
 class IntegrationStats:
     """What one ``integrate`` call did."""
 
-    voxels_processed: int      # voxels of the frustum box that were projected
-    voxels_updated: int        # voxels whose TSDF and weight changed (newly known or refined)
-    grew: bool                 # whether the allocated block grew
+    voxels_processed: int  # voxels of the frustum box that were projected
+    voxels_updated: int  # voxels whose TSDF and weight changed (newly known or refined)
+    grew: bool  # whether the allocated block grew
 
 
 def _as_tensor(x, name: str, device) -> torch.Tensor:
@@ -136,9 +138,11 @@ def _is_rigid(T: np.ndarray, atol: float = 1e-4) -> bool:
         return False
     R = T[:3, :3]
     # np.allclose(a, b, atol) is all(|a - b| <= atol + 1e-5 |b|).
-    return bool((np.abs(T[3] - _BOTTOM_ROW) <= atol + 1e-5 * _BOTTOM_ROW).all()
-                and (np.abs(R @ R.T - _EYE3) <= atol * 10 + 1e-5 * _EYE3).all()
-                and np.linalg.det(R) > 0)
+    return bool(
+        (np.abs(T[3] - _BOTTOM_ROW) <= atol + 1e-5 * _BOTTOM_ROW).all()
+        and (np.abs(R @ R.T - _EYE3) <= atol * 10 + 1e-5 * _EYE3).all()
+        and np.linalg.det(R) > 0
+    )
 
 
 @functools.cache
@@ -169,7 +173,8 @@ def _lattice_index(value_m: float, voxel_size_m: float, what: str) -> int:
     if abs(n - r) > 1e-3:
         raise ValueError(
             f'{what} {value_m} is not a multiple of voxel_size_m {voxel_size_m} '
-            '(grids must be aligned to the global lattice)')
+            '(grids must be aligned to the global lattice)'
+        )
     return int(r)
 
 
@@ -187,8 +192,13 @@ class TSDFVolume:
     ``'auto'`` (numba on CPU, torch on CUDA). Both compute the same values.
     """
 
-    def __init__(self, config: TSDFConfig = TSDFConfig(), device: torch.device | str = 'cpu',
-                 cpu_threads: int | None = 1, kernel: str = 'auto'):
+    def __init__(
+        self,
+        config: TSDFConfig = TSDFConfig(),
+        device: torch.device | str = 'cpu',
+        cpu_threads: int | None = 1,
+        kernel: str = 'auto',
+    ):
         if not isinstance(config, TSDFConfig):
             raise ValueError(f'config must be a TSDFConfig, got {type(config).__name__}')
         if cpu_threads is not None and not (isinstance(cpu_threads, int) and cpu_threads >= 1):
@@ -199,8 +209,9 @@ class TSDFVolume:
         self.device = torch.device(device)
         if kernel == 'numba' and self.device.type != 'cpu':
             raise ValueError(f"kernel 'numba' runs on the CPU only, not on {self.device}")
-        self.kernel = ('numba' if self.device.type == 'cpu' else 'torch') if kernel == 'auto' \
-            else kernel
+        self.kernel = (
+            ('numba' if self.device.type == 'cpu' else 'torch') if kernel == 'auto' else kernel
+        )
         self.cpu_threads = cpu_threads
         if config.bounds_min_m is not None:
             v = config.voxel_size_m
@@ -219,7 +230,7 @@ class TSDFVolume:
         self._weight = torch.zeros((0, 0, 0), dtype=torch.float32, device=self.device)
         self._color = None
         self._frames = 0
-        self._depth_buf = None     # depth buffer reused across frames (padded for torch)
+        self._depth_buf = None  # depth buffer reused across frames (padded for torch)
 
     @property
     def frames_integrated(self) -> int:
@@ -268,17 +279,19 @@ class TSDFVolume:
         new_dims = new_hi - new_lo
         color = with_color or self._color is not None
         need_bytes = int(np.prod(new_dims)) * self._bytes_per_voxel(color)
-        cap = self.config.max_memory_mb * 2 ** 20
+        cap = self.config.max_memory_mb * 2**20
         if need_bytes > cap:
             raise VolumeMemoryError(
-                f'TSDF volume would need {need_bytes / 2 ** 20:.1f} MB for {tuple(new_dims)} '
-                f'voxels, above max_memory_mb={self.config.max_memory_mb}; fused data kept')
+                f'TSDF volume would need {need_bytes / 2**20:.1f} MB for {tuple(new_dims)} '
+                f'voxels, above max_memory_mb={self.config.max_memory_mb}; fused data kept'
+            )
         shape = tuple(int(n) for n in new_dims)
         if need_grow:
             tsdf = torch.zeros(shape, dtype=torch.float32, device=self.device)
             weight = torch.zeros(shape, dtype=torch.float32, device=self.device)
-            col = (torch.zeros(shape + (3,), dtype=torch.uint8, device=self.device)
-                   if color else None)
+            col = (
+                torch.zeros(shape + (3,), dtype=torch.uint8, device=self.device) if color else None
+            )
             if not empty:
                 a = cur_lo - new_lo
                 b = a + dims
@@ -303,12 +316,12 @@ class TSDFVolume:
         if K_np.shape != (3, 3):
             raise ValueError(f'K must have shape (3, 3), got {K_np.shape}')
         if not (np.isfinite(K_np).all() and K_np[0, 0] > 0 and K_np[1, 1] > 0):
-            check_intrinsics(torch.from_numpy(K_np))      # raises with the reason
+            check_intrinsics(torch.from_numpy(K_np))  # raises with the reason
         T_np = _to_float64(T_world_cam, 'T_world_cam')
         if T_np.shape != (4, 4):
             raise ValueError(f'T_world_cam must have shape (4, 4), got {T_np.shape}')
         if not _is_rigid(T_np):
-            check_rigid(torch.from_numpy(T_np))           # raises with the reason
+            check_rigid(torch.from_numpy(T_np))  # raises with the reason
         col = None
         if color is not None:
             col = _as_tensor(color, 'color', self.device)
@@ -317,7 +330,8 @@ class TSDFVolume:
             if tuple(col.shape[:2]) != tuple(depth.shape):
                 raise ValueError(
                     f'color size {tuple(col.shape[:2])} differs from depth_m size '
-                    f'{tuple(depth.shape)}')
+                    f'{tuple(depth.shape)}'
+                )
             if col.dtype != torch.uint8:
                 raise ValueError(f'color must be uint8 RGB, got dtype {col.dtype}')
         return depth, K_np, T_np, col
@@ -339,7 +353,7 @@ class TSDFVolume:
         if buf is None or tuple(buf.shape) != shape or buf.device != depth.device:
             buf = torch.full(shape, float('-inf'), dtype=torch.float32, device=depth.device)
             self._depth_buf = buf
-        inner = buf[1:H + 1, 1:W + 1]
+        inner = buf[1 : H + 1, 1 : W + 1]
         # Valid iff min_depth <= d <= max_depth (float32 compare). One pass sets -inf and
         # d < min_depth to -inf; frames with NaN or d > max_depth (or +inf) take one to three more.
         lo = float(np.nextafter(np.float32(cfg.min_depth_m), np.float32(-np.inf)))
@@ -359,8 +373,8 @@ class TSDFVolume:
     @staticmethod
     def _tile_max(buf: torch.Tensor, ty: int, tx: int) -> np.ndarray:
         """(ty, tx) float64 maxima of the padded depth's tiles (-inf where none is valid)."""
-        rows = buf[1:1 + ty * _TILE_PX].view(ty, _TILE_PX, buf.shape[1]).amax(dim=1)
-        tile_max = rows[:, 1:1 + tx * _TILE_PX].reshape(ty, tx, _TILE_PX).amax(dim=2)
+        rows = buf[1 : 1 + ty * _TILE_PX].view(ty, _TILE_PX, buf.shape[1]).amax(dim=1)
+        tile_max = rows[:, 1 : 1 + tx * _TILE_PX].reshape(ty, tx, _TILE_PX).amax(dim=2)
         return tile_max.cpu().numpy().astype(np.float64)
 
     def _frustum_box(self, tile_max: torch.Tensor, K: np.ndarray, T: np.ndarray, H: int, W: int):
@@ -371,9 +385,16 @@ class TSDFVolume:
         truncation) through its corner rays (pixel edges); the box bounds their union.
         """
         cfg = self.config
-        box = frustum_box(tile_max, K, np.ascontiguousarray(T[:3, :3]),
-                          np.ascontiguousarray(T[:3, 3]), H, W, float(cfg.truncation_m),
-                          float(cfg.voxel_size_m))
+        box = frustum_box(
+            tile_max,
+            K,
+            np.ascontiguousarray(T[:3, :3]),
+            np.ascontiguousarray(T[:3, 3]),
+            H,
+            W,
+            float(cfg.truncation_m),
+            float(cfg.voxel_size_m),
+        )
         if len(box) == 0:
             return None
         lo, hi = box
@@ -415,18 +436,25 @@ class TSDFVolume:
         self._frames += 1
         return IntegrationStats(n_proc, n_upd, bool(grew))
 
-    def _integrate_numba(self, depth: torch.Tensor, K: np.ndarray, T: np.ndarray,
-                         col: torch.Tensor | None) -> IntegrationStats:
+    def _integrate_numba(
+        self, depth: torch.Tensor, K: np.ndarray, T: np.ndarray, col: torch.Tensor | None
+    ) -> IntegrationStats:
         """``integrate`` with the compiled CPU kernels (same values as the torch path)."""
         cfg = self.config
         H, W = depth.shape
         depth_np = np.ascontiguousarray(depth.to(torch.float32).numpy())
         clean = self._depth_buf
-        if clean is None or clean.shape != (H, W):     # this volume's kernel never changes
+        if clean is None or clean.shape != (H, W):  # this volume's kernel never changes
             clean = self._depth_buf = np.empty((H, W), dtype=np.float32)
         tile_max = np.empty((-(-H // _TILE_PX), -(-W // _TILE_PX)), dtype=np.float64)
-        cpu_kernels.clean_depth(depth_np, np.float32(cfg.min_depth_m),
-                                np.float32(cfg.max_depth_m), _TILE_PX, clean, tile_max)
+        cpu_kernels.clean_depth(
+            depth_np,
+            np.float32(cfg.min_depth_m),
+            np.float32(cfg.max_depth_m),
+            _TILE_PX,
+            clean,
+            tile_max,
+        )
         box = self._frustum_box(tile_max, K, T, H, W)
         if box is None:
             self._frames += 1
@@ -451,9 +479,19 @@ class TSDFVolume:
                 color = cpu_kernels.as_array(self._color)
                 rgb = np.ascontiguousarray(col.numpy())
             n_proc, n_upd = cpu_kernels.fuse_blocks(
-                cpu_kernels.as_array(self._tsdf), cpu_kernels.as_array(self._weight), color, rgb,
-                clean, blocks, BLOCK_VOXELS, M, c, float(cfg.min_depth_m),
-                float(cfg.truncation_m), float(cfg.max_weight))
+                cpu_kernels.as_array(self._tsdf),
+                cpu_kernels.as_array(self._weight),
+                color,
+                rgb,
+                clean,
+                blocks,
+                BLOCK_VOXELS,
+                M,
+                c,
+                float(cfg.min_depth_m),
+                float(cfg.truncation_m),
+                float(cfg.max_weight),
+            )
         self._frames += 1
         return IntegrationStats(int(n_proc), int(n_upd), bool(grew))
 
@@ -471,10 +509,21 @@ class TSDFVolume:
         centre0 = (self._lo + B / 2) * v
         radius = (B - 1) / 2 * math.sqrt(3) * v * (1 + 1e-6) + 1e-4
         pyramid = tile_max_pyramid(tile_max)
-        return select_blocks(b_lo, b_hi, centre0.astype(np.float64), float(B * v), radius,
-                             np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
-                             np.ascontiguousarray(K), H, W, float(cfg.min_depth_m),
-                             float(cfg.truncation_m), pyramid)
+        return select_blocks(
+            b_lo,
+            b_hi,
+            centre0.astype(np.float64),
+            float(B * v),
+            radius,
+            np.ascontiguousarray(T[:3, :3]),
+            np.ascontiguousarray(T[:3, 3]),
+            np.ascontiguousarray(K),
+            H,
+            W,
+            float(cfg.min_depth_m),
+            float(cfg.truncation_m),
+            pyramid,
+        )
 
     def _update_blocks(self, padded, tile_max, K, T, lo, hi, col, H, W) -> tuple[int, int]:
         """
@@ -502,25 +551,31 @@ class TSDFVolume:
         # Rows (fx x + (cx + 1.5) z, fy y + (cy + 1.5) z, z): row / z is the padded pixel
         # coordinate + 0.5, whose floor is the nearest pixel (pixel centres at integers).
         P = np.array([[K[0, 0], 0, K[0, 2] + 1.5], [0, K[1, 1], K[1, 2] + 1.5], [0, 0, 1.0]])
-        M = P @ A                                                # (3, 3)
-        c_block = (blocks * B) @ M.T + P @ b                     # (nb, 3)
-        c_off = offs @ M.T                                       # (B^3, 3)
-        cam = (torch.from_numpy(np.ascontiguousarray(c_block.T, np.float32)).to(dev)[:, :, None]
-               + torch.from_numpy(np.ascontiguousarray(c_off.T, np.float32)).to(dev)[:, None, :])
+        M = P @ A  # (3, 3)
+        c_block = (blocks * B) @ M.T + P @ b  # (nb, 3)
+        c_off = offs @ M.T  # (B^3, 3)
+        cam = (
+            torch.from_numpy(np.ascontiguousarray(c_block.T, np.float32)).to(dev)[:, :, None]
+            + torch.from_numpy(np.ascontiguousarray(c_off.T, np.float32)).to(dev)[:, None, :]
+        )
         flat_block = ((blocks[:, 0] * B) * Y + blocks[:, 1] * B) * Z + blocks[:, 2] * B
         flat_off = (offs[:, 0] * Y + offs[:, 1]) * Z + offs[:, 2]
-        cam = cam.view(3, -1)                                    # (3, N)
+        cam = cam.view(3, -1)  # (3, N)
         # Storage runs of B voxels along z (one per block row) are gathered and written whole
         # when the storage divides into blocks (always, unless a fixed region does not).
         rows = not (dims % B).any()
         if rows:
-            row_off = flat_off[::B] // B                         # (B^2,) z-run index in a block
-            index = (torch.from_numpy(flat_block // B).to(dev)[:, None]
-                     + torch.from_numpy(row_off).to(dev)[None, :]).view(-1)   # (N / B,)
+            row_off = flat_off[::B] // B  # (B^2,) z-run index in a block
+            index = (
+                torch.from_numpy(flat_block // B).to(dev)[:, None]
+                + torch.from_numpy(row_off).to(dev)[None, :]
+            ).view(-1)  # (N / B,)
             n_proc = int(index.numel()) * B
-        else:                      # drop the block overhang beyond the storage
-            index = (torch.from_numpy(flat_block).to(dev)[:, None]
-                     + torch.from_numpy(flat_off).to(dev)[None, :]).view(-1)  # (N,)
+        else:  # drop the block overhang beyond the storage
+            index = (
+                torch.from_numpy(flat_block).to(dev)[:, None]
+                + torch.from_numpy(flat_off).to(dev)[None, :]
+            ).view(-1)  # (N,)
             local = blocks[:, None, :] * B + offs[None, :, :]
             inside = torch.from_numpy((local < dims).all(axis=-1).reshape(-1)).to(dev)
             index, cam = index[inside], cam[:, inside]
@@ -534,12 +589,12 @@ class TSDFVolume:
         qu.clamp_(0, Wp - 1)
         qv.clamp_(0, Hp - 1)
         uv.floor_()
-        if Hp * Wp < 2 ** 24:                                   # exact in float32
+        if Hp * Wp < 2**24:  # exact in float32
             pix = qu.add_(qv, alpha=Wp).long()
         else:
             pix = qv.long().mul_(Wp).add_(qu.long())
-        sdf = padded.view(-1).index_select(0, pix).sub_(z)      # metres, -inf where invalid
-        upd = sdf >= -trunc                                      # (N,) bool
+        sdf = padded.view(-1).index_select(0, pix).sub_(z)  # metres, -inf where invalid
+        upd = sdf >= -trunc  # (N,) bool
         n_upd = int(upd.count_nonzero())
         if n_upd == 0:
             return n_proc, 0
@@ -570,9 +625,9 @@ class TSDFVolume:
         Hp, Wp = self._depth_buf.shape
         H, W = col.shape[:2]
         cbuf = torch.zeros((Hp, Wp, 3), dtype=torch.float32, device=self.device)
-        cbuf[1:H + 1, 1:W + 1] = col
-        obs = cbuf.view(-1, 3)[pix]                              # (N, 3)
-        band = upd & (sdf < trunc)                               # observed near the surface
+        cbuf[1 : H + 1, 1 : W + 1] = col
+        obs = cbuf.view(-1, 3)[pix]  # (N, 3)
+        band = upd & (sdf < trunc)  # observed near the surface
         color_flat = self._color.view(-1, 3)
         curf = color_flat[flat].float()
         curf.add_((obs - curf).mul_((band / w1)[:, None]))
@@ -613,15 +668,21 @@ class TSDFVolume:
         dims = tuple(int(k) for k in hi - lo)
         tsdf = torch.zeros(dims, dtype=torch.float32, device=self.device)
         weight = torch.zeros(dims, dtype=torch.float32, device=self.device)
-        color = (torch.zeros(dims + (3,), dtype=torch.uint8, device=self.device)
-                 if self._color is not None else None)
+        color = (
+            torch.zeros(dims + (3,), dtype=torch.uint8, device=self.device)
+            if self._color is not None
+            else None
+        )
         a = np.maximum(lo, self._lo)
         b = np.minimum(hi, self._lo + np.asarray(self._tsdf.shape))
         if (b > a).all():
-            src = tuple(slice(int(x - self._lo[i]), int(y - self._lo[i]))
-                        for i, (x, y) in enumerate(zip(a, b)))
-            dst = tuple(slice(int(x - lo[i]), int(y - lo[i]))
-                        for i, (x, y) in enumerate(zip(a, b)))
+            src = tuple(
+                slice(int(x - self._lo[i]), int(y - self._lo[i]))
+                for i, (x, y) in enumerate(zip(a, b))
+            )
+            dst = tuple(
+                slice(int(x - lo[i]), int(y - lo[i])) for i, (x, y) in enumerate(zip(a, b))
+            )
             tsdf[dst] = self._tsdf[src]
             weight[dst] = self._weight[src]
             if color is not None:
@@ -636,8 +697,13 @@ class TSDFVolume:
         tsdf_vox = torch.where(known, tsdf / self.config.voxel_size_m, -tv).clamp_(-tv, tv)
         if color is None:
             color = torch.zeros(tuple(grid.dims) + (3,), dtype=torch.uint8)
-        return VolumeCrop(grid, tsdf_vox.cpu().numpy(), weight.cpu().numpy(),
-                          known.cpu().numpy(), color.cpu().numpy())
+        return VolumeCrop(
+            grid,
+            tsdf_vox.cpu().numpy(),
+            weight.cpu().numpy(),
+            known.cpu().numpy(),
+            color.cpu().numpy(),
+        )
 
     def network_input(self, grid: Grid) -> torch.Tensor:
         """
@@ -665,13 +731,22 @@ class TSDFVolume:
         if grid is None:
             grid = self.observed_grid(margin_voxels=1)
             if grid is None:
-                return mesh_from_tsdf(np.zeros((0, 0, 0), np.float32),
-                                      np.zeros((0, 0, 0), bool), None, (0.0, 0.0, 0.0), 1.0)
+                return mesh_from_tsdf(
+                    np.zeros((0, 0, 0), np.float32),
+                    np.zeros((0, 0, 0), bool),
+                    None,
+                    (0.0, 0.0, 0.0),
+                    1.0,
+                )
         tsdf, weight, color = self._extract_tensors(grid)
-        return mesh_from_tsdf(tsdf.cpu().numpy(), (weight > 0).cpu().numpy(),
-                              None if color is None else color.cpu().numpy(),
-                              grid.origin_m, grid.voxel_size_m,
-                              max_step=MESH_MAX_STEP_VOXELS * grid.voxel_size_m)
+        return mesh_from_tsdf(
+            tsdf.cpu().numpy(),
+            (weight > 0).cpu().numpy(),
+            None if color is None else color.cpu().numpy(),
+            grid.origin_m,
+            grid.voxel_size_m,
+            max_step=MESH_MAX_STEP_VOXELS * grid.voxel_size_m,
+        )
 
     # ------------------------------------------------------------------ files
     def save(self, path, keyframes: Keyframes | None = None) -> None:
@@ -685,19 +760,29 @@ class TSDFVolume:
             'tsdf_m': self._tsdf.cpu().numpy(),
             'weight': self._weight.cpu().numpy(),
             'has_color': np.array(self._color is not None),
-            'color': (self._color.cpu().numpy() if self._color is not None
-                      else np.zeros((0, 0, 0, 3), np.uint8)),
+            'color': (
+                self._color.cpu().numpy()
+                if self._color is not None
+                else np.zeros((0, 0, 0, 3), np.uint8)
+            ),
             'has_keyframes': np.array(keyframes is not None),
         }
         if keyframes is not None:
-            arrays.update({'kf_images': keyframes.images, 'kf_depths_m': keyframes.depths_m,
-                           'kf_K': keyframes.K, 'kf_T_world_cam': keyframes.T_world_cam})
+            arrays.update(
+                {
+                    'kf_images': keyframes.images,
+                    'kf_depths_m': keyframes.depths_m,
+                    'kf_K': keyframes.K,
+                    'kf_T_world_cam': keyframes.T_world_cam,
+                }
+            )
         with open(os.fspath(path), 'wb') as f:
             np.savez_compressed(f, **arrays)
 
     @classmethod
-    def load(cls, path, device: torch.device | str = 'cpu'
-             ) -> tuple['TSDFVolume', Keyframes | None]:
+    def load(
+        cls, path, device: torch.device | str = 'cpu'
+    ) -> tuple['TSDFVolume', Keyframes | None]:
         """Read a file written by ``save``; ValueError naming the file if it is not one."""
         from revealnet_core.fusion.volume_io import read_volume_file
 
@@ -710,7 +795,10 @@ class TSDFVolume:
         vol._lo = fields['lo_index']
         vol._tsdf = torch.from_numpy(fields['tsdf_m']).to(vol.device)
         vol._weight = torch.from_numpy(fields['weight']).to(vol.device)
-        vol._color = (torch.from_numpy(fields['color']).to(vol.device)
-                      if fields['color'] is not None else None)
+        vol._color = (
+            torch.from_numpy(fields['color']).to(vol.device)
+            if fields['color'] is not None
+            else None
+        )
         vol._frames = fields['frames_integrated']
         return vol, fields['keyframes']

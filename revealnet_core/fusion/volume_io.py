@@ -10,8 +10,16 @@ from revealnet_core.objects import Keyframes
 
 _MAGIC = 'revealnet-tsdf-volume'
 _VERSION = 1
-_CONFIG_KEYS = {'voxel_size_m', 'truncation_voxels', 'min_depth_m', 'max_depth_m',
-                'max_weight', 'bounds_min_m', 'bounds_max_m', 'max_memory_mb'}
+_CONFIG_KEYS = {
+    'voxel_size_m',
+    'truncation_voxels',
+    'min_depth_m',
+    'max_depth_m',
+    'max_weight',
+    'bounds_min_m',
+    'bounds_max_m',
+    'max_memory_mb',
+}
 
 
 def read_volume_file(path) -> dict:
@@ -39,8 +47,18 @@ def read_volume_file(path) -> dict:
         raise ValueError(f'{name}: no such volume file') from e
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
         raise bad(f'{type(e).__name__}: {e}') from e
-    required = {'magic', 'version', 'config_json', 'lo_index', 'frames_integrated', 'tsdf_m',
-                'weight', 'has_color', 'color', 'has_keyframes'}
+    required = {
+        'magic',
+        'version',
+        'config_json',
+        'lo_index',
+        'frames_integrated',
+        'tsdf_m',
+        'weight',
+        'has_color',
+        'color',
+        'has_keyframes',
+    }
     missing = required - set(data)
     if missing:
         raise bad(f'missing arrays {sorted(missing)}')
@@ -59,8 +77,10 @@ def read_volume_file(path) -> dict:
             config[key] = tuple(float(x) for x in config[key])
     tsdf, weight = data['tsdf_m'], data['weight']
     if tsdf.dtype != np.float32 or weight.dtype != np.float32 or tsdf.ndim != 3:
-        raise bad(f'tsdf_m/weight must be float32 (X, Y, Z), got {tsdf.dtype} {tsdf.shape}, '
-                  f'{weight.dtype} {weight.shape}')
+        raise bad(
+            f'tsdf_m/weight must be float32 (X, Y, Z), got {tsdf.dtype} {tsdf.shape}, '
+            f'{weight.dtype} {weight.shape}'
+        )
     if weight.shape != tsdf.shape:
         raise bad(f'weight shape {weight.shape} differs from tsdf_m {tsdf.shape}')
     lo = data['lo_index']
@@ -86,6 +106,12 @@ def read_volume_file(path) -> dict:
             keyframes = Keyframes(*(data[k] for k in keys))
         except ValueError as e:
             raise bad(str(e)) from e
-    return {'config': config, 'lo_index': lo.copy(),
-            'frames_integrated': int(data['frames_integrated']), 'tsdf_m': tsdf,
-            'weight': weight, 'color': color, 'keyframes': keyframes}
+    return {
+        'config': config,
+        'lo_index': lo.copy(),
+        'frames_integrated': int(data['frames_integrated']),
+        'tsdf_m': tsdf,
+        'weight': weight,
+        'color': color,
+        'keyframes': keyframes,
+    }

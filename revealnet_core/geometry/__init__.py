@@ -12,7 +12,19 @@ from revealnet_core.geometry.transforms import (
 )
 
 __all__ = [
-    'Grid', 'box_iou', 'box_volume', 'check_intrinsics', 'check_rigid', 'invert_rigid',
-    'matrix_from_quaternion', 'nms_3d', 'pose_matrix', 'project', 'transform_points',
-    'unproject_depth', 'voxel_centers', 'voxel_to_world', 'world_to_voxel',
+    'Grid',
+    'box_iou',
+    'box_volume',
+    'check_intrinsics',
+    'check_rigid',
+    'invert_rigid',
+    'matrix_from_quaternion',
+    'nms_3d',
+    'pose_matrix',
+    'project',
+    'transform_points',
+    'unproject_depth',
+    'voxel_centers',
+    'voxel_to_world',
+    'world_to_voxel',
 ]

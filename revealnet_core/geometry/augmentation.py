@@ -17,8 +17,16 @@ from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import Keyframes
 
 # (flip_x, quarter turns): all 8 symmetries.
-AUGMENTATIONS = ((False, 0), (True, 0), (False, 2), (True, 2),
-                 (False, 1), (True, 1), (False, 3), (True, 3))
+AUGMENTATIONS = (
+    (False, 0),
+    (True, 0),
+    (False, 2),
+    (True, 2),
+    (False, 1),
+    (True, 1),
+    (False, 3),
+    (True, 3),
+)
 
 
 def augmentation_matrix_vox(dims, flip_x: bool, quarter_turns: int) -> tuple[np.ndarray, tuple]:
@@ -83,8 +91,9 @@ def augment_keyframes(keyframes: Keyframes, A: np.ndarray) -> Keyframes:
         depths = depths[:, :, ::-1]
         W = images.shape[2]
         K[:, 0, 2] = (W - 1) - K[:, 0, 2]
-    return Keyframes(np.ascontiguousarray(images), np.ascontiguousarray(depths),
-                     K.astype(np.float32), T)
+    return Keyframes(
+        np.ascontiguousarray(images), np.ascontiguousarray(depths), K.astype(np.float32), T
+    )
 
 
 def unaugment_array(array: np.ndarray, flip_x: bool, quarter_turns: int) -> np.ndarray:

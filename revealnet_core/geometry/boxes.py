@@ -22,7 +22,8 @@ def box_iou(boxes_a: torch.Tensor, boxes_b: torch.Tensor) -> torch.Tensor:
     """
     if boxes_a.shape[-1] != 6 or boxes_b.shape[-1] != 6:
         raise ValueError(
-            f'boxes must have shape (N, 6), got {tuple(boxes_a.shape)} and {tuple(boxes_b.shape)}')
+            f'boxes must have shape (N, 6), got {tuple(boxes_a.shape)} and {tuple(boxes_b.shape)}'
+        )
     lo = torch.maximum(boxes_a[:, None, :3], boxes_b[None, :, :3])
     hi = torch.minimum(boxes_a[:, None, 3:], boxes_b[None, :, 3:])
     inter = (hi - lo).clamp(min=0).prod(dim=-1)
@@ -30,8 +31,9 @@ def box_iou(boxes_a: torch.Tensor, boxes_b: torch.Tensor) -> torch.Tensor:
     return torch.where(union > 0, inter / union.clamp(min=1e-12), torch.zeros_like(inter))
 
 
-def nms_3d(boxes: torch.Tensor, scores: torch.Tensor, iou_threshold: float,
-           max_keep: int | None = None) -> torch.Tensor:
+def nms_3d(
+    boxes: torch.Tensor, scores: torch.Tensor, iou_threshold: float, max_keep: int | None = None
+) -> torch.Tensor:
     """
     Greedy non-maximum suppression.
 

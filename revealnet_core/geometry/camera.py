@@ -23,7 +23,8 @@ def check_intrinsics(K: torch.Tensor) -> torch.Tensor:
     if (K[..., 0, 0] <= 0).any() or (K[..., 1, 1] <= 0).any():
         raise ValueError(
             f'K must have positive focal lengths, got fx={K[..., 0, 0].tolist()} '
-            f'fy={K[..., 1, 1].tolist()}')
+            f'fy={K[..., 1, 1].tolist()}'
+        )
     return K if K.is_floating_point() else K.float()
 
 
@@ -68,7 +69,9 @@ def unproject_depth(depth_m: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     H, W = depth_m.shape[-2:]
     v, u = torch.meshgrid(
         torch.arange(H, device=depth_m.device, dtype=depth_m.dtype),
-        torch.arange(W, device=depth_m.device, dtype=depth_m.dtype), indexing='ij')
+        torch.arange(W, device=depth_m.device, dtype=depth_m.dtype),
+        indexing='ij',
+    )
     fx, fy = K[..., 0, 0, None, None], K[..., 1, 1, None, None]
     cx, cy = K[..., 0, 2, None, None], K[..., 1, 2, None, None]
     x = (u - cx) / fx * depth_m

@@ -15,9 +15,9 @@ import torch
 class Grid:
     """An axis-aligned dense grid in the world frame."""
 
-    origin_m: tuple[float, float, float]   # world position of the corner of voxel (0, 0, 0)
+    origin_m: tuple[float, float, float]  # world position of the corner of voxel (0, 0, 0)
     voxel_size_m: float
-    dims: tuple[int, int, int]            # (X, Y, Z) voxels
+    dims: tuple[int, int, int]  # (X, Y, Z) voxels
 
     def __post_init__(self):
         if self.voxel_size_m <= 0:
@@ -48,8 +48,9 @@ def voxel_to_world(index: torch.Tensor, origin_m, voxel_size_m: float) -> torch.
     return origin + (index + 0.5) * voxel_size_m
 
 
-def voxel_centers(dims, origin_m, voxel_size_m: float,
-                  device: torch.device | str = 'cpu') -> torch.Tensor:
+def voxel_centers(
+    dims, origin_m, voxel_size_m: float, device: torch.device | str = 'cpu'
+) -> torch.Tensor:
     """Voxel centres ``(X, Y, Z, 3)`` float32 of a grid, metres."""
     axes = [torch.arange(int(n), device=device, dtype=torch.float32) for n in dims]
     idx = torch.stack(torch.meshgrid(*axes, indexing='ij'), dim=-1)

@@ -60,11 +60,20 @@ def matrix_from_quaternion(q_xyzw: torch.Tensor) -> torch.Tensor:
     if not torch.isfinite(q).all() or (norm < 1e-9).any():
         raise ValueError(f'quaternion must be finite and non-zero, got {q.tolist()}')
     x, y, z, w = (q / norm).unbind(-1)
-    return torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-    ], dim=-1).reshape(*q.shape[:-1], 3, 3)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - z * w),
+            2 * (x * z + y * w),
+            2 * (x * y + z * w),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - x * w),
+            2 * (x * z - y * w),
+            2 * (y * z + x * w),
+            1 - 2 * (x * x + y * y),
+        ],
+        dim=-1,
+    ).reshape(*q.shape[:-1], 3, 3)
 
 
 def pose_matrix(translation: torch.Tensor, q_xyzw: torch.Tensor) -> torch.Tensor:

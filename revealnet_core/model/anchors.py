@@ -13,10 +13,20 @@ import numpy as np
 
 # Paper appendix, ScanNet anchors (voxels), permuted to (x, y, z) with z up: the paper's tables
 # list (x, height, y)-ordered sizes of its (96, 48, 96) crops.
-DEFAULT_ANCHORS_VOX = np.array([
-    [9, 9, 10], [17, 17, 21], [12, 13, 19], [16, 15, 12],
-    [47, 23, 20], [23, 47, 20], [16, 30, 18], [17, 17, 38], [30, 16, 18],
-], dtype=np.float32)
+DEFAULT_ANCHORS_VOX = np.array(
+    [
+        [9, 9, 10],
+        [17, 17, 21],
+        [12, 13, 19],
+        [16, 15, 12],
+        [47, 23, 20],
+        [23, 47, 20],
+        [16, 30, 18],
+        [17, 17, 38],
+        [30, 16, 18],
+    ],
+    dtype=np.float32,
+)
 
 
 def _centered_iou(sizes: np.ndarray, centers: np.ndarray) -> np.ndarray:
@@ -26,8 +36,9 @@ def _centered_iou(sizes: np.ndarray, centers: np.ndarray) -> np.ndarray:
     return inter / np.maximum(union, 1e-12)
 
 
-def kmeans_anchors(sizes_vox: np.ndarray, k: int = 9, seed: int = 0,
-                   iterations: int = 100) -> np.ndarray:
+def kmeans_anchors(
+    sizes_vox: np.ndarray, k: int = 9, seed: int = 0, iterations: int = 100
+) -> np.ndarray:
     """
     Cluster box sizes into ``k`` anchors.
 
@@ -51,7 +62,7 @@ def kmeans_anchors(sizes_vox: np.ndarray, k: int = 9, seed: int = 0,
     centers = [sizes[rng.integers(len(sizes))]]
     for _ in range(1, k):
         dist = 1.0 - _centered_iou(sizes, np.asarray(centers)).max(axis=1)
-        prob = dist ** 2
+        prob = dist**2
         total = prob.sum()
         idx = rng.choice(len(sizes), p=prob / total) if total > 0 else rng.integers(len(sizes))
         centers.append(sizes[idx])
@@ -70,8 +81,9 @@ def kmeans_anchors(sizes_vox: np.ndarray, k: int = 9, seed: int = 0,
     return centers[order].astype(np.float32)
 
 
-def split_anchors(anchors_vox: np.ndarray, voxel_size_m: float,
-                  large_anchor_m: float = 1.125) -> tuple[np.ndarray, np.ndarray]:
+def split_anchors(
+    anchors_vox: np.ndarray, voxel_size_m: float, large_anchor_m: float = 1.125
+) -> tuple[np.ndarray, np.ndarray]:
     """Boolean masks ``(small, large)`` over ``(A, 3)`` anchors: large if any axis > limit."""
     anchors = np.asarray(anchors_vox, dtype=np.float32)
     if anchors.ndim != 2 or anchors.shape[1] != 3:
@@ -83,6 +95,7 @@ def split_anchors(anchors_vox: np.ndarray, voxel_size_m: float,
 def box_sizes_from_samples(paths: list[str]) -> np.ndarray:
     """Sizes ``(N, 3)`` in voxels of every annotated object in the given scene ``.npz`` files."""
     from revealnet_core.data.sample import load_sample
+
     sizes = []
     for path in paths:
         sample = load_sample(path)
@@ -98,8 +111,14 @@ def save_anchors(path: str, anchors_vox: np.ndarray, voxel_size_m: float) -> Non
     """Write anchors as JSON: ``{'anchors_vox': [[dx, dy, dz], ...], 'voxel_size_m': v}``."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, 'w') as f:
-        json.dump({'anchors_vox': np.asarray(anchors_vox).round(3).tolist(),
-                   'voxel_size_m': float(voxel_size_m)}, f, indent=1)
+        json.dump(
+            {
+                'anchors_vox': np.asarray(anchors_vox).round(3).tolist(),
+                'voxel_size_m': float(voxel_size_m),
+            },
+            f,
+            indent=1,
+        )
 
 
 def load_anchors(path: str) -> np.ndarray:

@@ -17,6 +17,7 @@ def run(args) -> int:
     )
     from revealnet_core.model.config import LITE
     from revealnet_core.train import scene_paths
+
     sizes = box_sizes_from_samples(scene_paths(args.data))
     anchors = kmeans_anchors(sizes, args.k, seed=args.seed)
     save_anchors(args.out, anchors, LITE.voxel_size_m)

@@ -13,8 +13,9 @@ import torch
 from torch import nn
 
 
-def conv_norm_relu(in_channels: int, out_channels: int, kernel: int, stride: int = 1,
-                   transposed: bool = False) -> nn.Sequential:
+def conv_norm_relu(
+    in_channels: int, out_channels: int, kernel: int, stride: int = 1, transposed: bool = False
+) -> nn.Sequential:
     """Conv3d (or ConvTranspose3d) -> InstanceNorm3d -> ReLU; 'same' padding for stride 1."""
     if transposed:
         conv = nn.ConvTranspose3d(in_channels, out_channels, kernel, stride=stride)
@@ -31,8 +32,11 @@ class ResBlock(nn.Module):
         super().__init__()
         half = max(1, channels // 2)
         self.body = nn.Sequential(
-            conv_norm_relu(channels, half, 1), conv_norm_relu(half, half, 3),
-            nn.Conv3d(half, channels, 1), nn.InstanceNorm3d(channels, affine=True))
+            conv_norm_relu(channels, half, 1),
+            conv_norm_relu(half, half, 3),
+            nn.Conv3d(half, channels, 1),
+            nn.InstanceNorm3d(channels, affine=True),
+        )
         self.relu = nn.ReLU(inplace=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -47,18 +51,28 @@ class Backbone(nn.Module):
     'proxy': (B, 1, X, Y, Z) logits}``; :meth:`output_shape` gives channels and strides.
     """
 
-    def __init__(self, stream_channels: int, encoder_channels: int, decoder_channels: int,
-                 f5_channels: int, color_channels: int = 0):
+    def __init__(
+        self,
+        stream_channels: int,
+        encoder_channels: int,
+        decoder_channels: int,
+        f5_channels: int,
+        color_channels: int = 0,
+    ):
         super().__init__()
         S, E, D, F = stream_channels, encoder_channels, decoder_channels, f5_channels
         self.geometry = nn.Sequential(conv_norm_relu(2, S, 2, stride=2), ResBlock(S))
-        self.color = (nn.Sequential(conv_norm_relu(color_channels, S, 2, stride=2), ResBlock(S))
-                      if color_channels > 0 else None)
+        self.color = (
+            nn.Sequential(conv_norm_relu(color_channels, S, 2, stride=2), ResBlock(S))
+            if color_channels > 0
+            else None
+        )
         f1 = 2 * S if self.color is not None else S
         self.combine2 = nn.Sequential(conv_norm_relu(f1, E, 2, stride=2), ResBlock(E))
         self.encoder3 = nn.Sequential(conv_norm_relu(E, E, 3), ResBlock(E))
-        self.skip4 = nn.Sequential(conv_norm_relu(2 * E, D, 2, stride=2, transposed=True),
-                                   ResBlock(D))
+        self.skip4 = nn.Sequential(
+            conv_norm_relu(2 * E, D, 2, stride=2, transposed=True), ResBlock(D)
+        )
         self.decoder5 = conv_norm_relu(D + f1, F, 2, stride=2, transposed=True)
         self.join5 = nn.Sequential(conv_norm_relu(F + 2, F, 3), ResBlock(F))
         self.proxy = nn.Conv3d(F, 1, 1)
@@ -73,14 +87,14 @@ class Backbone(nn.Module):
             raise ValueError(f'x must be (B, 2, X, Y, Z), got {tuple(x.shape)}')
         if any(n % 4 for n in x.shape[2:]):
             raise ValueError(f'spatial dims must be multiples of 4, got {tuple(x.shape[2:])}')
-        f1 = self.geometry(x)                                           # (B, S, /2)
+        f1 = self.geometry(x)  # (B, S, /2)
         if self.color is not None:
             if color is None:
                 raise ValueError('this backbone has a colour stream: pass the colour volume')
-            f1 = torch.cat([f1, self.color(color)], dim=1)               # (B, 2S, /2)
-        f2 = self.combine2(f1)                                          # (B, E, /4)
-        f3 = self.encoder3(f2)                                          # (B, E, /4)
-        f4 = self.skip4(torch.cat([f2, f3], dim=1))                     # (B, D, /2)
-        f5 = self.decoder5(torch.cat([f4, f1], dim=1))                  # (B, F, /1)
+            f1 = torch.cat([f1, self.color(color)], dim=1)  # (B, 2S, /2)
+        f2 = self.combine2(f1)  # (B, E, /4)
+        f3 = self.encoder3(f2)  # (B, E, /4)
+        f4 = self.skip4(torch.cat([f2, f3], dim=1))  # (B, D, /2)
+        f5 = self.decoder5(torch.cat([f4, f1], dim=1))  # (B, F, /1)
         f5 = self.join5(torch.cat([f5, x], dim=1))
         return {'f2': f2, 'f3': f3, 'f5': f5, 'proxy': self.proxy(f5)}

@@ -21,9 +21,16 @@ FORMAT = 'revealnet-checkpoint'
 VERSION = 1
 
 
-def save_checkpoint(path: str, model: RevealNet, anchors_vox, optimizer=None, scheduler=None,
-                    step: int = 0, train_config: dict | None = None,
-                    extra: dict | None = None) -> None:
+def save_checkpoint(
+    path: str,
+    model: RevealNet,
+    anchors_vox,
+    optimizer=None,
+    scheduler=None,
+    step: int = 0,
+    train_config: dict | None = None,
+    extra: dict | None = None,
+) -> None:
     """
     Write a checkpoint atomically (temporary file + rename, so an interrupted save never leaves
     a truncated file behind). ``model`` may be wrapped in DDP.
@@ -65,7 +72,7 @@ def load_checkpoint(path: str, map_location='cpu') -> dict:
         raise FileNotFoundError(f'RevealNet weights file not found: {path}')
     try:
         state = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:   # torch raises many types for corrupt / foreign / unsafe files
+    except Exception as e:  # torch raises many types for corrupt / foreign / unsafe files
         raise ValueError(f'{path} is not a readable RevealNet checkpoint: {e}') from e
     if not isinstance(state, dict) or state.get('format') != FORMAT:
         raise ValueError(f'{path} is not a RevealNet checkpoint (missing format marker)')
@@ -75,13 +82,16 @@ def load_checkpoint(path: str, map_location='cpu') -> dict:
         if key not in state:
             raise ValueError(f'{path} is not a complete RevealNet checkpoint: no {key!r}')
     if list(state['class_names']) != list(CLASS_NAMES):
-        raise ValueError(f'{path}: trained for classes {state["class_names"]}, this code uses '
-                         f'{list(CLASS_NAMES)}')
+        raise ValueError(
+            f'{path}: trained for classes {state["class_names"]}, this code uses '
+            f'{list(CLASS_NAMES)}'
+        )
     return state
 
 
-def model_from_checkpoint(state: dict, device='cpu', path: str = '<checkpoint>'
-                          ) -> tuple[RevealNet, np.ndarray]:
+def model_from_checkpoint(
+    state: dict, device='cpu', path: str = '<checkpoint>'
+) -> tuple[RevealNet, np.ndarray]:
     """Build the model of a loaded checkpoint and load its weights; returns (model, anchors)."""
     try:
         config = ModelConfig.from_dict(dict(state['config']))

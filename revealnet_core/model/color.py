@@ -42,17 +42,20 @@ class ColorViews:
         return int(self.images.shape[0])
 
     @classmethod
-    def from_keyframes(cls, keyframes: Keyframes, origin_m, voxel_size_m: float,
-                       device='cpu') -> 'ColorViews':
+    def from_keyframes(
+        cls, keyframes: Keyframes, origin_m, voxel_size_m: float, device='cpu'
+    ) -> 'ColorViews':
         images = torch.from_numpy(np.ascontiguousarray(keyframes.images)).to(device)
         return cls(
             images=images.permute(0, 3, 1, 2).float() / 255.0,
             depths_m=torch.from_numpy(np.ascontiguousarray(keyframes.depths_m)).float().to(device),
             K=torch.from_numpy(np.ascontiguousarray(keyframes.K)).float().to(device),
-            T_world_cam=torch.from_numpy(
-                np.ascontiguousarray(keyframes.T_world_cam)).double().to(device),
+            T_world_cam=torch.from_numpy(np.ascontiguousarray(keyframes.T_world_cam))
+            .double()
+            .to(device),
             origin_m=tuple(float(v) for v in origin_m),
-            voxel_size_m=float(voxel_size_m))
+            voxel_size_m=float(voxel_size_m),
+        )
 
 
 class ColorEncoder(nn.Module):
@@ -69,30 +72,40 @@ class ColorEncoder(nn.Module):
             raise ValueError(f'hidden_channels must have 2 entries, got {hidden_channels}')
         c0, c1 = hidden_channels
         self.layers = nn.Sequential(
-            nn.Conv2d(3, c0, 3, stride=2, padding=1), nn.ReLU(inplace=True),
-            nn.Conv2d(c0, c1, 3, stride=2, padding=1), nn.ReLU(inplace=True),
-            nn.Conv2d(c1, out_channels, 3, padding=1), nn.ReLU(inplace=True))
+            nn.Conv2d(3, c0, 3, stride=2, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(c0, c1, 3, stride=2, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(c1, out_channels, 3, padding=1),
+            nn.ReLU(inplace=True),
+        )
         self.out_channels = out_channels
         self.stride = 4
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f'images must be (V, 3, H, W), got {tuple(images.shape)}')
-        return self.layers((images - 0.45) / 0.25)   # (V, C, H/4, W/4)
+        return self.layers((images - 0.45) / 0.25)  # (V, C, H/4, W/4)
 
 
-def surface_candidates(tsdf_vox: torch.Tensor, known: torch.Tensor,
-                       band_vox: float) -> torch.Tensor:
+def surface_candidates(
+    tsdf_vox: torch.Tensor, known: torch.Tensor, band_vox: float
+) -> torch.Tensor:
     """Voxels that can receive colour: ``(X, Y, Z)`` bool, known and ``|tsdf| < band_vox``."""
     if tsdf_vox.shape != known.shape or tsdf_vox.ndim != 3:
         raise ValueError(
             f'tsdf_vox and known must be the same (X, Y, Z), got {tuple(tsdf_vox.shape)} and '
-            f'{tuple(known.shape)}')
+            f'{tuple(known.shape)}'
+        )
     return known.bool() & (tsdf_vox.abs() < band_vox)
 
 
-def back_project(features: torch.Tensor, views: ColorViews, candidates: torch.Tensor,
-                 depth_tolerance_vox: float = 1.0) -> torch.Tensor:
+def back_project(
+    features: torch.Tensor,
+    views: ColorViews,
+    candidates: torch.Tensor,
+    depth_tolerance_vox: float = 1.0,
+) -> torch.Tensor:
     """
     Max-pool 2D features of all views into the voxels of a grid.
 
@@ -116,7 +129,7 @@ def back_project(features: torch.Tensor, views: ColorViews, candidates: torch.Te
     X, Y, Z = candidates.shape
     H, W = views.depths_m.shape[-2:]
     out = features.new_zeros(C, X * Y * Z)
-    lin = torch.nonzero(candidates.reshape(-1), as_tuple=False)[:, 0]      # (M,)
+    lin = torch.nonzero(candidates.reshape(-1), as_tuple=False)[:, 0]  # (M,)
     M = lin.numel()
     if V == 0 or M == 0:
         return out.reshape(C, X, Y, Z)
@@ -127,14 +140,14 @@ def back_project(features: torch.Tensor, views: ColorViews, candidates: torch.Te
     origin = torch.as_tensor(views.origin_m, dtype=torch.float64, device=device)
     # Camera-frame coordinates relative to the grid origin (float32 keeps precision: the origin
     # offset is folded into the translation in float64).
-    T_cam_world = torch.linalg.inv(views.T_world_cam.to(device).double())   # (V, 4, 4)
+    T_cam_world = torch.linalg.inv(views.T_world_cam.to(device).double())  # (V, 4, 4)
     R = T_cam_world[:, :3, :3]
-    t = T_cam_world[:, :3, 3] + (R @ origin[:, None])[..., 0]                # (V, 3)
+    t = T_cam_world[:, :3, 3] + (R @ origin[:, None])[..., 0]  # (V, 3)
     # Projection matrices P = K [R | t] (grid-relative), so one product gives (u z, v z, z).
     K = views.K.to(device).double()
-    P_rot = (K @ R).float()                                                 # (V, 3, 3)
-    P_t = (K @ t[..., None])[..., 0].float()                                # (V, 3)
-    centers = (torch.stack([ix, iy, iz], dim=-1).float() + 0.5) * vs        # (M, 3)
+    P_rot = (K @ R).float()  # (V, 3, 3)
+    P_t = (K @ t[..., None])[..., 0].float()  # (V, 3)
+    centers = (torch.stack([ix, iy, iz], dim=-1).float() + 0.5) * vs  # (M, 3)
     depth_flat = views.depths_m.to(device).float().reshape(-1)
     tol_m = depth_tolerance_vox * vs
     pair_voxel, pair_cell = [], []
@@ -151,7 +164,7 @@ def back_project(features: torch.Tensor, views: ColorViews, candidates: torch.Te
         ui = torch.floor(uvz[..., 0] * inv_z + 0.5)
         vi = torch.floor(uvz[..., 1] * inv_z + 0.5)
         ok = front & (ui >= 0) & (ui <= W - 1) & (vi >= 0) & (vi <= H - 1)
-        flat = torch.nonzero(ok.reshape(-1), as_tuple=False)[:, 0]         # in-image pairs
+        flat = torch.nonzero(ok.reshape(-1), as_tuple=False)[:, 0]  # in-image pairs
         mm, view = flat // V, flat % V
         uu, vvi, zz = ui.reshape(-1)[flat].long(), vi.reshape(-1)[flat].long(), z.reshape(-1)[flat]
         d = depth_flat[(view * H + vvi) * W + uu]
@@ -164,8 +177,9 @@ def back_project(features: torch.Tensor, views: ColorViews, candidates: torch.Te
     if pair_voxel.numel() == 0:
         return out.reshape(C, X, Y, Z)
     flat = features.permute(0, 2, 3, 1).reshape(V * h * w, C)
-    gathered = flat[pair_cell]                                              # (P, C)
+    gathered = flat[pair_cell]  # (P, C)
     pooled = features.new_zeros(M, C).scatter_reduce(
-        0, pair_voxel[:, None].expand(-1, C), gathered, reduce='amax', include_self=False)
+        0, pair_voxel[:, None].expand(-1, C), gathered, reduce='amax', include_self=False
+    )
     out = out.index_copy(1, lin, pooled.t())
     return out.reshape(C, X, Y, Z)

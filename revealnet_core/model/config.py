@@ -20,24 +20,24 @@ class ModelConfig:
     num_classes: int = NUM_CLASSES
     voxel_size_m: float = 0.0469
     # Ablation switches (paper Tables 1-3).
-    use_color: bool = True           # colour stream; False = geometry only ('no color')
-    use_proxy_loss: bool = True      # scene-level completion loss on F5 ('no proxy')
-    use_completion: bool = True      # instance completion head ('no completion')
+    use_color: bool = True  # colour stream; False = geometry only ('no color')
+    use_proxy_loss: bool = True  # scene-level completion loss on F5 ('no proxy')
+    use_completion: bool = True  # instance completion head ('no completion')
     # Colour: 2D encoder (RGB 160 x 120 -> stride 4 feature map) and back-projection.
     color_hidden_channels: tuple[int, ...] = (16, 16)
-    color_feature_channels: int = 16      # paper: 128 (3D-SIS's ENet features)
-    depth_tolerance_vox: float = 1.0      # |voxel camera depth - frame depth| <= this * voxel
-    surface_band_vox: float = 1.5         # only voxels with known |tsdf| < this are projected
+    color_feature_channels: int = 16  # paper: 128 (3D-SIS's ENet features)
+    depth_tolerance_vox: float = 1.0  # |voxel camera depth - frame depth| <= this * voxel
+    surface_band_vox: float = 1.5  # only voxels with known |tsdf| < this are projected
     # Backbone (stride 4 encoder, decoder back to full resolution).
-    stream_channels: int = 8              # geometry0 / color1 (paper 32)
-    encoder_channels: int = 32            # F2 / F3 (paper 128)
-    decoder_channels: int = 16            # F4 (paper 64)
-    f5_channels: int = 16                 # F5 (paper 32)
+    stream_channels: int = 8  # geometry0 / color1 (paper 32)
+    encoder_channels: int = 32  # F2 / F3 (paper 128)
+    decoder_channels: int = 16  # F4 (paper 64)
+    f5_channels: int = 16  # F5 (paper 32)
     # RPN.
-    rpn_channels: int = 32                # paper 256
+    rpn_channels: int = 32  # paper 256
     rpn_positive_iou: float = 0.35
     rpn_negative_iou: float = 0.15
-    rpn_batch_size: int = 64              # anchors per crop for the objectness loss
+    rpn_batch_size: int = 64  # anchors per crop for the objectness loss
     rpn_pre_nms_train: int = 512
     rpn_post_nms_train: int = 64
     rpn_pre_nms_test: int = 2000
@@ -45,17 +45,17 @@ class ModelConfig:
     rpn_nms_iou: float = 0.5
     # Classification head.
     roi_size: int = 4
-    mlp_channels: tuple[int, ...] = (128, 64, 64)   # paper (256, 128, 128)
-    cls_batch_size: int = 16              # proposals per crop for the classification loss
+    mlp_channels: tuple[int, ...] = (128, 64, 64)  # paper (256, 128, 128)
+    cls_batch_size: int = 16  # proposals per crop for the classification loss
     cls_positive_iou: float = 0.5
     cls_positive_fraction: float = 0.5
     # Completion head.
-    completion_channels: int = 8          # paper 32 (= F5)
+    completion_channels: int = 8  # paper 32 (= F5)
     completion_kernels: tuple[int, ...] = (9, 7, 5, 3, 1)
-    completion_iou: float = 0.5           # proposals with IoU >= this to a GT box train it
-    completion_max_boxes: int = 8         # per crop (GT boxes + positive proposals)
-    completion_margin_vox: int = 2        # crop = box grown by this per side (paper: 0)
-    completion_iou_loss_weight: float = 0.0   # + w * (1 - soft IoU) per box (paper: 0, BCE only)
+    completion_iou: float = 0.5  # proposals with IoU >= this to a GT box train it
+    completion_max_boxes: int = 8  # per crop (GT boxes + positive proposals)
+    completion_margin_vox: int = 2  # crop = box grown by this per side (paper: 0)
+    completion_iou_loss_weight: float = 0.0  # + w * (1 - soft IoU) per box (paper: 0, BCE only)
     # Anchors: any axis above this is a 'large' anchor on F3 (paper: 1.125 m).
     large_anchor_m: float = 1.125
 
@@ -64,14 +64,23 @@ class ModelConfig:
             raise ValueError(f'num_classes must be >= 1, got {self.num_classes}')
         if self.completion_margin_vox < 0:
             raise ValueError(
-                f'completion_margin_vox must be >= 0, got {self.completion_margin_vox}')
+                f'completion_margin_vox must be >= 0, got {self.completion_margin_vox}'
+            )
         if not self.completion_iou_loss_weight >= 0:
-            raise ValueError(f'completion_iou_loss_weight must be >= 0, '
-                             f'got {self.completion_iou_loss_weight}')
+            raise ValueError(
+                f'completion_iou_loss_weight must be >= 0, got {self.completion_iou_loss_weight}'
+            )
         if len(self.completion_kernels) < 1 or any(k % 2 == 0 for k in self.completion_kernels):
             raise ValueError(f'completion_kernels must be odd, got {self.completion_kernels}')
-        for name in ('stream_channels', 'encoder_channels', 'decoder_channels', 'f5_channels',
-                     'rpn_channels', 'completion_channels', 'color_feature_channels'):
+        for name in (
+            'stream_channels',
+            'encoder_channels',
+            'decoder_channels',
+            'f5_channels',
+            'rpn_channels',
+            'completion_channels',
+            'color_feature_channels',
+        ):
             if getattr(self, name) < 2:
                 raise ValueError(f'{name} must be >= 2, got {getattr(self, name)}')
 

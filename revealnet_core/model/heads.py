@@ -35,8 +35,9 @@ class ClassificationHead(nn.Module):
         return self.cls(h), self.bbox(h).reshape(-1, self.num_classes, 6)
 
 
-def box_crop_bounds(box_vox: torch.Tensor, dims, min_size: int = 2,
-                    margin: int = 0) -> tuple[list, list]:
+def box_crop_bounds(
+    box_vox: torch.Tensor, dims, min_size: int = 2, margin: int = 0
+) -> tuple[list, list]:
     """
     Integer voxel range ``[lo, hi)`` per axis covering a box grown by ``margin`` voxels on every
     side, clipped to ``dims``.
@@ -69,8 +70,14 @@ class CompletionHead(nn.Module):
     can still be completed whole (and a margin of empty space is learnt to stay empty).
     """
 
-    def __init__(self, in_channels: int, channels: int, num_classes: int,
-                 kernels: tuple[int, ...] = (9, 7, 5, 3, 1), margin_vox: int = 0):
+    def __init__(
+        self,
+        in_channels: int,
+        channels: int,
+        num_classes: int,
+        kernels: tuple[int, ...] = (9, 7, 5, 3, 1),
+        margin_vox: int = 0,
+    ):
         super().__init__()
         self.margin_vox = int(margin_vox)
         layers, c = [], in_channels
@@ -80,8 +87,9 @@ class CompletionHead(nn.Module):
         layers.append(nn.Conv3d(c, num_classes, kernels[-1], padding=kernels[-1] // 2))
         self.layers = nn.Sequential(*layers)
 
-    def forward(self, f5: torch.Tensor, boxes_vox: torch.Tensor, classes: torch.Tensor,
-                dims=None) -> list[tuple[torch.Tensor, list]]:
+    def forward(
+        self, f5: torch.Tensor, boxes_vox: torch.Tensor, classes: torch.Tensor, dims=None
+    ) -> list[tuple[torch.Tensor, list]]:
         """
         Occupancy logits of each box's class channel.
 
@@ -98,6 +106,6 @@ class CompletionHead(nn.Module):
         out = []
         for box, cls in zip(boxes_vox, classes.tolist()):
             lo, hi = box_crop_bounds(box, dims, margin=self.margin_vox)
-            crop = f5[:, :, lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+            crop = f5[:, :, lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
             out.append((self.layers(crop)[0, cls], lo))
         return out

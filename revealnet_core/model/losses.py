@@ -19,8 +19,9 @@ def objectness_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     return F.binary_cross_entropy_with_logits(logits, labels.to(logits.dtype))
 
 
-def box_loss(deltas: torch.Tensor, target_deltas: torch.Tensor,
-             delta: float = 1.0) -> torch.Tensor:
+def box_loss(
+    deltas: torch.Tensor, target_deltas: torch.Tensor, delta: float = 1.0
+) -> torch.Tensor:
     """
     Huber loss on box deltas ``(N, 6)``: ``0.5 x^2`` for ``|x| <= delta``, else
     ``delta (|x| - 0.5 delta)``; summed over the six values, averaged over boxes.
@@ -49,8 +50,9 @@ def soft_iou(probs: torch.Tensor, target: torch.Tensor, eps: float = 1.0) -> tor
     return (inter + eps) / ((probs + t - probs * t).sum() + eps)
 
 
-def completion_loss(logits: list[torch.Tensor], targets: list[torch.Tensor],
-                    soft_iou_weight: float = 0.0) -> torch.Tensor:
+def completion_loss(
+    logits: list[torch.Tensor], targets: list[torch.Tensor], soft_iou_weight: float = 0.0
+) -> torch.Tensor:
     """
     Instance completion: mean over boxes of the per-voxel mean BCE of each box's occupancy
     logits ``(dx, dy, dz)`` against its target (GT complete mask restricted to the box), plus

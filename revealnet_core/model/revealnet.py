@@ -66,9 +66,15 @@ class Detections:
 class RevealNet(nn.Module):
     """Colour encoder + back-projection, backbone, RPN, classification and completion heads."""
 
-    def __init__(self, config: ModelConfig, backbone: Backbone, rpn: RPN,
-                 box_head: ClassificationHead, completion_head: CompletionHead | None = None,
-                 color_encoder: ColorEncoder | None = None):
+    def __init__(
+        self,
+        config: ModelConfig,
+        backbone: Backbone,
+        rpn: RPN,
+        box_head: ClassificationHead,
+        completion_head: CompletionHead | None = None,
+        color_encoder: ColorEncoder | None = None,
+    ):
         super().__init__()
         self.config = config
         self.backbone = backbone
@@ -91,11 +97,13 @@ class RevealNet(nn.Module):
         if self.color_encoder is not None:
             C = self.color_encoder.out_channels
             if views is not None and len(views) > 0:
-                candidates = surface_candidates(x[0, 0], x[0, 1] > 0.5,
-                                                self.config.surface_band_vox)
+                candidates = surface_candidates(
+                    x[0, 0], x[0, 1] > 0.5, self.config.surface_band_vox
+                )
                 feat2d = self.color_encoder(views.images.to(x.device))
-                color = back_project(feat2d, views, candidates,
-                                     self.config.depth_tolerance_vox)[None]
+                color = back_project(feat2d, views, candidates, self.config.depth_tolerance_vox)[
+                    None
+                ]
             else:
                 color = x.new_zeros(1, C, *dims)
             color = F.pad(color, (0, pad[2], 0, pad[1], 0, pad[0]))
@@ -114,8 +122,13 @@ class RevealNet(nn.Module):
         return pooled
 
     # ---------------------------------------------------------------- training
-    def forward(self, x: torch.Tensor, views: ColorViews | None, targets: Targets,
-                generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+    def forward(
+        self,
+        x: torch.Tensor,
+        views: ColorViews | None,
+        targets: Targets,
+        generator: torch.Generator | None = None,
+    ) -> dict[str, torch.Tensor]:
         """
         Training losses of one crop.
 
@@ -129,7 +142,8 @@ class RevealNet(nn.Module):
         complete = targets.complete.to(x.device).bool()
         if complete.shape != (gt.shape[0], *dims):
             raise ValueError(
-                f'targets.complete must be ({gt.shape[0]}, {dims}), got {tuple(complete.shape)}')
+                f'targets.complete must be ({gt.shape[0]}, {dims}), got {tuple(complete.shape)}'
+            )
         feats = self.features(x, views)
         out = {}
         # RPN.
@@ -139,8 +153,15 @@ class RevealNet(nn.Module):
         out['objectness'] = L.objectness_loss(logits[idx], labels[idx])
         pos = idx[labels[idx] == 1]
         rpn_box = L.box_loss(deltas[pos], encode_deltas(gt[match[pos]], anchors[pos]))
-        proposals, _ = select_proposals(anchors, logits, deltas, dims, cfg.rpn_pre_nms_train,
-                                        cfg.rpn_post_nms_train, cfg.rpn_nms_iou)
+        proposals, _ = select_proposals(
+            anchors,
+            logits,
+            deltas,
+            dims,
+            cfg.rpn_pre_nms_train,
+            cfg.rpn_post_nms_train,
+            cfg.rpn_nms_iou,
+        )
         # Classification and box refinement on sampled proposals plus the GT boxes.
         rois = torch.cat([proposals, gt])
         if gt.shape[0]:
@@ -149,11 +170,15 @@ class RevealNet(nn.Module):
             roi_iou = rois.new_zeros(rois.shape[0])
             roi_gt = torch.zeros(rois.shape[0], dtype=torch.long, device=x.device)
         positive = roi_iou >= cfg.cls_positive_iou
-        sel = sample_labels(positive.long(), cfg.cls_batch_size, cfg.cls_positive_fraction,
-                            generator)
+        sel = sample_labels(
+            positive.long(), cfg.cls_batch_size, cfg.cls_positive_fraction, generator
+        )
         cls_logits, cls_deltas = self.box_head(self._pool(feats, rois[sel]))
-        cls_labels = torch.where(positive[sel], gt_cls[roi_gt[sel]] if gt.shape[0] else
-                                 roi_gt[sel], torch.full_like(roi_gt[sel], cfg.num_classes))
+        cls_labels = torch.where(
+            positive[sel],
+            gt_cls[roi_gt[sel]] if gt.shape[0] else roi_gt[sel],
+            torch.full_like(roi_gt[sel], cfg.num_classes),
+        )
         out['class'] = L.classification_loss(cls_logits, cls_labels)
         p = torch.nonzero(positive[sel], as_tuple=False)[:, 0]
         refine = cls_deltas[p, cls_labels[p]]
@@ -163,22 +188,32 @@ class RevealNet(nn.Module):
         out['completion'] = x.new_zeros(())
         num_completion = 0
         if self.completion_head is not None and gt.shape[0]:
-            prop_iou, prop_gt = (box_iou(proposals, gt).max(dim=1) if proposals.shape[0]
-                                 else (proposals.new_zeros(0), roi_gt[:0]))
+            prop_iou, prop_gt = (
+                box_iou(proposals, gt).max(dim=1)
+                if proposals.shape[0]
+                else (proposals.new_zeros(0), roi_gt[:0])
+            )
             good = torch.nonzero(prop_iou >= cfg.completion_iou, as_tuple=False)[:, 0]
             gt_order = torch.randperm(gt.shape[0], generator=generator).to(x.device)
             prop_order = good[torch.randperm(good.numel(), generator=generator).to(x.device)]
-            boxes = torch.cat([gt[gt_order], proposals[prop_order]])[:cfg.completion_max_boxes]
-            which = torch.cat([gt_order, prop_gt[prop_order]])[:cfg.completion_max_boxes]
+            boxes = torch.cat([gt[gt_order], proposals[prop_order]])[: cfg.completion_max_boxes]
+            which = torch.cat([gt_order, prop_gt[prop_order]])[: cfg.completion_max_boxes]
             preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
-            targets_c = [complete[g, lo[0]:lo[0] + p.shape[0], lo[1]:lo[1] + p.shape[1],
-                                  lo[2]:lo[2] + p.shape[2]]
-                         for g, (p, lo) in zip(which.tolist(), preds)]
-            out['completion'] = L.completion_loss([p for p, _ in preds], targets_c,
-                                                  cfg.completion_iou_loss_weight)
+            targets_c = [
+                complete[
+                    g,
+                    lo[0] : lo[0] + p.shape[0],
+                    lo[1] : lo[1] + p.shape[1],
+                    lo[2] : lo[2] + p.shape[2],
+                ]
+                for g, (p, lo) in zip(which.tolist(), preds)
+            ]
+            out['completion'] = L.completion_loss(
+                [p for p, _ in preds], targets_c, cfg.completion_iou_loss_weight
+            )
             num_completion = len(preds)
         # Scene-level proxy completion on F5.
-        proxy = feats['proxy'][0, 0, :dims[0], :dims[1], :dims[2]]
+        proxy = feats['proxy'][0, 0, : dims[0], : dims[1], : dims[2]]
         union = complete.any(dim=0) if gt.shape[0] else torch.zeros_like(proxy, dtype=torch.bool)
         out['proxy'] = L.proxy_loss(proxy, union)
         total = out['objectness'] + out['box'] + out['class']
@@ -187,17 +222,24 @@ class RevealNet(nn.Module):
         if cfg.use_proxy_loss:
             total = total + out['proxy']
         else:
-            total = total + 0.0 * out['proxy']   # keeps the proxy conv in the graph for DDP
+            total = total + 0.0 * out['proxy']  # keeps the proxy conv in the graph for DDP
         out['total'] = total
         out['num_completion'] = torch.tensor(float(num_completion))
         return out
 
     # ---------------------------------------------------------------- inference
     @torch.no_grad()
-    def detect(self, x: torch.Tensor, views: ColorViews | None = None,
-               score_threshold: float = 0.5, nms_iou: float = 0.3,
-               max_detections: int = 64, mask_box_weight: float = 0.0,
-               mask_scoring: bool = False, recomplete: bool = False) -> Detections:
+    def detect(
+        self,
+        x: torch.Tensor,
+        views: ColorViews | None = None,
+        score_threshold: float = 0.5,
+        nms_iou: float = 0.3,
+        max_detections: int = 64,
+        mask_box_weight: float = 0.0,
+        mask_scoring: bool = False,
+        recomplete: bool = False,
+    ) -> Detections:
         """
         Detect and complete the objects of one scene (class-wise NMS on refined boxes).
 
@@ -218,10 +260,17 @@ class RevealNet(nn.Module):
         dims = tuple(x.shape[2:])
         feats = self.features(x, views)
         anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
-        proposals, _ = select_proposals(anchors, logits, deltas, dims, cfg.rpn_pre_nms_test,
-                                        cfg.rpn_post_nms_test, cfg.rpn_nms_iou)
+        proposals, _ = select_proposals(
+            anchors,
+            logits,
+            deltas,
+            dims,
+            cfg.rpn_pre_nms_test,
+            cfg.rpn_post_nms_test,
+            cfg.rpn_nms_iou,
+        )
         cls_logits, cls_deltas = self.box_head(self._pool(feats, proposals))
-        probs = torch.softmax(cls_logits, dim=1)[:, :cfg.num_classes]
+        probs = torch.softmax(cls_logits, dim=1)[:, : cfg.num_classes]
         scores, classes = probs.max(dim=1) if probs.shape[0] else (probs[:, 0], probs[:, 0].long())
         refined = decode_deltas(cls_deltas[torch.arange(classes.numel()), classes], proposals)
         hi = torch.as_tensor([float(d) for d in dims], device=x.device).repeat(2)
@@ -231,13 +280,18 @@ class RevealNet(nn.Module):
         # Class-wise NMS: shift each class far apart along x so boxes of different classes
         # never overlap.
         shift = (classes.float() * (max(dims) + 10.0))[:, None]
-        keep = nms_3d(refined + torch.cat([shift, shift.new_zeros(shift.shape[0], 2)] * 2, 1),
-                      scores, nms_iou, max_keep=max_detections)
+        keep = nms_3d(
+            refined + torch.cat([shift, shift.new_zeros(shift.shape[0], 2)] * 2, 1),
+            scores,
+            nms_iou,
+            max_keep=max_detections,
+        )
         refined, scores, classes = refined[keep], scores[keep], classes[keep]
         masks, offsets, probs = [], [], []
         if self.completion_head is not None and cfg.use_completion:
-            masks, offsets, probs, maskness = self._complete(feats['f5'], refined, classes, dims,
-                                                             mask_scoring)
+            masks, offsets, probs, maskness = self._complete(
+                feats['f5'], refined, classes, dims, mask_scoring
+            )
             if mask_scoring and masks:
                 scores = scores * torch.stack(maskness).to(scores.dtype)
                 keep = torch.nonzero(scores >= score_threshold, as_tuple=False)[:, 0]
@@ -249,21 +303,27 @@ class RevealNet(nn.Module):
             if mask_box_weight > 0 and masks:
                 refined = _blend_mask_boxes(refined, masks, offsets, mask_box_weight)
                 if recomplete:
-                    masks, offsets, probs, _ = self._complete(feats['f5'], refined, classes,
-                                                              dims)
+                    masks, offsets, probs, _ = self._complete(feats['f5'], refined, classes, dims)
                     refined = _blend_mask_boxes(refined, masks, offsets, mask_box_weight)
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
-            surface = torch.from_numpy(observed_surface(
-                x[0, 0].cpu().numpy(), x[0, 1].cpu().numpy() > 0.5)).to(x.device)
+            surface = torch.from_numpy(
+                observed_surface(x[0, 0].cpu().numpy(), x[0, 1].cpu().numpy() > 0.5)
+            ).to(x.device)
             for box in refined:
                 lo, hi_b = box_crop_bounds(box, dims)
-                masks.append(surface[lo[0]:hi_b[0], lo[1]:hi_b[1], lo[2]:hi_b[2]].clone())
+                masks.append(surface[lo[0] : hi_b[0], lo[1] : hi_b[1], lo[2] : hi_b[2]].clone())
                 offsets.append(lo)
         return Detections(refined, scores, classes, masks, offsets, probs)
 
-    def _complete(self, f5: torch.Tensor, boxes: torch.Tensor, classes: torch.Tensor, dims,
-                  confidences: bool = False) -> tuple[list, list, list, list]:
+    def _complete(
+        self,
+        f5: torch.Tensor,
+        boxes: torch.Tensor,
+        classes: torch.Tensor,
+        dims,
+        confidences: bool = False,
+    ) -> tuple[list, list, list, list]:
         """
         Masks (probability > 0.5), crop offsets, probabilities and, if asked, mean mask
         probabilities.
@@ -275,8 +335,7 @@ class RevealNet(nn.Module):
             offsets.append(lo)
             probs.append(prob)
             if confidences:
-                maskness.append(prob[masks[-1]].mean() if masks[-1].any()
-                                else prob.new_zeros(()))
+                maskness.append(prob[masks[-1]].mean() if masks[-1].any() else prob.new_zeros(()))
         return masks, offsets, probs, maskness
 
 
@@ -296,8 +355,9 @@ def mask_box(mask: torch.Tensor, lo: list[int]) -> torch.Tensor | None:
     return torch.cat([idx.min(dim=0).values + offset, idx.max(dim=0).values + offset])
 
 
-def _blend_mask_box(box: torch.Tensor, mask: torch.Tensor, lo: list[int],
-                    weight: float) -> torch.Tensor:
+def _blend_mask_box(
+    box: torch.Tensor, mask: torch.Tensor, lo: list[int], weight: float
+) -> torch.Tensor:
     """``(6,)`` box moved ``weight`` of the way to :func:`mask_box` (unchanged if empty)."""
     m_box = mask_box(mask, lo)
     if m_box is None:
@@ -305,11 +365,13 @@ def _blend_mask_box(box: torch.Tensor, mask: torch.Tensor, lo: list[int],
     return (1.0 - weight) * box + weight * m_box.to(box.dtype)
 
 
-def _blend_mask_boxes(boxes: torch.Tensor, masks: list, offsets: list,
-                      weight: float) -> torch.Tensor:
+def _blend_mask_boxes(
+    boxes: torch.Tensor, masks: list, offsets: list, weight: float
+) -> torch.Tensor:
     """``(N, 6)`` boxes each moved ``weight`` of the way to its mask's box."""
-    return torch.stack([_blend_mask_box(box, mask, lo, weight)
-                        for box, mask, lo in zip(boxes, masks, offsets)])
+    return torch.stack(
+        [_blend_mask_box(box, mask, lo, weight) for box, mask, lo in zip(boxes, masks, offsets)]
+    )
 
 
 def build_model(config: ModelConfig, anchors_vox) -> RevealNet:
@@ -317,16 +379,38 @@ def build_model(config: ModelConfig, anchors_vox) -> RevealNet:
     anchors = np.asarray(anchors_vox, dtype=np.float32)
     small, large = split_anchors(anchors, config.voxel_size_m, config.large_anchor_m)
     color_channels = config.color_feature_channels if config.use_color else 0
-    backbone = Backbone(config.stream_channels, config.encoder_channels,
-                        config.decoder_channels, config.f5_channels, color_channels)
+    backbone = Backbone(
+        config.stream_channels,
+        config.encoder_channels,
+        config.decoder_channels,
+        config.f5_channels,
+        color_channels,
+    )
     shapes = backbone.output_shape()
-    rpn = RPN(shapes['f2'][0], config.rpn_channels, torch.from_numpy(anchors[small]),
-              torch.from_numpy(anchors[large]), stride=shapes['f2'][1])
-    box_head = ClassificationHead(shapes['f2'][0] * config.roi_size ** 3, config.mlp_channels,
-                                  config.num_classes)
-    completion = (CompletionHead(shapes['f5'][0], config.completion_channels, config.num_classes,
-                                 config.completion_kernels, config.completion_margin_vox)
-                  if config.use_completion else None)
-    encoder = (ColorEncoder(config.color_hidden_channels, config.color_feature_channels)
-               if config.use_color else None)
+    rpn = RPN(
+        shapes['f2'][0],
+        config.rpn_channels,
+        torch.from_numpy(anchors[small]),
+        torch.from_numpy(anchors[large]),
+        stride=shapes['f2'][1],
+    )
+    box_head = ClassificationHead(
+        shapes['f2'][0] * config.roi_size**3, config.mlp_channels, config.num_classes
+    )
+    completion = (
+        CompletionHead(
+            shapes['f5'][0],
+            config.completion_channels,
+            config.num_classes,
+            config.completion_kernels,
+            config.completion_margin_vox,
+        )
+        if config.use_completion
+        else None
+    )
+    encoder = (
+        ColorEncoder(config.color_hidden_channels, config.color_feature_channels)
+        if config.use_color
+        else None
+    )
     return RevealNet(config, backbone, rpn, box_head, completion, encoder)

@@ -11,8 +11,13 @@ import torch
 import torch.nn.functional as F
 
 
-def roi_pool_3d(feature: torch.Tensor, boxes_vox: torch.Tensor, stride: int,
-                output_size: int = 4, samples: int = 2) -> torch.Tensor:
+def roi_pool_3d(
+    feature: torch.Tensor,
+    boxes_vox: torch.Tensor,
+    stride: int,
+    output_size: int = 4,
+    samples: int = 2,
+) -> torch.Tensor:
     """
     Pool a feature map over boxes.
 
@@ -34,17 +39,18 @@ def roi_pool_3d(feature: torch.Tensor, boxes_vox: torch.Tensor, stride: int,
     S = output_size * samples
     if N == 0:
         return feature.new_zeros(0, C, output_size, output_size, output_size)
-    t = (torch.arange(S, device=feature.device, dtype=feature.dtype) + 0.5) / S   # (S,)
+    t = (torch.arange(S, device=feature.device, dtype=feature.dtype) + 0.5) / S  # (S,)
     lo, hi = boxes_vox[:, :3].to(feature.dtype), boxes_vox[:, 3:].to(feature.dtype)
-    pts = lo[:, None, :] + (hi - lo)[:, None, :] * t[None, :, None]   # (N, S, 3)
+    pts = lo[:, None, :] + (hi - lo)[:, None, :] * t[None, :, None]  # (N, S, 3)
     dims = torch.as_tensor(feature.shape[2:], device=feature.device, dtype=feature.dtype)
-    norm = pts / (stride * dims) * 2 - 1   # (N, S, 3)
+    norm = pts / (stride * dims) * 2 - 1  # (N, S, 3)
     gx = norm[:, :, None, None, 0].expand(N, S, S, S)
     gy = norm[:, None, :, None, 1].expand(N, S, S, S)
     gz = norm[:, None, None, :, 2].expand(N, S, S, S)
     # grid_sample's last axis is (W, H, D) = (z, y, x) for a (D, H, W) = (X, Y, Z) volume.
     grid = torch.stack([gz, gy, gx], dim=-1).reshape(1, N * S, S, S, 3)
-    sampled = F.grid_sample(feature, grid, mode='bilinear', padding_mode='border',
-                            align_corners=False)   # (1, C, N S, S, S)
-    sampled = sampled.reshape(C, N, S, S, S).transpose(0, 1)   # (N, C, S, S, S)
+    sampled = F.grid_sample(
+        feature, grid, mode='bilinear', padding_mode='border', align_corners=False
+    )  # (1, C, N S, S, S)
+    sampled = sampled.reshape(C, N, S, S, S).transpose(0, 1)  # (N, C, S, S, S)
     return F.max_pool3d(sampled, kernel_size=samples)

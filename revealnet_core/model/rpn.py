@@ -41,8 +41,10 @@ def grid_anchors(feature_dims, stride: int, sizes_vox: torch.Tensor) -> torch.Te
 
     The anchors of feature cell ``i`` are centred at ``(i + 0.5) * stride``.
     """
-    axes = [(torch.arange(int(n), device=sizes_vox.device, dtype=torch.float32) + 0.5) * stride
-            for n in feature_dims]
+    axes = [
+        (torch.arange(int(n), device=sizes_vox.device, dtype=torch.float32) + 0.5) * stride
+        for n in feature_dims
+    ]
     ctr = torch.stack(torch.meshgrid(*axes, indexing='ij'), dim=-1).reshape(-1, 1, 3)
     half = 0.5 * sizes_vox.float().reshape(1, -1, 3)
     return torch.cat([ctr - half, ctr + half], dim=-1).reshape(-1, 6)
@@ -80,21 +82,30 @@ class RPN(nn.Module):
     ``(N, 6)`` and the level ``(N,)`` (0 = F2, 1 = F3) of all anchors of both levels.
     """
 
-    def __init__(self, in_channels: int, channels: int, anchors_small: torch.Tensor,
-                 anchors_large: torch.Tensor, stride: int = 4):
+    def __init__(
+        self,
+        in_channels: int,
+        channels: int,
+        anchors_small: torch.Tensor,
+        anchors_large: torch.Tensor,
+        stride: int = 4,
+    ):
         super().__init__()
         self.stride = stride
         self.register_buffer('anchors_small', anchors_small.float().reshape(-1, 3))
         self.register_buffer('anchors_large', anchors_large.float().reshape(-1, 3))
-        self.small = (RPNLevel(in_channels, channels, len(anchors_small))
-                      if len(anchors_small) else None)
-        self.large = (RPNLevel(in_channels, channels, len(anchors_large))
-                      if len(anchors_large) else None)
+        self.small = (
+            RPNLevel(in_channels, channels, len(anchors_small)) if len(anchors_small) else None
+        )
+        self.large = (
+            RPNLevel(in_channels, channels, len(anchors_large)) if len(anchors_large) else None
+        )
 
     def forward(self, f2: torch.Tensor, f3: torch.Tensor):
         anchors, logits, deltas, levels = [], [], [], []
         for level, (head, feature, sizes) in enumerate(
-                [(self.small, f2, self.anchors_small), (self.large, f3, self.anchors_large)]):
+            [(self.small, f2, self.anchors_small), (self.large, f3, self.anchors_large)]
+        ):
             if head is None:
                 continue
             lg, dl = head(feature)
@@ -105,8 +116,9 @@ class RPN(nn.Module):
         return torch.cat(anchors), torch.cat(logits), torch.cat(deltas), torch.cat(levels)
 
 
-def match_anchors(anchors: torch.Tensor, gt_boxes: torch.Tensor, positive_iou: float,
-                  negative_iou: float) -> tuple[torch.Tensor, torch.Tensor]:
+def match_anchors(
+    anchors: torch.Tensor, gt_boxes: torch.Tensor, positive_iou: float, negative_iou: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """
     Objectness labels for anchors.
 
@@ -119,11 +131,11 @@ def match_anchors(anchors: torch.Tensor, gt_boxes: torch.Tensor, positive_iou: f
     labels = torch.zeros(N, dtype=torch.long, device=anchors.device)
     if gt_boxes.shape[0] == 0:
         return labels, torch.zeros_like(labels)
-    iou = box_iou(anchors, gt_boxes)                                   # (N, G)
+    iou = box_iou(anchors, gt_boxes)  # (N, G)
     best_iou, best_gt = iou.max(dim=1)
     labels[(best_iou >= negative_iou) & (best_iou < positive_iou)] = -1
     labels[best_iou >= positive_iou] = 1
-    gt_best = iou.max(dim=0).values                                    # (G,)
+    gt_best = iou.max(dim=0).values  # (G,)
     is_best = (iou == gt_best[None, :]) & (gt_best[None, :] > 0)
     rows, cols = torch.nonzero(is_best, as_tuple=True)
     labels[rows] = 1
@@ -131,8 +143,12 @@ def match_anchors(anchors: torch.Tensor, gt_boxes: torch.Tensor, positive_iou: f
     return labels, best_gt
 
 
-def sample_labels(labels: torch.Tensor, batch_size: int, positive_fraction: float,
-                  generator: torch.Generator | None = None) -> torch.Tensor:
+def sample_labels(
+    labels: torch.Tensor,
+    batch_size: int,
+    positive_fraction: float,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
     """Indices of a random subset: at most ``batch_size * positive_fraction`` positives."""
     pos = torch.nonzero(labels == 1, as_tuple=False)[:, 0]
     neg = torch.nonzero(labels == 0, as_tuple=False)[:, 0]
@@ -143,9 +159,16 @@ def sample_labels(labels: torch.Tensor, batch_size: int, positive_fraction: floa
     return torch.cat([pos[perm_pos], neg[perm_neg]])
 
 
-def select_proposals(anchors: torch.Tensor, logits: torch.Tensor, deltas: torch.Tensor,
-                     dims, pre_nms: int, post_nms: int, nms_iou: float,
-                     min_size_vox: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+def select_proposals(
+    anchors: torch.Tensor,
+    logits: torch.Tensor,
+    deltas: torch.Tensor,
+    dims,
+    pre_nms: int,
+    post_nms: int,
+    nms_iou: float,
+    min_size_vox: float = 1.0,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """
     Decode the top-scoring anchors, clip them to ``[0, dims]``, drop tiny boxes, apply 3D NMS.
 

@@ -38,31 +38,37 @@ def test_zero_coefficients_pass_through():
     image = _checkerboard()
     for model in ('plumb_bob', 'rational_polynomial', 'made_up', ''):
         camera = intrinsics_from_camera_info(
-            camera_info_from_intrinsics(K, W, H, np.zeros(5), model, types=rosbags_types()))
+            camera_info_from_intrinsics(K, W, H, np.zeros(5), model, types=rosbags_types())
+        )
         assert undistort_image(image, camera) is image
 
 
-@pytest.mark.parametrize('model, D', [
-    ('plumb_bob', [-0.25, 0.08, 0.001, -0.002, 0.0]),
-    ('rational_polynomial', [-0.2, 0.05, 0.001, 0.001, 0.01, 0.02, -0.01, 0.005]),
-])
+@pytest.mark.parametrize(
+    'model, D',
+    [
+        ('plumb_bob', [-0.25, 0.08, 0.001, -0.002, 0.0]),
+        ('rational_polynomial', [-0.2, 0.05, 0.001, 0.001, 0.01, 0.02, -0.01, 0.005]),
+    ],
+)
 def test_matches_cv2_undistort(model, D):
     image = _checkerboard()
     camera = intrinsics_from_camera_info(
-        camera_info_from_intrinsics(K, W, H, np.array(D), model, types=rosbags_types()))
+        camera_info_from_intrinsics(K, W, H, np.array(D), model, types=rosbags_types())
+    )
     ours = undistort_image(image, camera)
     reference = cv2.undistort(image, K, np.array(D))
     assert ours.shape == image.shape and ours.dtype == np.uint8
     diff = np.abs(ours.astype(int) - reference.astype(int))
     assert diff.mean() < 1.0 and np.percentile(diff, 99) <= 8
-    assert np.abs(ours.astype(int) - image.astype(int)).mean() > 5   # it did change the image
+    assert np.abs(ours.astype(int) - image.astype(int)).mean() > 5  # it did change the image
 
 
 def test_equidistant_matches_cv2_fisheye():
     image = _checkerboard()
     D = np.array([0.05, -0.02, 0.01, -0.003])
     camera = intrinsics_from_camera_info(
-        camera_info_from_intrinsics(K, W, H, D, 'equidistant', types=rosbags_types()))
+        camera_info_from_intrinsics(K, W, H, D, 'equidistant', types=rosbags_types())
+    )
     ours = undistort_image(image, camera)
     reference = cv2.fisheye.undistortImage(image, K, D, Knew=K)
     diff = np.abs(ours.astype(int) - reference.astype(int))
@@ -73,7 +79,8 @@ def test_depth_nearest_keeps_values_and_maps_are_cached():
     depth = np.where(_checkerboard()[..., 0] > 100, 2.0, 1.0).astype(np.float32)
     D = np.array([-0.2, 0.05, 0.0, 0.0, 0.0])
     camera = intrinsics_from_camera_info(
-        camera_info_from_intrinsics(K, W, H, D, types=rosbags_types()))
+        camera_info_from_intrinsics(K, W, H, D, types=rosbags_types())
+    )
     _cached_maps.cache_clear()
     out = undistort_image(depth, camera, interpolation='nearest')
     assert set(np.unique(out).tolist()) <= {0.0, 1.0, 2.0}
@@ -85,11 +92,13 @@ def test_depth_nearest_keeps_values_and_maps_are_cached():
 def test_errors():
     types = rosbags_types()
     unknown = intrinsics_from_camera_info(
-        camera_info_from_intrinsics(K, W, H, np.array([0.1, 0, 0, 0, 0]), 'kannala', types=types))
+        camera_info_from_intrinsics(K, W, H, np.array([0.1, 0, 0, 0, 0]), 'kannala', types=types)
+    )
     with pytest.raises(ValueError, match="unknown distortion model 'kannala'"):
         undistort_image(_checkerboard(), unknown)
     wrong_count = intrinsics_from_camera_info(
-        camera_info_from_intrinsics(K, W, H, np.array([0.1, 0, 0]), 'plumb_bob', types=types))
+        camera_info_from_intrinsics(K, W, H, np.array([0.1, 0, 0]), 'plumb_bob', types=types)
+    )
     with pytest.raises(ValueError, match='plumb_bob needs 4 or 5 coefficients, got 3'):
         undistort_image(_checkerboard(), wrong_count)
     good = intrinsics_from_camera_info(camera_info_from_intrinsics(K, W, H, types=types))

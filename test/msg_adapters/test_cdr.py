@@ -36,11 +36,19 @@ def _objects(rng):
     for i, dims in enumerate([(3, 2, 1), (4, 4, 5), (1, 1, 1)]):
         occ = rng.random(dims) < 0.6
         occ.flat[0] = True
-        objects.append(CompletedObject(
-            id=10 + i, class_id=i + 1, score=float(rng.random()),
-            box_min_m=np.array([i, 0.0, 0.0]), box_max_m=np.array([i + 0.3, 0.2, 0.1]),
-            origin_m=np.array([i, 0.0, 0.0]), voxel_size_m=0.05, occupancy=occ,
-            observed=occ & (rng.random(dims) < 0.5)))
+        objects.append(
+            CompletedObject(
+                id=10 + i,
+                class_id=i + 1,
+                score=float(rng.random()),
+                box_min_m=np.array([i, 0.0, 0.0]),
+                box_max_m=np.array([i + 0.3, 0.2, 0.1]),
+                origin_m=np.array([i, 0.0, 0.0]),
+                voxel_size_m=0.05,
+                occupancy=occ,
+                observed=occ & (rng.random(dims) < 0.5),
+            )
+        )
     return objects
 
 
@@ -48,7 +56,7 @@ def test_default_marker():
     _same_message(cdr_types().new('visualization_msgs/msg/Marker'), Marker(), Marker)
 
 
-@pytest.mark.parametrize('ns', ['', 'a', 'abc', 'scene/mesh'])    # string lengths move padding
+@pytest.mark.parametrize('ns', ['', 'a', 'abc', 'scene/mesh'])  # string lengths move padding
 def test_mesh_marker(ns):
     mesh = trimesh.creation.icosphere(2)
     mesh.visual.vertex_colors = np.random.default_rng(0).integers(0, 256, (len(mesh.vertices), 4))
@@ -63,12 +71,21 @@ def test_mesh_marker(ns):
 def test_object_markers_and_points(box_style):
     objects = _objects(np.random.default_rng(1))
     config = MarkerConfig(box_style=box_style, max_marker_voxels=30)
-    _same_message(marker_array_from_objects(objects, 'odom', 5, config, types=cdr_types()),
-                  marker_array_from_objects(objects, 'odom', 5, config), MarkerArray)
-    _same_message(point_cloud_from_objects(objects, 'odom', 5, types=cdr_types()),
-                  point_cloud_from_objects(objects, 'odom', 5, types=rclpy_types()), PointCloud2)
-    _same_message(marker_array_from_objects([], 'odom', 5, types=cdr_types()),
-                  marker_array_from_objects([], 'odom', 5), MarkerArray)
+    _same_message(
+        marker_array_from_objects(objects, 'odom', 5, config, types=cdr_types()),
+        marker_array_from_objects(objects, 'odom', 5, config),
+        MarkerArray,
+    )
+    _same_message(
+        point_cloud_from_objects(objects, 'odom', 5, types=cdr_types()),
+        point_cloud_from_objects(objects, 'odom', 5, types=rclpy_types()),
+        PointCloud2,
+    )
+    _same_message(
+        marker_array_from_objects([], 'odom', 5, types=cdr_types()),
+        marker_array_from_objects([], 'odom', 5),
+        MarkerArray,
+    )
 
 
 def test_bad_messages():

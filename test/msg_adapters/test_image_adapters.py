@@ -34,8 +34,15 @@ def test_round_trip(family, encoding, padding, big):
     pixels = _pixels(encoding, rng)
     dtype, channels = ENCODINGS[encoding]
     packed = pixels.shape[1] * channels * np.dtype(dtype).itemsize
-    msg = image_from_array(pixels, encoding, 'cam', 1_500_000_001, step=packed + padding,
-                           is_bigendian=big, types=types)
+    msg = image_from_array(
+        pixels,
+        encoding,
+        'cam',
+        1_500_000_001,
+        step=packed + padding,
+        is_bigendian=big,
+        types=types,
+    )
     assert msg.step == packed + padding and msg.height == 3 and msg.width == 5
     assert msg.header.stamp.sec == 1 and msg.header.stamp.nanosec == 500_000_001
     assert bytes(msg.data[:packed]) != b'' and len(msg.data) == 3 * (packed + padding)
@@ -45,15 +52,20 @@ def test_round_trip(family, encoding, padding, big):
 
 
 def test_big_endian_bytes_are_big_endian():
-    msg = image_from_array(np.array([[0x0102, 0x0304]], np.uint16), '16UC1', step=6,
-                           is_bigendian=True, types=rosbags_types())
+    msg = image_from_array(
+        np.array([[0x0102, 0x0304]], np.uint16),
+        '16UC1',
+        step=6,
+        is_bigendian=True,
+        types=rosbags_types(),
+    )
     assert bytes(msg.data) == b'\x01\x02\x03\x04\x00\x00'
-    np.testing.assert_array_equal(depth_m_from_image(msg),
-                                  np.array([[0.258, 0.772]], np.float32))
+    np.testing.assert_array_equal(depth_m_from_image(msg), np.array([[0.258, 0.772]], np.float32))
 
 
 def test_hand_built_padded_rclpy_message():
     from sensor_msgs.msg import Image
+
     # 2 x 2 bgr8, step 8 (2 padding bytes per row)
     data = bytes([1, 2, 3, 4, 5, 6, 99, 99, 7, 8, 9, 10, 11, 12, 99, 99])
     msg = Image(height=2, width=2, encoding='bgr8', step=8, data=data)

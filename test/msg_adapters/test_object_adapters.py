@@ -33,14 +33,29 @@ def _objects():
     occ_a[0, 0, 0] = occ_a[1, 0, 0] = occ_a[1, 1, 0] = True
     obs_a = np.zeros_like(occ_a)
     obs_a[0, 0, 0] = True
-    a = CompletedObject(id=3, class_id=5, score=0.876, box_min_m=np.array([1.0, 2.0, 0.0]),
-                        box_max_m=np.array([1.2, 2.2, 0.1]), origin_m=np.array([1.0, 2.0, 0.0]),
-                        voxel_size_m=0.1, occupancy=occ_a, observed=obs_a)
+    a = CompletedObject(
+        id=3,
+        class_id=5,
+        score=0.876,
+        box_min_m=np.array([1.0, 2.0, 0.0]),
+        box_max_m=np.array([1.2, 2.2, 0.1]),
+        origin_m=np.array([1.0, 2.0, 0.0]),
+        voxel_size_m=0.1,
+        occupancy=occ_a,
+        observed=obs_a,
+    )
     occ_b = np.ones((1, 1, 2), bool)
-    b = CompletedObject(id=7, class_id=1, score=0.5, box_min_m=np.array([-1.0, -1.0, 0.0]),
-                        box_max_m=np.array([-0.9, -0.9, 0.2]),
-                        origin_m=np.array([-1.0, -1.0, 0.0]),
-                        voxel_size_m=0.1, occupancy=occ_b, observed=occ_b.copy())
+    b = CompletedObject(
+        id=7,
+        class_id=1,
+        score=0.5,
+        box_min_m=np.array([-1.0, -1.0, 0.0]),
+        box_max_m=np.array([-0.9, -0.9, 0.2]),
+        origin_m=np.array([-1.0, -1.0, 0.0]),
+        voxel_size_m=0.1,
+        occupancy=occ_b,
+        observed=occ_b.copy(),
+    )
     return [a, b]
 
 
@@ -61,8 +76,9 @@ def test_marker_array_agrees_with_objects(family):
         np.testing.assert_allclose(edges.min(0), obj.box_min_m)
         np.testing.assert_allclose(edges.max(0), obj.box_max_m)
         lengths = np.linalg.norm(edges[1::2] - edges[0::2], axis=1)
-        np.testing.assert_allclose(np.sort(lengths),
-                                   np.sort(np.repeat(obj.box_max_m - obj.box_min_m, 4)))
+        np.testing.assert_allclose(
+            np.sort(lengths), np.sort(np.repeat(obj.box_max_m - obj.box_min_m, 4))
+        )
         assert label.text == f'{obj.class_name} {obj.score:.2f}'
         centers, observed = obj.voxel_centers_m()
         np.testing.assert_allclose(points_from_marker(voxels), centers, atol=1e-6)
@@ -71,12 +87,14 @@ def test_marker_array_agrees_with_objects(family):
         np.testing.assert_allclose(colors, voxel_colors(obj.class_id, observed))
     # hand-computed: object a, voxel (0, 0, 0) observed, (1, 0, 0) predicted
     first_voxels = markers[3]
-    np.testing.assert_allclose(points_from_marker(first_voxels)[:2],
-                               [[1.05, 2.05, 0.05], [1.15, 2.05, 0.05]], atol=1e-6)
+    np.testing.assert_allclose(
+        points_from_marker(first_voxels)[:2], [[1.05, 2.05, 0.05], [1.15, 2.05, 0.05]], atol=1e-6
+    )
     chair = np.array(CLASS_COLORS[5], np.float32)
     np.testing.assert_allclose(colors_from_marker(first_voxels)[0], [*chair, 1.0])
-    np.testing.assert_allclose(colors_from_marker(first_voxels)[1],
-                               [*(chair + (1 - chair) * 0.5), 0.6], atol=1e-6)
+    np.testing.assert_allclose(
+        colors_from_marker(first_voxels)[1], [*(chair + (1 - chair) * 0.5), 0.6], atol=1e-6
+    )
     assert markers[2].text == 'chair 0.88'
 
 
@@ -98,15 +116,23 @@ def test_cube_boxes_and_voxel_cap():
 def test_point_cloud_agrees_with_objects(family):
     objects = _objects()
     msg = point_cloud_from_objects(objects, 'map', 5, types=family())
-    assert [f.name for f in msg.fields] == ['x', 'y', 'z', 'instance', 'class', 'score',
-                                            'observed']
+    assert [f.name for f in msg.fields] == [
+        'x',
+        'y',
+        'z',
+        'instance',
+        'class',
+        'score',
+        'observed',
+    ]
     assert [f.datatype for f in msg.fields] == [7, 7, 7, 4, 2, 7, 2]
     assert msg.point_step == 20 and msg.width == 5 and msg.height == 1
     assert len(msg.data) == 100
     points = points_from_point_cloud(msg)
     expected_xyz = np.concatenate([o.voxel_centers_m()[0] for o in objects])
-    np.testing.assert_allclose(np.stack([points['x'], points['y'], points['z']], 1),
-                               expected_xyz, atol=1e-6)
+    np.testing.assert_allclose(
+        np.stack([points['x'], points['y'], points['z']], 1), expected_xyz, atol=1e-6
+    )
     assert points['instance'].tolist() == [3, 3, 3, 7, 7]
     assert points['class'].tolist() == [5, 5, 5, 1, 1]
     assert points['observed'].tolist() == [1, 0, 0, 1, 1]
@@ -116,6 +142,7 @@ def test_point_cloud_agrees_with_objects(family):
 def test_point_cloud_through_cdr_and_rclpy_serialization():
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import PointCloud2
+
     types = rosbags_types()
     msg = point_cloud_from_objects(_objects(), 'map', 5, types=types)
     raw = types.typestore.serialize_cdr(msg, 'sensor_msgs/msg/PointCloud2')
@@ -132,10 +159,14 @@ def test_empty_objects():
 
 @pytest.mark.parametrize('family', FAMILIES)
 def test_mesh_marker(family):
-    mesh = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
-                           faces=[[0, 1, 2], [0, 1, 3], [0, 2, 3]], process=False)
-    mesh.visual.vertex_colors = np.array([[255, 0, 0, 255], [0, 255, 0, 255],
-                                          [0, 0, 255, 255], [255, 255, 255, 255]], np.uint8)
+    mesh = trimesh.Trimesh(
+        vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+        faces=[[0, 1, 2], [0, 1, 3], [0, 2, 3]],
+        process=False,
+    )
+    mesh.visual.vertex_colors = np.array(
+        [[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255], [255, 255, 255, 255]], np.uint8
+    )
     marker = mesh_marker_from_trimesh(mesh, 'map', 9, types=family())
     assert marker.type == TRIANGLE_LIST
     points = points_from_marker(marker)

@@ -32,15 +32,18 @@ def _T(axis, angle, t):
 def test_quaternion_hand_values():
     np.testing.assert_allclose(quaternion_from_matrix(np.eye(3)), [0, 0, 0, 1])
     s = np.sqrt(0.5)
-    np.testing.assert_allclose(quaternion_from_matrix(_rotation([0, 0, 1], np.pi / 2)),
-                               [0, 0, s, s], atol=1e-12)
-    np.testing.assert_allclose(np.abs(quaternion_from_matrix(_rotation([1, 0, 0], np.pi))),
-                               [1, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(
+        quaternion_from_matrix(_rotation([0, 0, 1], np.pi / 2)), [0, 0, s, s], atol=1e-12
+    )
+    np.testing.assert_allclose(
+        np.abs(quaternion_from_matrix(_rotation([1, 0, 0], np.pi))), [1, 0, 0, 0], atol=1e-12
+    )
 
 
 @pytest.mark.parametrize('family', [rclpy_types, rosbags_types])
-@pytest.mark.parametrize('axis, angle', [([0, 0, 1], 0.3), ([1, 2, 3], 2.9), ([1, 0, 0], np.pi),
-                                         ([0, 1, 0], -1.2)])
+@pytest.mark.parametrize(
+    'axis, angle', [([0, 0, 1], 0.3), ([1, 2, 3], 2.9), ([1, 0, 0], np.pi), ([0, 1, 0], -1.2)]
+)
 def test_round_trips(family, axis, angle):
     types = family()
     T = _T(axis, angle, [1.5, -2.0, 0.25])
@@ -50,9 +53,10 @@ def test_round_trips(family, axis, angle):
     ts = transform_stamped_from_matrix(T, 'map', 'camera', 3, types=types)
     assert ts.child_frame_id == 'camera'
     np.testing.assert_allclose(matrix_from_transform_stamped(ts), T, atol=1e-12)
-    odom = types.new('nav_msgs/msg/Odometry',
-                     pose=types.new('geometry_msgs/msg/PoseWithCovariance',
-                                    pose=pose_from_matrix(T, types)))
+    odom = types.new(
+        'nav_msgs/msg/Odometry',
+        pose=types.new('geometry_msgs/msg/PoseWithCovariance', pose=pose_from_matrix(T, types)),
+    )
     out = matrix_from_odometry(odom)
     assert out.dtype == np.float64 and out.shape == (4, 4)
     np.testing.assert_allclose(out, T, atol=1e-12)
@@ -60,15 +64,17 @@ def test_round_trips(family, axis, angle):
 
 def test_hand_built_rclpy_pose():
     from geometry_msgs.msg import PoseStamped
+
     msg = PoseStamped()
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = 1.0, 2.0, 3.0
-    msg.pose.orientation.z, msg.pose.orientation.w = 2.0, 2.0   # not normalised: normalised
+    msg.pose.orientation.z, msg.pose.orientation.w = 2.0, 2.0  # not normalised: normalised
     T = matrix_from_pose_stamped(msg)
     np.testing.assert_allclose(T, _T([0, 0, 1], np.pi / 2, [1, 2, 3]), atol=1e-12)
 
 
 def test_bad_poses_raise():
     from geometry_msgs.msg import PoseStamped
+
     zero = PoseStamped()
     zero.pose.orientation.w = 0.0
     with pytest.raises(ValueError, match='non-zero'):

@@ -9,18 +9,25 @@ from revealnet_core.data.sample import load_sample
 from revealnet_core.data.synthetic.rooms import RoomConfig
 from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
 
-TINY = SceneConfig(render_width=64, render_height=48, num_frames=6, max_keyframes=4,
-                   room=RoomConfig(min_size_m=3.0, max_size_m=3.3, max_objects=5, max_clutter=0))
+TINY = SceneConfig(
+    render_width=64,
+    render_height=48,
+    num_frames=6,
+    max_keyframes=4,
+    room=RoomConfig(min_size_m=3.0, max_size_m=3.3, max_objects=5, max_clutter=0),
+)
 
 
 def test_generate_is_resumable_and_matches_direct_generation(tmp_path):
-    stats = generate_cli.generate_split('val', 2, str(tmp_path), workers=1, config=TINY,
-                                        progress=False)
+    stats = generate_cli.generate_split(
+        'val', 2, str(tmp_path), workers=1, config=TINY, progress=False
+    )
     assert stats['written'] == 2 and stats['skipped'] == 0 and stats['scenes_per_minute'] > 0
     files = sorted(p.name for p in (tmp_path / 'val').iterdir())
     assert files == ['scene_1000000.npz', 'scene_1000001.npz']
-    again = generate_cli.generate_split('val', 3, str(tmp_path), workers=1, config=TINY,
-                                        progress=False)
+    again = generate_cli.generate_split(
+        'val', 3, str(tmp_path), workers=1, config=TINY, progress=False
+    )
     assert again['written'] == 1 and again['skipped'] == 2
     loaded = load_sample(tmp_path / 'val' / 'scene_1000001.npz')
     direct = generate_scene(1_000_001, TINY)
@@ -30,8 +37,7 @@ def test_generate_is_resumable_and_matches_direct_generation(tmp_path):
 
 
 def test_show_writes_png(tmp_path):
-    generate_cli.generate_split('test', 1, str(tmp_path), workers=1, config=TINY,
-                                progress=False)
+    generate_cli.generate_split('test', 1, str(tmp_path), workers=1, config=TINY, progress=False)
     out = tmp_path / 'scene.png'
     parser = argparse.ArgumentParser()
     show_cli.add_arguments(parser)

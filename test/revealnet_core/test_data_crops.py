@@ -17,8 +17,13 @@ from revealnet_core.geometry.augmentation import augment_array, augmentation_mat
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import Keyframes
 
-SMALL = SceneConfig(render_width=96, render_height=72, num_frames=16, max_keyframes=10,
-                    room=RoomConfig(min_size_m=3.0, max_size_m=3.6, max_objects=6, max_clutter=1))
+SMALL = SceneConfig(
+    render_width=96,
+    render_height=72,
+    num_frames=16,
+    max_keyframes=10,
+    room=RoomConfig(min_size_m=3.0, max_size_m=3.6, max_objects=6, max_clutter=1),
+)
 CROP = CropConfig(size_vox=(64, 56, 48))
 
 
@@ -84,8 +89,10 @@ def test_crop_augmentation_is_consistent(scene_path, flip, turns):
     world_aug = world @ A[:3, :3].T + A[:3, 3]
     idx_aug = np.floor((world_aug - np.asarray(aug.grid.origin_m)) / v).astype(int)
     assert aug.observed.any(axis=0)[tuple(idx_aug.T)].all()
-    np.testing.assert_array_equal(aug.input[:, idx_aug[:, 0], idx_aug[:, 1], idx_aug[:, 2]],
-                                  base.input[:, idx[:, 0], idx[:, 1], idx[:, 2]])
+    np.testing.assert_array_equal(
+        aug.input[:, idx_aug[:, 0], idx_aug[:, 1], idx_aug[:, 2]],
+        base.input[:, idx[:, 0], idx[:, 1], idx[:, 2]],
+    )
     # Keyframes: rigid poses that see every augmented voxel at the same depth and pixel content.
     kb, ka = base.keyframes, aug.keyframes
     assert len(ka) == len(kb) <= CROP.max_views
@@ -113,23 +120,30 @@ def _line_sample(length_vox: int = 10) -> SceneSample:
     v = 0.1
     grid = Grid((0.0, 0.0, 0.0), v, (20, 4, 4))
     complete = np.ones((length_vox, 1, 1), bool)
-    obj = ObjectAnnotation(2, np.array([0.0, 0.1, 0.1, length_vox * v, 0.2, 0.2]),
-                           np.array([0, 1, 1]), complete, complete.copy(), 1.0)
+    obj = ObjectAnnotation(
+        2,
+        np.array([0.0, 0.1, 0.1, length_vox * v, 0.2, 0.2]),
+        np.array([0, 1, 1]),
+        complete,
+        complete.copy(),
+        1.0,
+    )
     kf = Keyframes.empty(6, 8)
-    return SceneSample('line', grid, np.full(grid.dims, 3.0, np.float32),
-                       np.ones(grid.dims, bool), kf, [obj])
+    return SceneSample(
+        'line', grid, np.full(grid.dims, 3.0, np.float32), np.ones(grid.dims, bool), kf, [obj]
+    )
 
 
 def test_objects_need_half_their_voxels_inside():
     sample = _line_sample()
     cfg = CropConfig(size_vox=(8, 4, 4), max_views=0)
-    inside = make_crop(sample, (4, 0, 0), cfg)      # 6 of 10 voxels inside
+    inside = make_crop(sample, (4, 0, 0), cfg)  # 6 of 10 voxels inside
     assert inside.classes.tolist() == [2]
     assert inside.complete.sum() == 6
     np.testing.assert_allclose(inside.boxes_vox[0], [0, 1, 1, 6, 2, 2], atol=1e-5)
-    outside = make_crop(sample, (6, 0, 0), cfg)     # 4 of 10 inside
+    outside = make_crop(sample, (6, 0, 0), cfg)  # 4 of 10 inside
     assert len(outside.classes) == 0 and outside.complete.shape == (0, 8, 4, 4)
-    padded = make_crop(sample, (16, -1, 0), cfg)    # leaves the scene: padded as unobserved
+    padded = make_crop(sample, (16, -1, 0), cfg)  # leaves the scene: padded as unobserved
     assert (padded.input[1, 4:] == 0).all() and (padded.input[0, 4:] == -3).all()
     assert (padded.input[1, :4, 1:] == 1).all()
 
@@ -145,7 +159,7 @@ def test_sampler_dataset_and_collate(scene_path):
         assert np.all(c.input[0][c.input[1] == 0] == -3)
         assert len(c.keyframes) <= CROP.max_views
         assert len(c.classes) == len(c.boxes_vox) == len(c.complete)
-    assert sum(len(c.classes) for c in crops) >= 2   # biased towards objects
+    assert sum(len(c.classes) for c in crops) >= 2  # biased towards objects
     ds = CropDataset([scene_path], length=3, config=CropConfig(size_vox=(64, 64, 48)))
     batch = collate_crops([ds[0], ds[1]])
     assert tuple(batch['input'].shape) == (2, 2, 64, 64, 48)

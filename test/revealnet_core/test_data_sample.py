@@ -23,16 +23,27 @@ def _tiny_sample() -> SceneSample:
     grid = Grid((-0.5, 0.25, -0.15), v, (6, 5, 4))
     tsdf = rng.uniform(-3, 3, grid.dims).astype(np.float32)
     known = rng.random(grid.dims) < 0.7
-    kf = Keyframes(rng.integers(0, 255, (2, 4, 5, 3), dtype=np.uint8),
-                   rng.random((2, 4, 5)).astype(np.float32),
-                   np.tile(np.eye(3, dtype=np.float32), (2, 1, 1)),
-                   np.tile(np.eye(4), (2, 1, 1)))
+    kf = Keyframes(
+        rng.integers(0, 255, (2, 4, 5, 3), dtype=np.uint8),
+        rng.random((2, 4, 5)).astype(np.float32),
+        np.tile(np.eye(3, dtype=np.float32), (2, 1, 1)),
+        np.tile(np.eye(4), (2, 1, 1)),
+    )
     c0 = rng.random((2, 3, 2)) < 0.5
     c1 = rng.random((1, 2, 3)) < 0.5
-    objs = [ObjectAnnotation(3, np.array([0, 0, 0, 1, 1, 1.0]), np.array([1, 0, 2]), c0,
-                             c0 & (rng.random(c0.shape) < 0.5), 0.25),
-            ObjectAnnotation(6, np.array([-1, 0, 0, 1, 2, 3.0]), np.array([0, 3, 1]), c1,
-                             np.zeros_like(c1), 0.0)]
+    objs = [
+        ObjectAnnotation(
+            3,
+            np.array([0, 0, 0, 1, 1, 1.0]),
+            np.array([1, 0, 2]),
+            c0,
+            c0 & (rng.random(c0.shape) < 0.5),
+            0.25,
+        ),
+        ObjectAnnotation(
+            6, np.array([-1, 0, 0, 1, 2, 3.0]), np.array([0, 3, 1]), c1, np.zeros_like(c1), 0.0
+        ),
+    ]
     return SceneSample('tiny', grid, tsdf, known, kf, objs)
 
 
@@ -72,7 +83,7 @@ def test_load_errors_name_file_and_key(tmp_path):
     good = tmp_path / 'good.npz'
     save_sample(good, _tiny_sample())
     truncated = tmp_path / 'truncated.npz'
-    truncated.write_bytes(good.read_bytes()[:len(good.read_bytes()) // 2])
+    truncated.write_bytes(good.read_bytes()[: len(good.read_bytes()) // 2])
     with pytest.raises(ValueError, match='truncated.npz'):
         load_sample(truncated)
     # A file lacking one key.

@@ -61,7 +61,7 @@ def test_sens_round_trip(tmp_path):
         np.testing.assert_allclose(f.T_world_cam, T.astype(np.float32), atol=0)
         np.testing.assert_allclose(f.depth_m(h), depth, atol=5e-4)
         assert f.depth_m(h)[0, 0] == 0
-        rgb = f.color_rgb(h).astype(int)   # jpeg: compare away from the colour edge
+        rgb = f.color_rgb(h).astype(int)  # jpeg: compare away from the colour edge
         assert np.abs(rgb[:, :12] - color[:, :12]).max() <= 8
         assert np.abs(rgb[:, 20:] - color[:, 20:]).max() <= 8
     strided = [f.index for _, f in iter_sens_frames(path, stride=2)]
@@ -74,10 +74,10 @@ def test_sens_corrupt_files_name_the_field(tmp_path):
     write_sens(path, _frames(), K)
     data = path.read_bytes()
     bad = tmp_path / 'bad.sens'
-    bad.write_bytes(data[:40])   # version, name length, 9-byte name, part of a matrix
+    bad.write_bytes(data[:40])  # version, name length, 9-byte name, part of a matrix
     with pytest.raises(ValueError, match=r'bad.sens.*intrinsic_color'):
         read_sens_header(bad)
-    bad.write_bytes(data[:len(data) - 10])
+    bad.write_bytes(data[: len(data) - 10])
     with pytest.raises(ValueError, match=r'bad.sens.*frame 2 depth_data'):
         list(iter_sens_frames(bad))
     bad.write_bytes(struct.pack('<I', 3) + data[4:])
@@ -87,7 +87,7 @@ def test_sens_corrupt_files_name_the_field(tmp_path):
     header = read_sens_header(path)
     _, f0 = next(iter_sens_frames(path))
     i = data.index(f0.depth_data)
-    bad.write_bytes(data[:i] + b'\x00' * 8 + data[i + 8:])
+    bad.write_bytes(data[:i] + b'\x00' * 8 + data[i + 8 :])
     _, g0 = next(iter_sens_frames(bad))
     with pytest.raises(ValueError, match='frame 0 depth_data'):
         g0.depth_m(header)
@@ -103,17 +103,18 @@ def test_scan2cad_example_annotation():
     classes = [m.class_id for m in scan.models]
     assert classes == [3, 5, 5, 5, 5, 1, 5]
     # Scan trs: quaternion [qw, qx, qy, qz] = [-0.707, 0.707, 0, 0]: -90 degrees about x.
-    np.testing.assert_allclose(scan.M_scan[:3, :3], [[1, 0, 0], [0, 0, 1], [0, -1, 0]],
-                               atol=1e-9)
-    np.testing.assert_allclose(scan.M_scan[:3, 3], [-1.743154195486568, -0.6799398784060032,
-                                                    1.425440548118786])
+    np.testing.assert_allclose(scan.M_scan[:3, :3], [[1, 0, 0], [0, 0, 1], [0, -1, 0]], atol=1e-9)
+    np.testing.assert_allclose(
+        scan.M_scan[:3, 3], [-1.743154195486568, -0.6799398784060032, 1.425440548118786]
+    )
     m = scan.models[0]
     raw = json.load(open(EXAMPLE))[0]['aligned_models'][0]
     t, q, s = (np.asarray(raw['trs'][k]) for k in ('translation', 'rotation', 'scale'))
-    R = trimesh.transformations.quaternion_matrix(q)[:3, :3]      # also [w, x, y, z]
+    R = trimesh.transformations.quaternion_matrix(q)[:3, :3]  # also [w, x, y, z]
     np.testing.assert_allclose(m.M_cad[:3, :3], R * s, atol=1e-9)  # M = T R S
-    np.testing.assert_allclose(m.M_cad @ [1, 2, 3, 1], np.r_[t + R @ (s * [1, 2, 3]), 1],
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        m.M_cad @ [1, 2, 3, 1], np.r_[t + R @ (s * [1, 2, 3]), 1], atol=1e-9
+    )
     np.testing.assert_allclose(m.bbox, raw['bbox'])
     assert m.sym == '__SYM_ROTATE_UP_2' and m.catid_cad == '02747177'
     world = scan.T_world_cad(m)
@@ -123,11 +124,17 @@ def test_scan2cad_example_annotation():
 def test_scan2cad_errors_name_the_field(tmp_path):
     with pytest.raises(ValueError, match="misses 'trs'"):
         parse_scan2cad_entry({'id_scan': 'x', 'aligned_models': []})
-    entry = {'id_scan': 'x', 'trs': {'translation': [0, 0, 0], 'rotation': [1, 0, 0, 0],
-                                     'scale': [1, 1, 1]},
-             'aligned_models': [{'catid_cad': '03001627', 'id_cad': 'a',
-                                 'trs': {'translation': [0, 0], 'rotation': [1, 0, 0, 0],
-                                         'scale': [1, 1, 1]}}]}
+    entry = {
+        'id_scan': 'x',
+        'trs': {'translation': [0, 0, 0], 'rotation': [1, 0, 0, 0], 'scale': [1, 1, 1]},
+        'aligned_models': [
+            {
+                'catid_cad': '03001627',
+                'id_cad': 'a',
+                'trs': {'translation': [0, 0], 'rotation': [1, 0, 0, 0], 'scale': [1, 1, 1]},
+            }
+        ],
+    }
     with pytest.raises(ValueError, match=r'aligned_models\[0\]\.trs'):
         parse_scan2cad_entry(entry)
     bad = tmp_path / 'a.json'
@@ -161,16 +168,28 @@ def test_obj_loader(tmp_path):
 def test_scene_from_scannet_fuses_and_voxelises(tmp_path):
     shapenet = tmp_path / 'shapenet'
     _write_cube_obj(tmp_path / cad_mesh_path(shapenet, '03001627', 'chair0'))
-    _write_cube_obj(tmp_path / cad_mesh_path(shapenet, '03636649', 'lamp0'))   # not a class
+    _write_cube_obj(tmp_path / cad_mesh_path(shapenet, '03636649', 'lamp0'))  # not a class
     yaw = np.radians(30)
-    trs_cad = {'translation': [1.5, 0.5, 0.4], 'scale': [0.6, 0.5, 0.8],
-               'rotation': [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]}
-    entry = {'id_scan': 'scene9999_00',
-             'trs': {'translation': [0, 0, 0], 'rotation': [1, 0, 0, 0], 'scale': [1, 1, 1]},
-             'aligned_models': [
-                 {'catid_cad': '03001627', 'id_cad': 'chair0', 'trs': trs_cad,
-                  'bbox': [0.5, 0.5, 0.5], 'center': [0, 0, 0], 'sym': '__SYM_NONE'},
-                 {'catid_cad': '03636649', 'id_cad': 'lamp0', 'trs': trs_cad}]}
+    trs_cad = {
+        'translation': [1.5, 0.5, 0.4],
+        'scale': [0.6, 0.5, 0.8],
+        'rotation': [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)],
+    }
+    entry = {
+        'id_scan': 'scene9999_00',
+        'trs': {'translation': [0, 0, 0], 'rotation': [1, 0, 0, 0], 'scale': [1, 1, 1]},
+        'aligned_models': [
+            {
+                'catid_cad': '03001627',
+                'id_cad': 'chair0',
+                'trs': trs_cad,
+                'bbox': [0.5, 0.5, 0.5],
+                'center': [0, 0, 0],
+                'sym': '__SYM_NONE',
+            },
+            {'catid_cad': '03636649', 'id_cad': 'lamp0', 'trs': trs_cad},
+        ],
+    }
     scan = parse_scan2cad_entry(entry)
     M = matrix_from_trs(trs_cad)
     corners = np.array([(x, y, z) for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
@@ -191,17 +210,19 @@ def test_scene_from_scannet_fuses_and_voxelises(tmp_path):
     assert sample.name == 'scene9999_00' and len(sample.objects) == 1
     obj = sample.objects[0]
     assert obj.class_id == 5
-    np.testing.assert_allclose(obj.box_m, np.r_[world_corners.min(0), world_corners.max(0)],
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        obj.box_m, np.r_[world_corners.min(0), world_corners.max(0)], atol=1e-9
+    )
     v = sample.grid.voxel_size_m
     idx = np.argwhere(obj.complete) + obj.offset_vox
     lo = np.asarray(sample.grid.origin_m) + idx.min(0) * v
     hi = np.asarray(sample.grid.origin_m) + (idx.max(0) + 1) * v
     clipped_hi = np.minimum(world_corners.max(0), sample.grid.max_m)
-    np.testing.assert_array_less(lo - 1e-9, np.maximum(world_corners.min(0),
-                                                       sample.grid.origin_m) + 1e-9)
+    np.testing.assert_array_less(
+        lo - 1e-9, np.maximum(world_corners.min(0), sample.grid.origin_m) + 1e-9
+    )
     assert np.all(hi >= clipped_hi - 1e-9) and np.all(hi - v <= clipped_hi + 1e-9)
     assert obj.observed.any() and not (obj.observed & ~obj.complete).any()
-    assert 0 < obj.observed_fraction < 1       # the back of the box was never seen
+    assert 0 < obj.observed_fraction < 1  # the back of the box was never seen
     assert 1 <= len(sample.keyframes) <= 4
     assert sample.known.any()

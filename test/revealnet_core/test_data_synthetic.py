@@ -18,15 +18,20 @@ from revealnet_core.data.synthetic.rooms import (
 from revealnet_core.data.synthetic.scene import build_scene_mesh, generate_scene, SceneConfig
 from revealnet_core.data.synthetic.trajectory import free_mask, look_at, make_trajectory
 
-SMALL = SceneConfig(render_width=96, render_height=72, num_frames=12, max_keyframes=8,
-                    room=RoomConfig(min_size_m=3.0, max_size_m=3.6, max_objects=6, max_clutter=1))
+SMALL = SceneConfig(
+    render_width=96,
+    render_height=72,
+    num_frames=12,
+    max_keyframes=8,
+    room=RoomConfig(min_size_m=3.0, max_size_m=3.6, max_objects=6, max_clutter=1),
+)
 
 
 def _inside_any_part(points, model, depth_m=0.01):
     """Points at least ``depth_m`` inside one of the model's convex parts."""
     inside = np.zeros(len(points), bool)
     for part in model.parts:
-        eq = ConvexHull(part.vertices).equations        # (n . x + d <= 0 inside)
+        eq = ConvexHull(part.vertices).equations  # (n . x + d <= 0 inside)
         dist = points @ eq[:, :3].T + eq[:, 3]
         inside |= np.all(dist < -depth_m, axis=1)
     return inside
@@ -41,10 +46,13 @@ def test_every_sub_type_builds_on_the_floor_with_thin_parts():
             assert m.kind == kind and m.class_id == class_id
             assert abs(lo[2]) < 1e-9 and np.allclose((lo[:2] + hi[:2]) / 2, 0, atol=1e-9)
             assert 0.1 < hi[2] <= 2.0, (kind, hi[2])
-            for p in m.parts:   # every part is a closed convex solid
+            for p in m.parts:  # every part is a closed convex solid
                 assert ConvexHull(p.vertices).volume > 0
-    legs = [p for p in furniture.make_object(1, rng, 'table_rect').parts
-            if p.role == furniture.ROLE_FRAME]
+    legs = [
+        p
+        for p in furniture.make_object(1, rng, 'table_rect').parts
+        if p.role == furniture.ROLE_FRAME
+    ]
     widths = [np.ptp(p.vertices[:, 0]) for p in legs]
     assert min(widths) <= 0.06 + 1e-9 and min(widths) >= 0.03 - 1e-9
     with pytest.raises(ValueError, match='sub-type'):
@@ -56,7 +64,7 @@ def test_footprint_overlap_sat():
     b = Footprint(np.array([2.05, 0.0]), np.array([1.0, 0.5]), 0.0)
     assert not footprints_overlap(a, b)
     assert footprints_overlap(a, b, margin_m=0.1)
-    c = Footprint(np.array([1.6, 1.1]), np.array([0.5, 0.5]), np.pi / 4)   # diamond near corner
+    c = Footprint(np.array([1.6, 1.1]), np.array([0.5, 0.5]), np.pi / 4)  # diamond near corner
     assert not footprints_overlap(a, c)
     d = Footprint(np.array([1.3, 0.9]), np.array([0.5, 0.5]), np.pi / 4)
     assert footprints_overlap(a, d)
@@ -75,8 +83,9 @@ def test_rooms_objects_do_not_intersect(seed):
         assert lo[0] >= -1e-6 and lo[1] >= -1e-6 and hi[0] <= W + 1e-6 and hi[1] <= D + 1e-6
         yaws.add(round(a.footprint.yaw_rad, 3))
         mesh = a.model.mesh()
-        pts = np.concatenate([mesh.sample(400, seed=i) if hasattr(mesh, 'sample') else
-                              mesh.vertices, mesh.vertices])
+        pts = np.concatenate(
+            [mesh.sample(400, seed=i) if hasattr(mesh, 'sample') else mesh.vertices, mesh.vertices]
+        )
         for j, b in enumerate(room.objects):
             if i != j:
                 assert not _inside_any_part(pts, b.model).any(), (seed, a.model.kind, b.model.kind)
@@ -95,7 +104,7 @@ def test_look_at_is_rigid_and_points_at_target():
     assert np.linalg.det(R) > 0
     d = np.array([2.0, 0.0, -1.0]) / np.sqrt(5)
     np.testing.assert_allclose(R[:, 2], d, atol=1e-12)
-    assert R[2, 1] < 0   # image y (down) points down in the world
+    assert R[2, 1] < 0  # image y (down) points down in the world
 
 
 def test_trajectory_height_free_space_and_smoothness():
@@ -133,15 +142,20 @@ def test_depth_noise_grows_with_z_squared_and_grazing_pixels_drop():
         depth = np.full((200, 200), z, np.float32)
         noisy = sensor.noisy_depth(depth, np.ones_like(depth), rng, cfg)
         errs.append(np.std(noisy - depth))
-    expect = [cfg.depth_noise_base_m + cfg.depth_noise_quad_per_m * (z - 0.4) ** 2
-              for z in (1.0, 3.0)]
+    expect = [
+        cfg.depth_noise_base_m + cfg.depth_noise_quad_per_m * (z - 0.4) ** 2 for z in (1.0, 3.0)
+    ]
     np.testing.assert_allclose(errs, expect, rtol=0.05)
     cos = np.full((50, 50), 0.05)
     cos[:, 25:] = 0.9
     noisy = sensor.noisy_depth(np.full((50, 50), 2.0, np.float32), cos, rng, cfg)
     assert (noisy[:, :25] == 0).all() and (noisy[:, 25:] > 0).all()
-    drop = sensor.noisy_depth(np.full((100, 100), 2.0, np.float32), np.ones((100, 100)), rng,
-                              sensor.SensorConfig(dropout_probability=0.2, max_holes=0))
+    drop = sensor.noisy_depth(
+        np.full((100, 100), 2.0, np.float32),
+        np.ones((100, 100)),
+        rng,
+        sensor.SensorConfig(dropout_probability=0.2, max_holes=0),
+    )
     assert 0.15 < (drop == 0).mean() < 0.25
     far = sensor.noisy_depth(np.full((4, 4), 5.0, np.float32), np.ones((4, 4)), rng, cfg)
     assert (far == 0).all()
@@ -165,7 +179,7 @@ def test_generated_scene_is_valid_and_deterministic(tmp_path):
     for o in sample.objects:
         assert 0 <= o.class_id < 8
         assert o.observed.shape == o.complete.shape
-        assert not (o.observed & ~o.complete).any()          # observed is a subset
+        assert not (o.observed & ~o.complete).any()  # observed is a subset
         assert o.observed_fraction == pytest.approx(o.observed.sum() / o.complete.sum())
         assert o.observed_fraction >= SMALL.min_observed_fraction
         # The box contains the masks: every voxel overlaps it, and it spans the masks' extent.
@@ -206,7 +220,7 @@ def test_filled_ground_truth_contains_surface():
 def test_splits_are_disjoint():
     ranges = list(SPLIT_SEEDS.values())
     for i, a in enumerate(ranges):
-        for b in ranges[i + 1:]:
+        for b in ranges[i + 1 :]:
             assert a.stop <= b.start or b.stop <= a.start
     assert split_seeds('test', 3) == [2_000_000, 2_000_001, 2_000_002]
     with pytest.raises(ValueError, match='split'):

@@ -32,15 +32,30 @@ SOFA = CLASS_NAMES.index('sofa')
 def cube_prediction(class_id, score, corner_vox, size=3):
     origin_m = np.asarray(corner_vox, np.float64) * VOXEL_M
     occupancy = np.ones((size,) * 3, bool)
-    return CompletedObject(0, class_id, score, origin_m, origin_m + size * VOXEL_M, origin_m,
-                           VOXEL_M, occupancy, occupancy.copy())
+    return CompletedObject(
+        0,
+        class_id,
+        score,
+        origin_m,
+        origin_m + size * VOXEL_M,
+        origin_m,
+        VOXEL_M,
+        occupancy,
+        occupancy.copy(),
+    )
 
 
 def cube_annotation(class_id, corner_vox, size=3, fraction=1.0):
     lo = np.asarray(corner_vox, np.float64) * VOXEL_M
     mask = np.ones((size,) * 3, bool)
-    return ObjectAnnotation(class_id, np.concatenate([lo, lo + size * VOXEL_M]),
-                            np.asarray(corner_vox, np.int64), mask, mask.copy(), fraction)
+    return ObjectAnnotation(
+        class_id,
+        np.concatenate([lo, lo + size * VOXEL_M]),
+        np.asarray(corner_vox, np.int64),
+        mask,
+        mask.copy(),
+        fraction,
+    )
 
 
 GRID = Grid((0.0, 0.0, 0.0), VOXEL_M, (40, 40, 20))
@@ -49,8 +64,11 @@ GRID = Grid((0.0, 0.0, 0.0), VOXEL_M, (40, 40, 20))
 def two_scenes():
     # Scene 1: chair found (0.9), a sofa hallucinated (0.8), a sofa found (0.3).
     gt1 = [cube_annotation(CHAIR, (0, 0, 0)), cube_annotation(SOFA, (10, 0, 0), 4)]
-    pred1 = [cube_prediction(SOFA, 0.8, (20, 20, 0)), cube_prediction(CHAIR, 0.9, (0, 0, 0)),
-             cube_prediction(SOFA, 0.3, (10, 0, 0), 4)]
+    pred1 = [
+        cube_prediction(SOFA, 0.8, (20, 20, 0)),
+        cube_prediction(CHAIR, 0.9, (0, 0, 0)),
+        cube_prediction(SOFA, 0.3, (10, 0, 0), 4),
+    ]
     # Scene 2: a chair hallucinated with the top score (0.95), one chair missed.
     gt2 = [cube_annotation(CHAIR, (5, 5, 5))]
     pred2 = [cube_prediction(CHAIR, 0.95, (30, 30, 10))]
@@ -72,8 +90,9 @@ def test_accumulator_over_two_scenes():
         assert metrics[f'{task}/mAP'] == pytest.approx(0.375)
     assert acc.num_gt('completion')['chair'] == 2
     # Scenes are matched separately: the scene-2 chair cannot take the scene-1 object.
-    pure = evaluate_scenes([s[0] for s in two_scenes()], [s[1] for s in two_scenes()],
-                           [GRID, GRID])
+    pure = evaluate_scenes(
+        [s[0] for s in two_scenes()], [s[1] for s in two_scenes()], [GRID, GRID]
+    )
     assert all(pure[k] == pytest.approx(metrics[k], nan_ok=True) for k in pure)
     precision, recall = acc.pr_curves('completion')['chair']
     np.testing.assert_allclose(precision, [0.0, 0.5])
@@ -95,7 +114,8 @@ def test_accumulator_rejects_unknown_task_and_bad_config():
 def test_observed_fraction_bins_and_labels():
     np.testing.assert_array_equal(
         observed_fraction_bin(np.array([0.0, 0.1, 0.25, 0.5, 0.74, 0.75, 1.0])),
-        [0, 0, 1, 2, 2, 3, 3])
+        [0, 0, 1, 2, 2, 3, 3],
+    )
     assert bin_labels() == ['[0.00, 0.25)', '[0.25, 0.50)', '[0.50, 0.75)', '[0.75, 1.00]']
 
 
@@ -103,16 +123,21 @@ def test_split_by_observed_fraction_hand_computed():
     # One scene, chairs: GT fractions 0.1, 0.6, 0.9.
     # Predictions: 0.9 matched to GT0, 0.8 matched to GT2, 0.7 unmatched overlapping GT1 most,
     # 0.6 unmatched overlapping nothing (a hallucination: FP in every bin).
-    m = TaskMatches(pred_class=np.full(4, CHAIR), pred_score=np.array([0.9, 0.8, 0.7, 0.6]),
-                    pred_gt=np.array([0, 2, -1, -1]), pred_best_gt=np.array([0, 2, 1, -1]),
-                    gt_class=np.full(3, CHAIR), gt_observed_fraction=np.array([0.1, 0.6, 0.9]))
+    m = TaskMatches(
+        pred_class=np.full(4, CHAIR),
+        pred_score=np.array([0.9, 0.8, 0.7, 0.6]),
+        pred_gt=np.array([0, 2, -1, -1]),
+        pred_best_gt=np.array([0, 2, 1, -1]),
+        gt_class=np.full(3, CHAIR),
+        gt_observed_fraction=np.array([0.1, 0.6, 0.9]),
+    )
     split = split_by_observed_fraction([m])
     assert list(split) == bin_labels()
     low, quarter, half, high = (split[b] for b in bin_labels())
-    assert low['chair'] == pytest.approx(1.0)      # TP 0.9, FP 0.6 after full recall
+    assert low['chair'] == pytest.approx(1.0)  # TP 0.9, FP 0.6 after full recall
     assert math.isnan(quarter['chair']) and quarter['num_gt'] == 0
-    assert half['chair'] == 0.0                    # FP 0.7 and FP 0.6, the object is missed
-    assert high['chair'] == pytest.approx(1.0)     # TP 0.8, then FP 0.6
+    assert half['chair'] == 0.0  # FP 0.7 and FP 0.6, the object is missed
+    assert high['chair'] == pytest.approx(1.0)  # TP 0.8, then FP 0.6
     assert [split[b]['num_gt'] for b in bin_labels()] == [1, 0, 1, 1]
     assert math.isnan(split['[0.25, 0.50)']['mAP'])
     assert low['mAP'] == pytest.approx(1.0)
@@ -120,13 +145,20 @@ def test_split_by_observed_fraction_hand_computed():
 
 def test_accumulator_split_through_scenes():
     acc = EvaluationAccumulator()
-    gts = [cube_annotation(CHAIR, (0, 0, 0), fraction=0.2),
-           cube_annotation(CHAIR, (10, 0, 0), fraction=0.8)]
-    preds = [cube_prediction(CHAIR, 0.9, (10, 0, 0)),          # finds the well-seen chair
-             cube_prediction(CHAIR, 0.5, (1, 0, 0))]            # IoU 18/36 = 0.5 -> TP
+    gts = [
+        cube_annotation(CHAIR, (0, 0, 0), fraction=0.2),
+        cube_annotation(CHAIR, (10, 0, 0), fraction=0.8),
+    ]
+    preds = [
+        cube_prediction(CHAIR, 0.9, (10, 0, 0)),  # finds the well-seen chair
+        cube_prediction(CHAIR, 0.5, (1, 0, 0)),
+    ]  # IoU 18/36 = 0.5 -> TP
     acc.add(preds, gts, GRID)
-    acc.add([cube_prediction(CHAIR, 0.7, (2, 0, 0))],            # IoU 9/45 with a 0.2 chair: FP
-            [cube_annotation(CHAIR, (0, 0, 0), fraction=0.1)], GRID)
+    acc.add(
+        [cube_prediction(CHAIR, 0.7, (2, 0, 0))],  # IoU 9/45 with a 0.2 chair: FP
+        [cube_annotation(CHAIR, (0, 0, 0), fraction=0.1)],
+        GRID,
+    )
     metrics = acc.compute()
     # Low bin: GT 2 (scene 1 fraction 0.2, scene 2 fraction 0.1); predictions FP 0.7, TP 0.5.
     assert metrics['completion_by_observed/[0.00, 0.25)/chair'] == pytest.approx(0.5 * 0.5)
@@ -142,14 +174,18 @@ def test_format_percent_and_tables():
     row = {name: math.nan for name in CLASS_NAMES}
     row.update(chair=0.25, sofa=0.5, mAP=0.375)
     lines = class_table({'Ours': row}).splitlines()
-    assert lines[0] == ('| method | display | table | bathtub | trashbin | sofa | chair | '
-                        'cabinet | bookshelf | **avg** |')
+    assert lines[0] == (
+        '| method | display | table | bathtub | trashbin | sofa | chair | '
+        'cabinet | bookshelf | **avg** |'
+    )
     assert lines[1] == '| :-- | --: | --: | --: | --: | --: | --: | --: | --: | --: |'
     assert lines[2] == '| Ours | - | - | - | - | 50.00 | 25.00 | - | - | 37.50 |'
-    summary = summary_table({'Ours': {'completion': 0.2177, 'detection': 0.3639,
-                                      'segmentation': math.nan}}).splitlines()
-    assert summary[0] == ('| method | Semantic instance completion | 3D detection | '
-                          'Semantic instance segmentation |')
+    summary = summary_table(
+        {'Ours': {'completion': 0.2177, 'detection': 0.3639, 'segmentation': math.nan}}
+    ).splitlines()
+    assert summary[0] == (
+        '| method | Semantic instance completion | 3D detection | Semantic instance segmentation |'
+    )
     assert summary[2] == '| Ours | 21.77 | 36.39 | - |'
     split_row = dict(row, num_gt=3.0)
     split_lines = observed_fraction_table({'[0.00, 0.25)': split_row}).splitlines()

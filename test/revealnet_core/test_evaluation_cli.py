@@ -36,14 +36,26 @@ def scene(name, objects_vox, grid_origin_vox=(-4, 2, 0)):
     for class_id, corner, size, fraction in objects_vox:
         complete = np.ones((size,) * 3, bool)
         observed = complete.copy()
-        observed[:, :, size // 2:] = False
+        observed[:, :, size // 2 :] = False
         lo = (np.asarray(grid_origin_vox) + np.asarray(corner)) * VOXEL_M
-        objects.append(ObjectAnnotation(class_id, np.concatenate([lo, lo + size * VOXEL_M]),
-                                        np.asarray(corner, np.int64), complete, observed,
-                                        fraction))
-    return SimpleNamespace(name=name, grid=grid, tsdf_vox=np.full(grid.dims, -3.0, np.float32),
-                           known=np.zeros(grid.dims, bool), keyframes=Keyframes.empty(12, 16),
-                           objects=objects)
+        objects.append(
+            ObjectAnnotation(
+                class_id,
+                np.concatenate([lo, lo + size * VOXEL_M]),
+                np.asarray(corner, np.int64),
+                complete,
+                observed,
+                fraction,
+            )
+        )
+    return SimpleNamespace(
+        name=name,
+        grid=grid,
+        tsdf_vox=np.full(grid.dims, -3.0, np.float32),
+        known=np.zeros(grid.dims, bool),
+        keyframes=Keyframes.empty(12, 16),
+        objects=objects,
+    )
 
 
 class OraclePredictor:
@@ -62,21 +74,35 @@ class OraclePredictor:
             if obj.class_id not in self.classes:
                 continue
             origin_m = np.asarray(grid.origin_m) + obj.offset_vox * VOXEL_M
-            out.append(CompletedObject(i, obj.class_id, 0.9 - 0.1 * i, obj.box_m[:3],
-                                       obj.box_m[3:], origin_m, VOXEL_M, obj.complete.copy(),
-                                       obj.observed.copy()))
+            out.append(
+                CompletedObject(
+                    i,
+                    obj.class_id,
+                    0.9 - 0.1 * i,
+                    obj.box_m[:3],
+                    obj.box_m[3:],
+                    origin_m,
+                    VOXEL_M,
+                    obj.complete.copy(),
+                    obj.observed.copy(),
+                )
+            )
         return out
 
 
 def samples():
-    return [scene('a', [(CHAIR, (1, 1, 1), 4, 0.5), (TABLE, (10, 10, 0), 6, 0.3)]),
-            scene('b', [(CHAIR, (20, 3, 2), 3, 0.9)])]
+    return [
+        scene('a', [(CHAIR, (1, 1, 1), 4, 0.5), (TABLE, (10, 10, 0), 6, 0.3)]),
+        scene('b', [(CHAIR, (20, 3, 2), 3, 0.9)]),
+    ]
 
 
 def test_evaluate_predictors_and_report(tmp_path):
     data = samples()
-    predictors = {'oracle': OraclePredictor(data, range(8)),
-                  'chairs only': OraclePredictor(data, [CHAIR])}
+    predictors = {
+        'oracle': OraclePredictor(data, range(8)),
+        'chairs only': OraclePredictor(data, [CHAIR]),
+    }
     accumulators, stats = evaluate_predictors(predictors, iter(data), total=2)
     assert predictors['oracle'].calls == 2
     assert stats['oracle']['objects'] == 3 and stats['chairs only']['objects'] == 2
@@ -121,7 +147,9 @@ def test_find_scenes(tmp_path):
     for name in ('scene_3.npz', 'scene_1.npz', 'notes.txt'):
         (tmp_path / name).write_bytes(b'')
     assert [os.path.basename(p) for p in find_scenes(str(tmp_path))] == [
-        'scene_1.npz', 'scene_3.npz']
+        'scene_1.npz',
+        'scene_3.npz',
+    ]
     assert len(find_scenes(str(tmp_path), max_scenes=1)) == 1
     with pytest.raises(ValueError, match='max_scenes'):
         find_scenes(str(tmp_path), max_scenes=0)
@@ -150,8 +178,20 @@ def test_cli_errors_name_the_path(tmp_path, capsys):
     assert f'weights file not found: {weights}' in capsys.readouterr().err
 
     (tmp_path / 'a.pt').write_bytes(b'')
-    assert evaluate(['--data-root', str(tmp_path), '--weights', str(tmp_path / 'a.pt'),
-                 '--labels', 'x', 'y']) == 2
+    assert (
+        evaluate(
+            [
+                '--data-root',
+                str(tmp_path),
+                '--weights',
+                str(tmp_path / 'a.pt'),
+                '--labels',
+                'x',
+                'y',
+            ]
+        )
+        == 2
+    )
     assert '--labels needs 1 distinct names' in capsys.readouterr().err
 
 

@@ -31,17 +31,27 @@ def make_scene(name: str, seed: int) -> SceneSample:
     grid = Grid((-8 * VOXEL_M, 4 * VOXEL_M, 0.0), VOXEL_M, (32, 32, 16))
     tsdf_vox = rng.uniform(-3, 3, grid.dims).astype(np.float32)
     known = rng.random(grid.dims) < 0.8
-    return SceneSample(name=name, grid=grid, tsdf_vox=tsdf_vox, known=known,
-                       keyframes=Keyframes.empty(12, 16), objects=[])
+    return SceneSample(
+        name=name,
+        grid=grid,
+        tsdf_vox=tsdf_vox,
+        known=known,
+        keyframes=Keyframes.empty(12, 16),
+        objects=[],
+    )
 
 
 def annotation_from(obj, grid: Grid) -> ObjectAnnotation:
     """The ground truth that a predicted object matches exactly (IoU 1 in all three tasks)."""
     offset = np.round((obj.origin_m - np.asarray(grid.origin_m)) / VOXEL_M).astype(np.int64)
     return ObjectAnnotation(
-        class_id=obj.class_id, box_m=np.concatenate([obj.box_min_m, obj.box_max_m]),
-        offset_vox=offset, complete=obj.occupancy.copy(), observed=obj.observed.copy(),
-        observed_fraction=obj.observed_fraction)
+        class_id=obj.class_id,
+        box_m=np.concatenate([obj.box_min_m, obj.box_max_m]),
+        offset_vox=offset,
+        complete=obj.occupancy.copy(),
+        observed=obj.observed.copy(),
+        observed_fraction=obj.observed_fraction,
+    )
 
 
 @pytest.fixture(scope='module')
@@ -53,8 +63,9 @@ def setup(tmp_path_factory):
     save_checkpoint(str(weights), model.model, model.anchors_vox)
     # The predictor the CLI builds from the checkpoint; each scene's ground truth is its
     # top-scoring object, so every metric of that class must be 100 and the others '-'.
-    predictor = RevealNetPredictor(InferenceConfig(weights_path=str(weights),
-                                                   score_threshold=0.0, max_objects=4))
+    predictor = RevealNetPredictor(
+        InferenceConfig(weights_path=str(weights), score_threshold=0.0, max_objects=4)
+    )
     scenes, first_classes = [], []
     for i in range(2):
         scene = make_scene(f'scene_{i}', i)
@@ -70,9 +81,21 @@ def setup(tmp_path_factory):
 def test_cli_end_to_end(setup, capsys):
     root, scenes, weights, first_classes = setup
     out = root / 'out'
-    rc = evaluate(['--data-root', str(root / 'data'), '--weights', str(weights),
-               '--out', str(out), '--score-threshold', '0.0', '--max-objects', '4',
-               '--no-progress'])
+    rc = evaluate(
+        [
+            '--data-root',
+            str(root / 'data'),
+            '--weights',
+            str(weights),
+            '--out',
+            str(out),
+            '--score-threshold',
+            '0.0',
+            '--max-objects',
+            '4',
+            '--no-progress',
+        ]
+    )
     captured = capsys.readouterr()
     assert rc == 0, captured.err
     lines = captured.out.strip().splitlines()
@@ -98,13 +121,37 @@ def test_cli_corrupt_inputs_are_clear_errors(setup, tmp_path, capsys):
     root, _, weights, _ = setup
     bad_weights = tmp_path / 'bad.pt'
     bad_weights.write_bytes(b'not a checkpoint')
-    assert evaluate(['--data-root', str(root / 'data'), '--weights', str(bad_weights),
-                 '--out', str(tmp_path / 'o1'), '--no-progress']) == 2
+    assert (
+        evaluate(
+            [
+                '--data-root',
+                str(root / 'data'),
+                '--weights',
+                str(bad_weights),
+                '--out',
+                str(tmp_path / 'o1'),
+                '--no-progress',
+            ]
+        )
+        == 2
+    )
     assert str(bad_weights) in capsys.readouterr().err
 
     (tmp_path / 'data').mkdir()
     bad_scene = tmp_path / 'data' / 'scene_9.npz'
     bad_scene.write_bytes(b'truncated')
-    assert evaluate(['--data', str(tmp_path / 'data'), '--weights', str(weights),
-                 '--out', str(tmp_path / 'o2'), '--no-progress']) == 2
+    assert (
+        evaluate(
+            [
+                '--data',
+                str(tmp_path / 'data'),
+                '--weights',
+                str(weights),
+                '--out',
+                str(tmp_path / 'o2'),
+                '--no-progress',
+            ]
+        )
+        == 2
+    )
     assert f'cannot read scene {bad_scene}' in capsys.readouterr().err

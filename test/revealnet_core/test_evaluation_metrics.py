@@ -36,20 +36,41 @@ def make_prediction(class_id, score, origin_vox, occupancy, observed=None, box_m
     observed = occupancy.copy() if observed is None else np.asarray(observed, bool)
     if box_m is None:
         box_m = np.concatenate([origin_m, origin_m + np.array(occupancy.shape) * VOXEL_M])
-    return CompletedObject(id=oid, class_id=class_id, score=score, box_min_m=box_m[:3],
-                           box_max_m=box_m[3:], origin_m=origin_m, voxel_size_m=VOXEL_M,
-                           occupancy=occupancy, observed=observed)
+    return CompletedObject(
+        id=oid,
+        class_id=class_id,
+        score=score,
+        box_min_m=box_m[:3],
+        box_max_m=box_m[3:],
+        origin_m=origin_m,
+        voxel_size_m=VOXEL_M,
+        occupancy=occupancy,
+        observed=observed,
+    )
 
 
-def make_annotation(class_id, offset_vox, complete, observed=None, fraction=0.5, box_m=None,
-                    grid_origin_vox=(0, 0, 0)):
+def make_annotation(
+    class_id,
+    offset_vox,
+    complete,
+    observed=None,
+    fraction=0.5,
+    box_m=None,
+    grid_origin_vox=(0, 0, 0),
+):
     complete = np.asarray(complete, bool)
     observed = complete.copy() if observed is None else np.asarray(observed, bool)
     if box_m is None:
         lo = (np.asarray(grid_origin_vox) + np.asarray(offset_vox)) * VOXEL_M
         box_m = np.concatenate([lo, lo + np.array(complete.shape) * VOXEL_M])
-    return ObjectAnnotation(class_id, np.asarray(box_m, np.float64),
-                            np.asarray(offset_vox, np.int64), complete, observed, fraction)
+    return ObjectAnnotation(
+        class_id,
+        np.asarray(box_m, np.float64),
+        np.asarray(offset_vox, np.int64),
+        complete,
+        observed,
+        fraction,
+    )
 
 
 def cube(size, fill=True):
@@ -57,6 +78,7 @@ def cube(size, fill=True):
 
 
 # --- AP -------------------------------------------------------------------------------------
+
 
 def test_ap_perfect_match_is_one():
     assert average_precision(np.array([0.9, 0.3]), np.array([True, True]), 2) == 1.0
@@ -74,7 +96,7 @@ def test_ap_interpolation_differs_from_raw_precision():
     precision, recall = precision_recall(scores, is_tp, 4)
     np.testing.assert_allclose(precision, [1, 1 / 2, 2 / 3, 3 / 4])
     np.testing.assert_allclose(recall, [1 / 4, 1 / 4, 2 / 4, 3 / 4])
-    raw = 0.25 * 1 + 0.25 * (2 / 3) + 0.25 * (3 / 4)          # raw precision at each step
+    raw = 0.25 * 1 + 0.25 * (2 / 3) + 0.25 * (3 / 4)  # raw precision at each step
     interpolated = 0.25 * 1 + 0.25 * (3 / 4) + 0.25 * (3 / 4)  # monotone envelope
     ap = interpolated_average_precision(precision, recall)
     assert ap == pytest.approx(interpolated)
@@ -114,9 +136,9 @@ def test_precision_recall_rejects_bad_input():
 
 # --- matching -------------------------------------------------------------------------------
 
+
 def test_greedy_match_takes_best_unmatched_gt():
-    iou = np.array([[0.9, 0.6],
-                    [0.8, 0.55]])
+    iou = np.array([[0.9, 0.6], [0.8, 0.55]])
     np.testing.assert_array_equal(greedy_match(iou, np.array([0.9, 0.8])), [0, 1])
     # Visiting order is by score, not by input order.
     np.testing.assert_array_equal(greedy_match(iou, np.array([0.1, 0.8])), [1, 0])
@@ -129,8 +151,9 @@ def test_greedy_match_duplicates_threshold_and_ties():
     # IoU exactly at the threshold matches.
     np.testing.assert_array_equal(greedy_match(np.array([[0.5]]), np.array([0.3])), [0])
     # Equal scores: the first in input order is visited first.
-    np.testing.assert_array_equal(greedy_match(np.array([[0.6], [0.9]]), np.array([0.5, 0.5])),
-                                  [0, -1])
+    np.testing.assert_array_equal(
+        greedy_match(np.array([[0.6], [0.9]]), np.array([0.5, 0.5])), [0, -1]
+    )
     np.testing.assert_array_equal(greedy_match(np.zeros((2, 0)), np.array([0.5, 0.4])), [-1, -1])
 
 
@@ -145,11 +168,16 @@ def test_match_task_checks_shapes_and_classes():
 
 def test_class_average_precision_duplicates_and_missing_classes():
     grid = Grid((0.0, 0.0, 0.0), VOXEL_M, (20, 20, 20))
-    gts = [make_annotation(CHAIR, (0, 0, 0), cube(3)), make_annotation(CHAIR, (10, 0, 0), cube(3)),
-           make_annotation(TABLE, (0, 10, 0), cube(4))]
-    preds = [make_prediction(CHAIR, 0.9, (0, 0, 0), cube(3)),
-             make_prediction(CHAIR, 0.8, (0, 0, 0), cube(3)),     # duplicate -> FP
-             make_prediction(CHAIR, 0.7, (10, 0, 0), cube(3))]    # no table prediction
+    gts = [
+        make_annotation(CHAIR, (0, 0, 0), cube(3)),
+        make_annotation(CHAIR, (10, 0, 0), cube(3)),
+        make_annotation(TABLE, (0, 10, 0), cube(4)),
+    ]
+    preds = [
+        make_prediction(CHAIR, 0.9, (0, 0, 0), cube(3)),
+        make_prediction(CHAIR, 0.8, (0, 0, 0), cube(3)),  # duplicate -> FP
+        make_prediction(CHAIR, 0.7, (10, 0, 0), cube(3)),
+    ]  # no table prediction
     ap = class_average_precision([match_scene(preds, gts, grid)['completion']])
     assert ap['chair'] == pytest.approx(0.5 * 1 + 0.5 * (2 / 3))
     assert ap['table'] == 0.0
@@ -170,14 +198,17 @@ def test_predictions_of_other_class_do_not_match():
 
 # --- IoU ------------------------------------------------------------------------------------
 
+
 def naive_mask_iou(a: LatticeMask, b: LatticeMask) -> float:
     def voxels(m):
         out = set()
         for i, j, k in itertools.product(*(range(n) for n in m.mask.shape)):
             if m.mask[i, j, k]:
-                out.add((int(m.offset_vox[0]) + i, int(m.offset_vox[1]) + j,
-                         int(m.offset_vox[2]) + k))
+                out.add(
+                    (int(m.offset_vox[0]) + i, int(m.offset_vox[1]) + j, int(m.offset_vox[2]) + k)
+                )
         return out
+
     va, vb = voxels(a), voxels(b)
     union = len(va | vb)
     return len(va & vb) / union if union else 0.0
@@ -188,15 +219,16 @@ def test_mask_iou_matches_naive_loop():
     masks = []
     for _ in range(7):
         shape = tuple(rng.integers(2, 6, size=3))
-        masks.append(LatticeMask(rng.integers(-2, 3, size=3).astype(np.int64),
-                                 rng.random(shape) < 0.6))
+        masks.append(
+            LatticeMask(rng.integers(-2, 3, size=3).astype(np.int64), rng.random(shape) < 0.6)
+        )
     masks.append(LatticeMask(np.array([0, 0, 0], np.int64), np.zeros((2, 2, 2), bool)))
     masks.append(LatticeMask(np.array([50, 50, 50], np.int64), np.ones((2, 2, 2), bool)))
     iou = mask_iou(masks[:5], masks[3:])
     expected = np.array([[naive_mask_iou(a, b) for b in masks[3:]] for a in masks[:5]])
     np.testing.assert_allclose(iou, expected)
     assert iou.shape == (5, 6)
-    assert ((expected > 0) & (expected < 1)).sum() >= 5   # partial overlaps really occur
+    assert ((expected > 0) & (expected < 1)).sum() >= 5  # partial overlaps really occur
     assert mask_iou([], masks).shape == (0, 9)
 
 
@@ -207,14 +239,15 @@ def test_mask_iou_hand_computed():
 
 
 def test_lattice_offsets_of_predictions_and_annotations_agree():
-    grid = Grid((-0.5, 0.25, 0.0), VOXEL_M, (30, 30, 30))   # origin at lattice (-10, 5, 0)
+    grid = Grid((-0.5, 0.25, 0.0), VOXEL_M, (30, 30, 30))  # origin at lattice (-10, 5, 0)
     gt = make_annotation(CHAIR, (4, 2, 1), cube(3), grid_origin_vox=(-10, 5, 0))
     pred = make_prediction(CHAIR, 0.9, (-6, 7, 1), cube(3))
     matches = match_scene([pred], [gt], grid)
     assert matches['completion'].pred_gt.tolist() == [0]
     assert matches['detection'].pred_gt.tolist() == [0]
-    np.testing.assert_array_equal(lattice_offset_vox(np.array([-0.5, 0.25, 0.0]), VOXEL_M),
-                                  [-10, 5, 0])
+    np.testing.assert_array_equal(
+        lattice_offset_vox(np.array([-0.5, 0.25, 0.0]), VOXEL_M), [-10, 5, 0]
+    )
 
 
 def test_misaligned_origin_and_voxel_size_are_errors():
@@ -236,6 +269,7 @@ def test_box_iou_m_hand_computed():
 
 # --- the three tasks ------------------------------------------------------------------------
 
+
 def test_detection_uses_boxes_not_masks():
     grid = Grid((0.0, 0.0, 0.0), VOXEL_M, (20, 20, 20))
     box = np.array([0.0, 0.0, 0.0, 0.3, 0.3, 0.3])
@@ -251,7 +285,7 @@ def test_segmentation_uses_observed_parts():
     grid = Grid((0.0, 0.0, 0.0), VOXEL_M, (20, 20, 20))
     complete = cube(4)
     observed = np.zeros_like(complete)
-    observed[:, :, 0] = True                             # the object was seen from below only
+    observed[:, :, 0] = True  # the object was seen from below only
     gts = [make_annotation(CHAIR, (0, 0, 0), complete, observed, fraction=0.25)]
     # Predicted occupancy: the observed slab (16 voxels) plus half a layer (8): completion IoU
     # 24 / 64 < 0.5, but its observed part is exactly the ground truth's observed slab.
@@ -276,8 +310,8 @@ def test_segmentation_ignores_unseen_ground_truth():
     unseen = make_annotation(CHAIR, (10, 10, 10), cube(3), np.zeros((3, 3, 3), bool), 0.0)
     preds = [make_prediction(CHAIR, 0.9, (0, 0, 0), cube(3))]
     result = evaluate_scenes([preds], [[seen, unseen]], [grid])
-    assert result['segmentation/chair'] == 1.0      # one instance in the scan, found
-    assert result['completion/chair'] == 0.5        # two objects to complete, one found
+    assert result['segmentation/chair'] == 1.0  # one instance in the scan, found
+    assert result['completion/chair'] == 0.5  # two objects to complete, one found
 
 
 def test_evaluate_scenes_length_mismatch():

@@ -21,11 +21,16 @@ from revealnet_core.objects import CompletedObject
 
 def _volume():
     from revealnet_core.data.synthetic.render import render_depth
-    scene = trimesh.util.concatenate([
-        trimesh.creation.box(extents=(0.6, 0.6, 0.6),
-                             transform=trimesh.transformations.translation_matrix([0, 0, 0.3])),
-        trimesh.creation.box(extents=(3.0, 3.0, 0.02)),
-    ])
+
+    scene = trimesh.util.concatenate(
+        [
+            trimesh.creation.box(
+                extents=(0.6, 0.6, 0.6),
+                transform=trimesh.transformations.translation_matrix([0, 0, 0.3]),
+            ),
+            trimesh.creation.box(extents=(3.0, 3.0, 0.02)),
+        ]
+    )
     K = np.array([[40.0, 0, 31.5], [0, 40.0, 23.5], [0, 0, 1]])
     volume = TSDFVolume(TSDFConfig(voxel_size_m=0.05, max_depth_m=4.0))
     for angle in (-0.4, 0.0, 0.4):
@@ -42,9 +47,16 @@ def _object(obj_id=2, class_id=5):
     observed = occupancy.copy()
     observed[2] = False
     return CompletedObject(
-        id=obj_id, class_id=class_id, score=0.75, box_min_m=np.array([0.05, 0.05, 0.0]),
-        box_max_m=np.array([0.15, 0.2, 0.1]), origin_m=np.array([0.0, 0.0, 0.0]),
-        voxel_size_m=0.05, occupancy=occupancy, observed=observed)
+        id=obj_id,
+        class_id=class_id,
+        score=0.75,
+        box_min_m=np.array([0.05, 0.05, 0.0]),
+        box_max_m=np.array([0.15, 0.2, 0.1]),
+        origin_m=np.array([0.0, 0.0, 0.0]),
+        voxel_size_m=0.05,
+        occupancy=occupancy,
+        observed=observed,
+    )
 
 
 @pytest.mark.parametrize('style', ['marching_cubes', 'cubes'])
@@ -60,7 +72,7 @@ def test_occupancy_mesh_covers_the_voxels(style):
         assert len(mesh.faces) == 12 * obj.num_voxels
     else:
         assert mesh.is_watertight
-    assert (mesh.visual.vertex_colors[:, :3] == [255, 224, 25]).all()   # chair colour
+    assert (mesh.visual.vertex_colors[:, :3] == [255, 224, 25]).all()  # chair colour
 
 
 def test_write_results(tmp_path):
@@ -69,12 +81,27 @@ def test_write_results(tmp_path):
     os.makedirs(tmp_path / 'objects')
     (tmp_path / 'objects' / '9_sofa.ply').write_bytes(b'stale')
     (tmp_path / 'objects' / 'notes.txt').write_text('kept')
-    summary = write_results(str(tmp_path), objects, volume, KeyframeStore().keyframes(),
-                            frame_counts={'fused': 3}, extra={'bag': 'x'})
-    assert sorted(os.listdir(tmp_path)) == ['objects', 'objects.json', 'preview.png',
-                                            'scene_mesh.ply']
+    summary = write_results(
+        str(tmp_path),
+        objects,
+        volume,
+        KeyframeStore().keyframes(),
+        frame_counts={'fused': 3},
+        extra={'bag': 'x'},
+    )
+    assert sorted(os.listdir(tmp_path)) == [
+        'objects',
+        'objects.json',
+        'preview.png',
+        'scene_mesh.ply',
+    ]
     assert sorted(os.listdir(tmp_path / 'objects')) == [
-        '0_chair.npz', '0_chair.ply', '1_table.npz', '1_table.ply', 'notes.txt']
+        '0_chair.npz',
+        '0_chair.ply',
+        '1_table.npz',
+        '1_table.ply',
+        'notes.txt',
+    ]
     with open(tmp_path / 'objects.json') as f:
         on_disk = json.load(f)
     assert on_disk == json.loads(json.dumps(summary))
@@ -95,14 +122,15 @@ def test_write_results(tmp_path):
 
     scene = trimesh.load(str(tmp_path / 'scene_mesh.ply'), process=False)
     assert len(scene.faces) > 100 and len(scene.faces) == on_disk['volume']['scene_mesh_faces']
-    assert scene.bounds[1][2] == pytest.approx(0.6, abs=0.08)   # the top of the box
+    assert scene.bounds[1][2] == pytest.approx(0.6, abs=0.08)  # the top of the box
     obj_mesh = trimesh.load(str(tmp_path / 'objects' / '1_table.ply'), process=False)
     assert len(obj_mesh.faces) > 0
 
     import matplotlib.image
+
     image = matplotlib.image.imread(str(tmp_path / 'preview.png'))
     assert image.shape[0] > 300 and image.shape[1] > 600
-    assert image[..., :3].std() > 0.05   # not blank
+    assert image[..., :3].std() > 0.05  # not blank
 
 
 def test_empty_results(tmp_path):

@@ -59,12 +59,18 @@ def _random_frames(rng, n, H=16, W=20):
     return frames
 
 
-CFG_TINY = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25, max_weight=2.0,
-                      bounds_min_m=(-0.5, -0.3, 0.0), bounds_max_m=(0.5, 0.7, 1.0))
+CFG_TINY = TSDFConfig(
+    voxel_size_m=0.1,
+    truncation_voxels=2.0,
+    max_depth_m=1.25,
+    max_weight=2.0,
+    bounds_min_m=(-0.5, -0.3, 0.0),
+    bounds_max_m=(0.5, 0.7, 1.0),
+)
 GRID_TINY = Grid((-0.5, -0.3, 0.0), 0.1, (10, 10, 10))
 
 
-KERNELS = ('numba', 'torch')     # the CPU kernel and the CUDA one, both run here on the CPU
+KERNELS = ('numba', 'torch')  # the CPU kernel and the CUDA one, both run here on the CPU
 
 
 @pytest.mark.parametrize('kernel', KERNELS)
@@ -75,28 +81,30 @@ def test_fast_path_equals_naive_reference(kernel):
         vol.integrate(*f)
     ref_tsdf, ref_w = naive_fuse(CFG_TINY, GRID_TINY, frames)
     crop = vol.extract(GRID_TINY)
-    assert (ref_w > 0).sum() > 100 and (ref_w == 0).sum() > 50      # a real mix
-    np.testing.assert_array_equal(crop.weight, ref_w.astype(np.float32))   # weight cap 2 hit
-    np.testing.assert_array_equal(crop.known, ref_w > 0)              # known == observed frustum
+    assert (ref_w > 0).sum() > 100 and (ref_w == 0).sum() > 50  # a real mix
+    np.testing.assert_array_equal(crop.weight, ref_w.astype(np.float32))  # weight cap 2 hit
+    np.testing.assert_array_equal(crop.known, ref_w > 0)  # known == observed frustum
     expected_vox = np.where(ref_w > 0, ref_tsdf / 0.1, -2.0)
     np.testing.assert_allclose(crop.tsdf_vox, expected_vox, atol=1e-5)
 
 
 def test_free_space_is_known_and_positive_truncation():
-    cfg = TSDFConfig(voxel_size_m=0.1, bounds_min_m=(-0.5, -0.5, 0.0),
-                     bounds_max_m=(0.5, 0.5, 1.5))
+    cfg = TSDFConfig(
+        voxel_size_m=0.1, bounds_min_m=(-0.5, -0.5, 0.0), bounds_max_m=(0.5, 0.5, 1.5)
+    )
     vol = TSDFVolume(cfg)
     vol.integrate(np.full((16, 20), 1.2, np.float32), K_SMALL, np.eye(4))
     crop = vol.extract(Grid((-0.1, -0.1, 0.0), 0.1, (2, 2, 15)))
     # Centres z = 0.05 .. 1.45: not observed before min depth 0.1 and beyond 1.2 + 0.3.
     assert not crop.known[:, :, 0].any()
-    np.testing.assert_allclose(crop.tsdf_vox[0, 0, 1:9], 3.0)         # free space: +trunc
-    np.testing.assert_allclose(crop.tsdf_vox[0, 0, 9:15], [2.5, 1.5, 0.5, -0.5, -1.5, -2.5],
-                               atol=1e-4)
+    np.testing.assert_allclose(crop.tsdf_vox[0, 0, 1:9], 3.0)  # free space: +trunc
+    np.testing.assert_allclose(
+        crop.tsdf_vox[0, 0, 9:15], [2.5, 1.5, 0.5, -0.5, -1.5, -2.5], atol=1e-4
+    )
     assert crop.known[:, :, 1:].all()
     net = vol.network_input(Grid((-0.1, -0.1, -0.2), 0.1, (2, 2, 4)))
     assert net.shape == (2, 2, 2, 4) and net.dtype == torch.float32
-    np.testing.assert_array_equal(net[1, 0, 0].numpy(), [0, 0, 0, 1])   # z < 0 unobserved
+    np.testing.assert_array_equal(net[1, 0, 0].numpy(), [0, 0, 0, 1])  # z < 0 unobserved
     np.testing.assert_array_equal(net[0, 0, 0].numpy(), [-3, -3, -3, 3])
 
 
@@ -125,8 +133,8 @@ def test_invalid_pixels_change_nothing(kernel):
     bad = np.full((16, 20), np.nan, np.float32)
     bad[:4] = 0.0
     bad[4:8] = np.inf
-    bad[8:12] = 2.0                       # beyond max_depth_m
-    bad[12:] = 0.05                       # below min_depth_m
+    bad[8:12] = 2.0  # beyond max_depth_m
+    bad[12:] = 0.05  # below min_depth_m
     stats = vol.integrate(bad, K_SMALL, frames[1][2])
     assert stats.voxels_updated == 0
     after = vol.extract(GRID_TINY)
@@ -145,11 +153,16 @@ def test_invalid_pixels_change_nothing(kernel):
 def test_growth_matches_fixed_region_and_is_chunked():
     rng = np.random.default_rng(3)
     frames = _random_frames(rng, 3)
-    T_far = look_at((3.0, -0.8, 0.5), (3.0, 0.2, 0.5))   # a second, far-away view
+    T_far = look_at((3.0, -0.8, 0.5), (3.0, 0.2, 0.5))  # a second, far-away view
     frames.append((frames[0][0], K_SMALL, T_far))
     cfg_free = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25)
-    cfg_fixed = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25,
-                           bounds_min_m=(-3.0, -3.0, -3.0), bounds_max_m=(6.0, 3.0, 3.0))
+    cfg_fixed = TSDFConfig(
+        voxel_size_m=0.1,
+        truncation_voxels=2.0,
+        max_depth_m=1.25,
+        bounds_min_m=(-3.0, -3.0, -3.0),
+        bounds_max_m=(6.0, 3.0, 3.0),
+    )
     grow, fixed = TSDFVolume(cfg_free), TSDFVolume(cfg_fixed)
     grew = [grow.integrate(*f).grew for f in frames]
     for f in frames:
@@ -170,8 +183,9 @@ def test_growth_matches_fixed_region_and_is_chunked():
 
 
 def test_fixed_region_clips():
-    cfg = TSDFConfig(voxel_size_m=0.1, bounds_min_m=(-0.2, -0.2, 0.3),
-                     bounds_max_m=(0.2, 0.2, 0.8))
+    cfg = TSDFConfig(
+        voxel_size_m=0.1, bounds_min_m=(-0.2, -0.2, 0.3), bounds_max_m=(0.2, 0.2, 0.8)
+    )
     vol = TSDFVolume(cfg)
     vol.integrate(np.full((16, 20), 1.0, np.float32), K_SMALL, np.eye(4))
     assert vol.allocated_grid == Grid((-0.2, -0.2, 0.3), 0.1, (4, 4, 5))
@@ -183,8 +197,12 @@ def test_fixed_region_clips():
 
 def test_memory_cap_error_leaves_volume_intact():
     frames = _random_frames(np.random.default_rng(4), 1)
-    cfg = TSDFConfig(voxel_size_m=0.1, truncation_voxels=2.0, max_depth_m=1.25,
-                     max_memory_mb=32 ** 3 * 8 / 2 ** 20 * 1.01)
+    cfg = TSDFConfig(
+        voxel_size_m=0.1,
+        truncation_voxels=2.0,
+        max_depth_m=1.25,
+        max_memory_mb=32**3 * 8 / 2**20 * 1.01,
+    )
     vol = TSDFVolume(cfg)
     vol.integrate(*frames[0])
     before = vol.extract(vol.allocated_grid)
@@ -210,15 +228,16 @@ def test_color_is_fused_near_the_surface(kernel):
     blue[..., 2] = 100
     vol.integrate(depth, K_SMALL, np.eye(4), color=red)
     vol.integrate(depth, K_SMALL, np.eye(4), color=blue)
-    crop = vol.extract(Grid((-0.05, -0.05, 0.95), 0.05, (2, 2, 2)))   # band around z = 1
-    np.testing.assert_array_equal(crop.color[..., 0], 100)           # (200 + 0) / 2
+    crop = vol.extract(Grid((-0.05, -0.05, 0.95), 0.05, (2, 2, 2)))  # band around z = 1
+    np.testing.assert_array_equal(crop.color[..., 0], 100)  # (200 + 0) / 2
     np.testing.assert_array_equal(crop.color[..., 2], 50)
     free = vol.extract(Grid((-0.05, -0.05, 0.5), 0.05, (2, 2, 1)))
-    assert free.known.all() and (free.color == 0).all()              # free space: no colour
+    assert free.known.all() and (free.color == 0).all()  # free space: no colour
     mesh = vol.extract_mesh()
     assert len(mesh.faces) > 0
-    np.testing.assert_array_equal(np.unique(mesh.visual.vertex_colors[:, :3], axis=0),
-                                  [[100, 0, 50]])
+    np.testing.assert_array_equal(
+        np.unique(mesh.visual.vertex_colors[:, :3], axis=0), [[100, 0, 50]]
+    )
 
 
 def test_bad_inputs_raise_value_error():
@@ -281,8 +300,7 @@ def test_unbounded_volume_equals_naive_reference(kernel):
     crop = vol.extract(grid)
     assert (ref_w > 0).sum() > 300 and (ref_w == 2).sum() > 50
     np.testing.assert_array_equal(crop.weight, ref_w.astype(np.float32))
-    np.testing.assert_allclose(crop.tsdf_vox, np.where(ref_w > 0, ref_tsdf / 0.1, -2.0),
-                               atol=1e-5)
+    np.testing.assert_allclose(crop.tsdf_vox, np.where(ref_w > 0, ref_tsdf / 0.1, -2.0), atol=1e-5)
 
 
 def test_cpu_threads_setting_is_restored():
@@ -293,8 +311,9 @@ def test_cpu_threads_setting_is_restored():
         one.integrate(*f)
         default.integrate(*f)
     assert torch.get_num_threads() == before
-    np.testing.assert_array_equal(one.extract(GRID_TINY).tsdf_vox,
-                                  default.extract(GRID_TINY).tsdf_vox)
+    np.testing.assert_array_equal(
+        one.extract(GRID_TINY).tsdf_vox, default.extract(GRID_TINY).tsdf_vox
+    )
     with pytest.raises(ValueError, match='cpu_threads'):
         TSDFVolume(CFG_TINY, cpu_threads=0)
 
@@ -309,7 +328,7 @@ def test_kernels_agree_on_a_coloured_growing_scene():
         color = rng.integers(0, 256, depth.shape + (3,), dtype=np.uint8)
         sa, sb = (vols[k].integrate(depth, K, T, color=color) for k in KERNELS)
         assert (sa.voxels_processed, sa.grew) == (sb.voxels_processed, sb.grew)
-        assert abs(sa.voxels_updated - sb.voxels_updated) <= 2      # see below
+        assert abs(sa.voxels_updated - sb.voxels_updated) <= 2  # see below
     a, b = (vols[k] for k in KERNELS)
     assert a.allocated_grid == b.allocated_grid
     ca, cb = a.extract(a.allocated_grid), b.extract(b.allocated_grid)

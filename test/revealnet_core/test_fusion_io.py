@@ -10,8 +10,12 @@ K = np.array([[14.0, 0, 9.5], [0, 14.0, 7.5], [0, 0, 1.0]])
 
 
 def _volume(color=True):
-    cfg = TSDFConfig(voxel_size_m=0.05, max_weight=10.0, bounds_min_m=(-1.0, -1.0, 0.0),
-                     bounds_max_m=(1.0, 1.0, 2.0))
+    cfg = TSDFConfig(
+        voxel_size_m=0.05,
+        max_weight=10.0,
+        bounds_min_m=(-1.0, -1.0, 0.0),
+        bounds_max_m=(1.0, 1.0, 2.0),
+    )
     vol = TSDFVolume(cfg)
     rng = np.random.default_rng(0)
     for _ in range(2):
@@ -23,9 +27,12 @@ def _volume(color=True):
 
 def _keyframes():
     rng = np.random.default_rng(1)
-    return Keyframes(rng.integers(0, 256, (2, 6, 8, 3), dtype=np.uint8),
-                     rng.random((2, 6, 8)).astype(np.float32),
-                     np.stack([K.astype(np.float32)] * 2), np.stack([np.eye(4)] * 2))
+    return Keyframes(
+        rng.integers(0, 256, (2, 6, 8, 3), dtype=np.uint8),
+        rng.random((2, 6, 8)).astype(np.float32),
+        np.stack([K.astype(np.float32)] * 2),
+        np.stack([np.eye(4)] * 2),
+    )
 
 
 @pytest.mark.parametrize('color', [True, False])

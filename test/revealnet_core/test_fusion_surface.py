@@ -28,14 +28,14 @@ def test_band_and_zero_crossings():
 
 def test_crossings_along_every_axis():
     tsdf = np.full((3, 3, 3), 3.0, np.float32)
-    tsdf[1, 1, 1] = -1.5                    # a small solid blob in the centre, seen obliquely
+    tsdf[1, 1, 1] = -1.5  # a small solid blob in the centre, seen obliquely
     surface = observed_surface(tsdf, np.ones_like(tsdf, bool))
     expect = np.zeros_like(surface)
-    expect[1, 1, 1] = True                   # crossings 1.5 / 4.5 = 1/3 from the centre
+    expect[1, 1, 1] = True  # crossings 1.5 / 4.5 = 1/3 from the centre
     np.testing.assert_array_equal(surface, expect)
-    tsdf[1, 1, 1] = -4.5                    # crossings 3 / 7.5 = 0.4 from the neighbours:
+    tsdf[1, 1, 1] = -4.5  # crossings 3 / 7.5 = 0.4 from the neighbours:
     surface = observed_surface(tsdf, np.ones_like(tsdf, bool))
-    neighbours = np.zeros_like(surface)      # they hold the surface, the centre does not
+    neighbours = np.zeros_like(surface)  # they hold the surface, the centre does not
     for axis in range(3):
         for end in (0, 2):
             idx = [1, 1, 1]

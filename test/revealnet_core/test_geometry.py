@@ -57,11 +57,14 @@ def test_batched_projection_broadcasts_intrinsics():
     assert torch.allclose(uv[1, 0], torch.tensor([232.0, 244.0]))
 
 
-@pytest.mark.parametrize('bad, match', [
-    (torch.eye(4), 'shape'),
-    (torch.tensor([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), 'positive focal'),
-    (torch.tensor([[float('nan'), 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), 'NaN'),
-])
+@pytest.mark.parametrize(
+    'bad, match',
+    [
+        (torch.eye(4), 'shape'),
+        (torch.tensor([[-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), 'positive focal'),
+        (torch.tensor([[float('nan'), 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), 'NaN'),
+    ],
+)
 def test_check_intrinsics_errors(bad, match):
     with pytest.raises(ValueError, match=match):
         check_intrinsics(bad)
@@ -70,8 +73,9 @@ def test_check_intrinsics_errors(bad, match):
 def test_rigid_transforms():
     half = math.pi / 4
     R = matrix_from_quaternion(torch.tensor([0.0, 0.0, math.sin(half), math.cos(half)]))
-    assert torch.allclose(R, torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]], dtype=R.dtype),
-                          atol=1e-9)
+    assert torch.allclose(
+        R, torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]], dtype=R.dtype), atol=1e-9
+    )
     T = pose_matrix(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([0.0, 0.0, 0.7071068, 0.7071068]))
     check_rigid(T)
     p = transform_points(T, torch.tensor([[1.0, 0.0, 0.0]], dtype=torch.float64))
@@ -79,12 +83,15 @@ def test_rigid_transforms():
     assert torch.allclose(invert_rigid(T) @ T, torch.eye(4, dtype=T.dtype), atol=1e-9)
 
 
-@pytest.mark.parametrize('T, match', [
-    (torch.eye(3), 'shape'),
-    (torch.diag(torch.tensor([2.0, 1.0, 1.0, 1.0])), 'orthonormal'),
-    (torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0])), 'determinant'),
-    (torch.tensor([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]]), 'last row'),
-])
+@pytest.mark.parametrize(
+    'T, match',
+    [
+        (torch.eye(3), 'shape'),
+        (torch.diag(torch.tensor([2.0, 1.0, 1.0, 1.0])), 'orthonormal'),
+        (torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0])), 'determinant'),
+        (torch.tensor([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]]), 'last row'),
+    ],
+)
 def test_check_rigid_errors(T, match):
     with pytest.raises(ValueError, match=match):
         check_rigid(T)
@@ -135,8 +142,9 @@ def test_box_iou_against_loop():
 
 
 def test_nms_keeps_best_and_suppresses_overlaps():
-    boxes = torch.tensor([[0.0, 0, 0, 2, 2, 2], [0.1, 0, 0, 2.1, 2, 2], [3, 3, 3, 4, 4, 4],
-                          [0, 0, 0, 1, 2, 2]])
+    boxes = torch.tensor(
+        [[0.0, 0, 0, 2, 2, 2], [0.1, 0, 0, 2.1, 2, 2], [3, 3, 3, 4, 4, 4], [0, 0, 0, 1, 2, 2]]
+    )
     scores = torch.tensor([0.8, 0.9, 0.5, 0.7])
     keep = nms_3d(boxes, scores, iou_threshold=0.6)
     assert keep.tolist() == [1, 3, 2]

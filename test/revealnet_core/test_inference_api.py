@@ -87,8 +87,9 @@ def test_predictor_from_checkpoint_equals_in_memory(tmp_path):
     pred = untrained_predictor(max_objects=4)
     path = str(tmp_path / 'w.pt')
     save_checkpoint(path, pred.model, pred.anchors_vox)
-    loaded = RevealNetPredictor(InferenceConfig(weights_path=path, score_threshold=0.0,
-                                                max_objects=4))
+    loaded = RevealNetPredictor(
+        InferenceConfig(weights_path=path, score_threshold=0.0, max_objects=4)
+    )
     tsdf, known = _room()
     grid = Grid((0.0469 * 3, -0.0469 * 2, 0.0), 0.0469, tsdf.shape)
     a = pred.predict(tsdf, known, grid, None)
@@ -103,8 +104,9 @@ def test_untrained_predictor_objects_are_consistent():
     grid = Grid((0.0469 * 3, -0.0469 * 2, 0.0), 0.0469, tsdf.shape)
     objs = pred.predict(tsdf, known, grid, Keyframes.empty(120, 160))
     assert 0 < len(objs) <= 5
-    assert [o.summary() for o in objs] == \
-        [o.summary() for o in again.predict(tsdf, known, grid, None)]
+    assert [o.summary() for o in objs] == [
+        o.summary() for o in again.predict(tsdf, known, grid, None)
+    ]
     surface = observed_surface(tsdf, known)
     for i, o in enumerate(objs):
         assert o.id == i and 0 <= o.class_id < 8 and 0.0 <= o.score <= 1.0
@@ -112,7 +114,8 @@ def test_untrained_predictor_objects_are_consistent():
         hi = lo + np.asarray(o.occupancy.shape)
         assert (lo >= 0).all() and (hi <= np.asarray(tsdf.shape)).all()
         np.testing.assert_array_equal(
-            o.observed, o.occupancy & surface[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]])
+            o.observed, o.occupancy & surface[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
+        )
         assert (o.box_min_m >= np.asarray(grid.origin_m) - 1e-9).all()
         assert (o.box_max_m <= grid.max_m + 1e-9).all()
     assert [o.score for o in objs] == sorted((o.score for o in objs), reverse=True)

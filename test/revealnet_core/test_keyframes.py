@@ -25,10 +25,10 @@ def _frame(value=100):
 def test_add_keeps_distinct_poses_only():
     store = KeyframeStore(KeyframeConfig(min_translation_m=0.25, min_rotation_deg=15.0))
     assert store.add(*_frame(), K, _pose())
-    assert not store.add(*_frame(), K, _pose(0.1, 5.0))       # close in both
-    assert store.add(*_frame(), K, _pose(0.3))                # far enough in translation
-    assert store.add(*_frame(), K, _pose(0.0, 20.0))          # far enough in rotation
-    assert not store.add(*_frame(), K, _pose(0.29, 1.0))      # close to the second one
+    assert not store.add(*_frame(), K, _pose(0.1, 5.0))  # close in both
+    assert store.add(*_frame(), K, _pose(0.3))  # far enough in translation
+    assert store.add(*_frame(), K, _pose(0.0, 20.0))  # far enough in rotation
+    assert not store.add(*_frame(), K, _pose(0.29, 1.0))  # close to the second one
     kf = store.keyframes()
     assert len(kf) == 3
     np.testing.assert_allclose(kf.T_world_cam[:, 0, 3], [0.0, 0.3, 0.0])
@@ -49,15 +49,16 @@ def test_resized_images_and_scaled_intrinsics():
 
 
 def test_full_store_drops_the_most_redundant():
-    store = KeyframeStore(KeyframeConfig(max_keyframes=3, min_translation_m=0.25,
-                                         min_rotation_deg=90.0))
+    store = KeyframeStore(
+        KeyframeConfig(max_keyframes=3, min_translation_m=0.25, min_rotation_deg=90.0)
+    )
     for x in (0.0, 1.0, 1.3):
         assert store.add(*_frame(), K, _pose(x))
     # 3.0 is far from all; of the closest pair (1.0, 1.3), 1.0 is closer to the rest.
     assert store.add(*_frame(), K, _pose(3.0))
     np.testing.assert_allclose(store.keyframes().T_world_cam[:, 0, 3], [0.0, 1.3, 3.0])
     # A new frame that is itself the most redundant is not kept.
-    assert not store.add(*_frame(), K, _pose(0.6))         # pair (0, 0.6): 0.6 is nearer 1.3
+    assert not store.add(*_frame(), K, _pose(0.6))  # pair (0, 0.6): 0.6 is nearer 1.3
     np.testing.assert_allclose(store.keyframes().T_world_cam[:, 0, 3], [0.0, 1.3, 3.0])
     store.reset()
     assert len(store.keyframes()) == 0
@@ -81,30 +82,34 @@ def _keyframes_seeing(masks):
     Kk = np.array([[8.0, 0, 3.5], [0, 8.0, 3.5], [0, 0, 1]], np.float32)
     depths = np.stack([np.where(m, 2.0, 0.0) for m in masks]).astype(np.float32)
     n = len(masks)
-    return Keyframes(np.zeros((n, 8, 8, 3), np.uint8), depths, np.stack([Kk] * n),
-                     np.stack([np.eye(4)] * n))
+    return Keyframes(
+        np.zeros((n, 8, 8, 3), np.uint8), depths, np.stack([Kk] * n), np.stack([np.eye(4)] * n)
+    )
 
 
 def test_visibility_hand_computed():
     kf = _keyframes_seeing([np.ones((8, 8), bool)])
-    points = np.array([[0.0, 0.0, 2.0],      # centre, depth matches
-                       [0.0, 0.0, 2.3],      # depth off by 0.3 > tolerance
-                       [0.0, 0.0, -2.0],     # behind the camera
-                       [5.0, 0.0, 2.0],      # outside the image
-                       [0.5, 0.5, 2.05]])    # pixel (5.5 -> 6, 5.5 -> 6), within tolerance
-    np.testing.assert_array_equal(visibility(kf, points, 0.1), [[True, False, False, False,
-                                                                 True]])
+    points = np.array(
+        [
+            [0.0, 0.0, 2.0],  # centre, depth matches
+            [0.0, 0.0, 2.3],  # depth off by 0.3 > tolerance
+            [0.0, 0.0, -2.0],  # behind the camera
+            [5.0, 0.0, 2.0],  # outside the image
+            [0.5, 0.5, 2.05],
+        ]
+    )  # pixel (5.5 -> 6, 5.5 -> 6), within tolerance
+    np.testing.assert_array_equal(visibility(kf, points, 0.1), [[True, False, False, False, True]])
 
 
 def test_select_keyframes_greedy_cover():
     # Points at depth 2 on a 4 x 4 pixel grid of columns; each keyframe sees some columns.
     u = np.arange(8)
-    points = np.array([[(c - 3.5) / 8 * 2, 0.0, 2.0] for c in u])     # row 3.5 -> pixel row 4
+    points = np.array([[(c - 3.5) / 8 * 2, 0.0, 2.0] for c in u])  # row 3.5 -> pixel row 4
     cols = [np.zeros((8, 8), bool) for _ in range(4)]
-    cols[0][:, 0:3] = True     # sees points 0, 1, 2
-    cols[1][:, 2:7] = True     # sees 2..6 (largest)
-    cols[2][:, 6:8] = True     # sees 6, 7
-    cols[3][:, 0:2] = True     # sees 0, 1
+    cols[0][:, 0:3] = True  # sees points 0, 1, 2
+    cols[1][:, 2:7] = True  # sees 2..6 (largest)
+    cols[2][:, 6:8] = True  # sees 6, 7
+    cols[3][:, 0:2] = True  # sees 0, 1
     kf = _keyframes_seeing(cols)
     vis = visibility(kf, points, 0.05)
     np.testing.assert_array_equal(vis.sum(1), [3, 5, 2, 2])

@@ -33,13 +33,19 @@ from revealnet_core.model.rpn import (
 def _tiny_views(V=3, H=12, W=16, seed=0):
     rng = np.random.default_rng(seed)
     K = np.array([[12.0, 0, 7.5], [0, 12.0, 5.5], [0, 0, 1]], np.float32)
-    T = np.stack([look_at([0.2 + 0.3 * v - 1.0, -1.2, 0.5 + 0.1 * v], [0.1, 0.1, 0.1])
-                  for v in range(V)])
+    T = np.stack(
+        [look_at([0.2 + 0.3 * v - 1.0, -1.2, 0.5 + 0.1 * v], [0.1, 0.1, 0.1]) for v in range(V)]
+    )
     depth = rng.uniform(1.0, 1.8, size=(V, H, W)).astype(np.float32)
     depth[:, 0, 0] = 0.0
-    return ColorViews(torch.rand(V, 3, H, W), torch.from_numpy(depth),
-                      torch.from_numpy(np.repeat(K[None], V, 0)), torch.from_numpy(T),
-                      origin_m=(-0.3, -0.2, -0.1), voxel_size_m=0.1)
+    return ColorViews(
+        torch.rand(V, 3, H, W),
+        torch.from_numpy(depth),
+        torch.from_numpy(np.repeat(K[None], V, 0)),
+        torch.from_numpy(T),
+        origin_m=(-0.3, -0.2, -0.1),
+        voxel_size_m=0.1,
+    )
 
 
 def _naive_back_project(features, views, candidates, tol_vox):
@@ -74,12 +80,12 @@ def _naive_back_project(features, views, candidates, tol_vox):
 def test_back_project_matches_naive_loop():
     views = _tiny_views()
     torch.manual_seed(0)
-    features = torch.rand(3, 4, 3, 4)                       # (V, C, h, w), stride 4
+    features = torch.rand(3, 4, 3, 4)  # (V, C, h, w), stride 4
     candidates = torch.ones(6, 5, 4, dtype=torch.bool)
     candidates[0, 0, 0] = False
     fast = back_project(features, views, candidates, depth_tolerance_vox=3.0).numpy()
     naive = _naive_back_project(features, views, candidates, 3.0)
-    assert (naive != 0).any(axis=0).sum() >= 5             # the test exercises real hits
+    assert (naive != 0).any(axis=0).sum() >= 5  # the test exercises real hits
     np.testing.assert_allclose(fast, naive, atol=1e-6)
 
 
@@ -96,8 +102,9 @@ def test_back_project_gradient_reaches_max_view_only():
 def test_surface_candidates_and_encoder_shape():
     tsdf = torch.tensor([[[0.5, 2.0], [-0.9, 1.5]]])
     known = torch.tensor([[[True, True], [True, False]]])
-    np.testing.assert_array_equal(surface_candidates(tsdf, known, 1.5).numpy(),
-                                  [[[True, False], [True, False]]])
+    np.testing.assert_array_equal(
+        surface_candidates(tsdf, known, 1.5).numpy(), [[[True, False], [True, False]]]
+    )
     enc = ColorEncoder((4, 4), 6)
     assert enc(torch.rand(2, 3, 120, 160)).shape == (2, 6, 30, 40)
     with pytest.raises(ValueError, match='images'):
@@ -115,20 +122,23 @@ def test_deltas_round_trip_and_values():
 
 def test_grid_anchors_layout():
     a = grid_anchors((2, 1, 1), 4, torch.tensor([[2.0, 2, 2], [4, 4, 4]]))
-    np.testing.assert_allclose(a.numpy(), [[1, 1, 1, 3, 3, 3], [0, 0, 0, 4, 4, 4],
-                                           [5, 1, 1, 7, 3, 3], [4, 0, 0, 8, 4, 4]])
+    np.testing.assert_allclose(
+        a.numpy(), [[1, 1, 1, 3, 3, 3], [0, 0, 0, 4, 4, 4], [5, 1, 1, 7, 3, 3], [4, 0, 0, 8, 4, 4]]
+    )
 
 
 def test_match_anchors_and_sampling():
-    anchors = torch.tensor([[0.0, 0, 0, 4, 4, 4], [0, 0, 0, 4, 4, 2], [10, 10, 10, 12, 12, 12],
-                            [0, 0, 0, 4, 4, 1]])
+    anchors = torch.tensor(
+        [[0.0, 0, 0, 4, 4, 4], [0, 0, 0, 4, 4, 2], [10, 10, 10, 12, 12, 12], [0, 0, 0, 4, 4, 1]]
+    )
     gt = torch.tensor([[0.0, 0, 0, 4, 4, 4], [9.0, 9, 9, 13, 13, 13]])
     labels, match = match_anchors(anchors, gt, positive_iou=0.6, negative_iou=0.3)
     # IoUs with gt 0: 1, 0.5, 0, 0.25; anchor 2 is gt 1's best anchor (IoU 8/64).
     assert labels.tolist() == [1, -1, 1, 0]
     assert match[0] == 0 and match[2] == 1
-    idx = sample_labels(torch.tensor([1, 1, 1, 0, 0, 0, 0, -1]), 4, 0.5,
-                        torch.Generator().manual_seed(0))
+    idx = sample_labels(
+        torch.tensor([1, 1, 1, 0, 0, 0, 0, -1]), 4, 0.5, torch.Generator().manual_seed(0)
+    )
     lab = torch.tensor([1, 1, 1, 0, 0, 0, 0, -1])[idx]
     assert (lab == 1).sum() == 2 and (lab == 0).sum() == 2
 
@@ -138,21 +148,27 @@ def test_roi_pool_matches_hand_values():
     # largest sampled x, interpolated linearly between cell centres.
     X, Y, Z = 8, 4, 4
     feature = torch.arange(X, dtype=torch.float32).reshape(1, 1, X, 1, 1).expand(1, 1, X, Y, Z)
-    pooled = roi_pool_3d(feature.contiguous(), torch.tensor([[0.0, 0, 0, 8, 4, 4]]), stride=1,
-                         output_size=4, samples=2)
+    pooled = roi_pool_3d(
+        feature.contiguous(),
+        torch.tensor([[0.0, 0, 0, 8, 4, 4]]),
+        stride=1,
+        output_size=4,
+        samples=2,
+    )
     assert pooled.shape == (1, 1, 4, 4, 4)
     # Bin b covers x in [2b, 2b + 2); samples at 2b + 0.5 and 2b + 1.5 -> value x - 0.5.
     np.testing.assert_allclose(pooled[0, 0, :, 0, 0].numpy(), [1.0, 3.0, 5.0, 7.0], atol=1e-5)
     # With stride 2 the same box covers 4 cells; coordinate x maps to cell x / 2.
-    pooled2 = roi_pool_3d(feature[:, :, :4, :2, :2].contiguous(),
-                          torch.tensor([[0.0, 0, 0, 8, 4, 4]]), stride=2)
-    np.testing.assert_allclose(pooled2[0, 0, :, 0, 0].numpy(), [0.25, 1.25, 2.25, 3.0],
-                               atol=1e-5)
+    pooled2 = roi_pool_3d(
+        feature[:, :, :4, :2, :2].contiguous(), torch.tensor([[0.0, 0, 0, 8, 4, 4]]), stride=2
+    )
+    np.testing.assert_allclose(pooled2[0, 0, :, 0, 0].numpy(), [0.25, 1.25, 2.25, 3.0], atol=1e-5)
 
 
 def test_losses_hand_made():
-    assert float(L.objectness_loss(torch.zeros(4), torch.tensor([0, 1, 0, 1]))) == \
-        pytest.approx(math.log(2))
+    assert float(L.objectness_loss(torch.zeros(4), torch.tensor([0, 1, 0, 1]))) == pytest.approx(
+        math.log(2)
+    )
     # Huber: 0.5 * 0.5^2 + (3 - 0.5) = 2.625 for one box, summed over its values.
     d = torch.tensor([[0.5, 3.0, 0, 0, 0, 0]])
     assert float(L.box_loss(d, torch.zeros(1, 6))) == pytest.approx(0.125 + 2.5)
@@ -163,8 +179,9 @@ def test_losses_hand_made():
     target = [torch.ones(2, 2, 2, dtype=torch.bool), torch.ones(1, 1, 2, dtype=torch.bool)]
     expect = 0.5 * (math.log(2) + math.log1p(math.exp(-10)))
     assert float(L.completion_loss(pred, target)) == pytest.approx(expect, rel=1e-5)
-    assert float(L.proxy_loss(torch.zeros(2, 2, 2), torch.zeros(2, 2, 2))) == \
-        pytest.approx(math.log(2))
+    assert float(L.proxy_loss(torch.zeros(2, 2, 2), torch.zeros(2, 2, 2))) == pytest.approx(
+        math.log(2)
+    )
     assert float(L.box_loss(torch.zeros(0, 6), torch.zeros(0, 6))) == 0.0
     with pytest.raises(ValueError, match='prediction'):
         L.completion_loss([torch.zeros(2, 2, 2)], [torch.zeros(2, 2, 1)])
@@ -172,9 +189,9 @@ def test_losses_hand_made():
 
 def test_soft_iou_term_of_the_completion_loss():
     target = torch.zeros(4, 4, 4, dtype=torch.bool)
-    target[1, :, :] = True                                   # a one-voxel-thick wall of 16
+    target[1, :, :] = True  # a one-voxel-thick wall of 16
     shifted = torch.zeros(4, 4, 4, dtype=torch.bool)
-    shifted[2, :, :] = True                                  # the same wall one voxel off
+    shifted[2, :, :] = True  # the same wall one voxel off
     # Hard masks: IoU (with the one-voxel smoothing) of equal and disjoint walls.
     assert float(L.soft_iou(target.float(), target)) == pytest.approx(1.0)
     assert float(L.soft_iou(shifted.float(), target)) == pytest.approx(1 / 33)
@@ -183,8 +200,9 @@ def test_soft_iou_term_of_the_completion_loss():
     right = torch.where(target, 6.0, -6.0)
     wrong = torch.where(shifted, 6.0, -6.0)
     bce = [float(L.completion_loss([p], [target])) for p in (right, wrong)]
-    with_iou = [float(L.completion_loss([p], [target], soft_iou_weight=0.5))
-                for p in (right, wrong)]
+    with_iou = [
+        float(L.completion_loss([p], [target], soft_iou_weight=0.5)) for p in (right, wrong)
+    ]
     iou = [float(L.soft_iou(torch.sigmoid(p), target)) for p in (right, wrong)]
     for b, w, i in zip(bce, with_iou, iou):
         assert w == pytest.approx(b + 0.5 * (1 - i), rel=1e-5)
@@ -209,7 +227,7 @@ def test_kmeans_anchors_recovers_clusters():
 
 def test_default_anchors_split_like_the_paper(tmp_path):
     small, large = split_anchors(DEFAULT_ANCHORS_VOX, 0.0469)
-    assert small.sum() == 4 and large.sum() == 5       # paper: 4 small, 5 large on ScanNet
+    assert small.sum() == 4 and large.sum() == 5  # paper: 4 small, 5 large on ScanNet
     path = tmp_path / 'anchors.json'
     save_anchors(str(path), DEFAULT_ANCHORS_VOX, 0.0469)
     np.testing.assert_allclose(load_anchors(str(path)), DEFAULT_ANCHORS_VOX)
@@ -244,7 +262,7 @@ def test_completion_crop_grows_by_the_margin_and_stays_in_the_grid():
     with pytest.raises(ValueError, match='completion_margin_vox'):
         get_config('lite', completion_margin_vox=-1)
     head = CompletionHead(4, 4, 3, (3, 1), margin_vox=2)
-    (logits, lo), = head(torch.zeros(1, 4, 20, 20, 20), box[None], torch.tensor([1]))
+    ((logits, lo),) = head(torch.zeros(1, 4, 20, 20, 20), box[None], torch.tensor([1]))
     assert lo == [2, 0, 0] and tuple(logits.shape) == (10, 8, 8)
     # A checkpoint written before the field existed loads with the default margin.
     old = {k: v for k, v in LITE.to_dict().items() if k != 'completion_margin_vox'}
@@ -269,12 +287,21 @@ def _views_for(dims, origin=(0.0, 0.0, 0.0), vs=0.0469, V=3):
     H, W = 120, 160
     K = np.array([[120.0, 0, 79.5], [0, 120.0, 59.5], [0, 0, 1]], np.float32)
     center = np.asarray(origin) + np.asarray(dims) * vs / 2
-    T = np.stack([look_at(center + [2.0 * math.cos(a), 2.0 * math.sin(a), 1.0], center)
-                  for a in np.linspace(0, 2, V)])
+    T = np.stack(
+        [
+            look_at(center + [2.0 * math.cos(a), 2.0 * math.sin(a), 1.0], center)
+            for a in np.linspace(0, 2, V)
+        ]
+    )
     depth = np.full((V, H, W), 1.5, np.float32)
-    return ColorViews(torch.rand(V, 3, H, W), torch.from_numpy(depth),
-                      torch.from_numpy(np.repeat(K[None], V, 0)), torch.from_numpy(T),
-                      origin, vs)
+    return ColorViews(
+        torch.rand(V, 3, H, W),
+        torch.from_numpy(depth),
+        torch.from_numpy(np.repeat(K[None], V, 0)),
+        torch.from_numpy(T),
+        origin,
+        vs,
+    )
 
 
 def test_gradients_reach_every_parameter():
@@ -288,8 +315,11 @@ def test_gradients_reach_every_parameter():
     assert set(out) >= {'objectness', 'box', 'class', 'completion', 'proxy', 'total'}
     assert out['num_completion'] >= 2
     out['total'].backward()
-    missing = [n for n, p in model.named_parameters()
-               if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0]
+    missing = [
+        n
+        for n, p in model.named_parameters()
+        if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0
+    ]
     assert missing == []
     assert any(n.startswith('color_encoder') for n, _ in model.named_parameters())
 
@@ -351,8 +381,9 @@ def test_recomplete_completes_again_on_the_blended_boxes():
     x, _ = _scene()
     dims = tuple(x.shape[2:])
     once = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.75)
-    twice = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.75,
-                         recomplete=True)
+    twice = model.detect(
+        x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.75, recomplete=True
+    )
     assert torch.equal(once.scores, twice.scores) and torch.equal(once.classes, twice.classes)
     with torch.no_grad():
         f5 = model.features(x, None)['f5']
@@ -389,7 +420,7 @@ def test_mask_scoring_multiplies_by_the_mask_confidence():
         expect.append(float(score) * (float(prob[prob > 0.5].mean()) if (prob > 0.5).any() else 0))
     assert base.scores.shape[0] == len(expect) > 1
     assert scored.scores.tolist() == pytest.approx(sorted(expect, reverse=True), rel=1e-5)
-    for k, score in enumerate(scored.scores.tolist()):     # boxes and masks follow their scores
+    for k, score in enumerate(scored.scores.tolist()):  # boxes and masks follow their scores
         j = int(np.argmin([abs(e - score) for e in expect]))
         assert torch.equal(scored.boxes_vox[k], base.boxes_vox[j])
         assert torch.equal(scored.masks[k], base.masks[j])
@@ -405,19 +436,24 @@ def test_ablation_switches_change_the_model():
     with torch.no_grad():
         out = no_color(x, None, targets)
     assert float(out['total']) == pytest.approx(
-        float(sum(out[k] for k in ('objectness', 'box', 'class', 'completion', 'proxy'))),
-        rel=1e-5)
-    no_proxy = build_model(get_config('lite', use_proxy_loss=False, use_color=False),
-                           DEFAULT_ANCHORS_VOX)
+        float(sum(out[k] for k in ('objectness', 'box', 'class', 'completion', 'proxy'))), rel=1e-5
+    )
+    no_proxy = build_model(
+        get_config('lite', use_proxy_loss=False, use_color=False), DEFAULT_ANCHORS_VOX
+    )
     with torch.no_grad():
         out = no_proxy(x, None, targets)
     assert float(out['total']) == pytest.approx(
-        float(sum(out[k] for k in ('objectness', 'box', 'class', 'completion'))), rel=1e-5)
-    no_comp = build_model(get_config('lite', use_completion=False, use_color=False),
-                          DEFAULT_ANCHORS_VOX).eval()
+        float(sum(out[k] for k in ('objectness', 'box', 'class', 'completion'))), rel=1e-5
+    )
+    no_comp = build_model(
+        get_config('lite', use_completion=False, use_color=False), DEFAULT_ANCHORS_VOX
+    ).eval()
     assert no_comp.completion_head is None
     det = no_comp.detect(x, None, score_threshold=0.0, max_detections=3)
     surface = torch.from_numpy(observed_surface(x[0, 0].numpy(), x[0, 1].numpy() > 0.5))
     for mask, lo in zip(det.masks, det.offsets):
         sx, sy, sz = mask.shape
-        assert torch.equal(mask, surface[lo[0]:lo[0] + sx, lo[1]:lo[1] + sy, lo[2]:lo[2] + sz])
+        assert torch.equal(
+            mask, surface[lo[0] : lo[0] + sx, lo[1] : lo[1] + sy, lo[2] : lo[2] + sz]
+        )

@@ -41,13 +41,22 @@ def test_pass_to_scene_maps_an_augmented_detection_back(flip_x, quarter_turns):
     crop_box = augment_boxes(np.concatenate([lo, lo + size])[None], M)[0]
     a_lo = np.rint(crop_box[:3]).astype(int)
     a_hi = np.rint(crop_box[3:]).astype(int)
-    a_crop = augmented[a_lo[0]:a_hi[0], a_lo[1]:a_hi[1], a_lo[2]:a_hi[2]]
-    det = pass_to_scene(augment_boxes(box, M), np.array([0.9]), np.array([3]), [a_crop],
-                        [a_lo.tolist()], M, flip_x, quarter_turns)
+    a_crop = augmented[a_lo[0] : a_hi[0], a_lo[1] : a_hi[1], a_lo[2] : a_hi[2]]
+    det = pass_to_scene(
+        augment_boxes(box, M),
+        np.array([0.9]),
+        np.array([3]),
+        [a_crop],
+        [a_lo.tolist()],
+        M,
+        flip_x,
+        quarter_turns,
+    )
     np.testing.assert_allclose(det.boxes_vox, box, atol=1e-9)
     np.testing.assert_array_equal(det.offsets[0], lo)
-    np.testing.assert_array_equal(det.probs[0],
-                                  scene[lo[0]:lo[0] + 4, lo[1]:lo[1] + 5, lo[2]:lo[2] + 3])
+    np.testing.assert_array_equal(
+        det.probs[0], scene[lo[0] : lo[0] + 4, lo[1] : lo[1] + 5, lo[2] : lo[2] + 3]
+    )
     assert det.classes.tolist() == [3] and det.scores.tolist() == [0.9]
 
 
@@ -55,8 +64,9 @@ def test_augment_scene_moves_keyframes_with_the_grid():
     grid = Grid((1.0, -2.0, 0.0), 0.05, (8, 6, 4))
     x = np.zeros((2, 8, 6, 4), np.float32)
     K = np.array([[[100.0, 0, 30.0], [0, 100, 23.5], [0, 0, 1]]], np.float32)
-    kf = Keyframes(np.zeros((1, 48, 64, 3), np.uint8), np.ones((1, 48, 64), np.float32), K,
-                   np.eye(4)[None])
+    kf = Keyframes(
+        np.zeros((1, 48, 64, 3), np.uint8), np.ones((1, 48, 64), np.float32), K, np.eye(4)[None]
+    )
     a = augment_scene(x, grid, kf, True, 1)
     assert a.input.shape == (2, 6, 8, 4) and a.grid.dims == (6, 8, 4)
     assert a.grid.origin_m == grid.origin_m
@@ -69,10 +79,14 @@ def _pass(boxes, scores, classes, probs=None, offsets=None):
     boxes = np.asarray(boxes, np.float64).reshape(-1, 6)
     n = boxes.shape[0]
     probs = probs if probs is not None else [np.full((2, 2, 2), 0.8, np.float32)] * n
-    offsets = offsets if offsets is not None else [boxes[i, :3].astype(np.int64)
-                                                   for i in range(n)]
-    return PassDetections(boxes, np.asarray(scores, np.float64), np.asarray(classes, np.int64),
-                          list(probs), list(offsets))
+    offsets = offsets if offsets is not None else [boxes[i, :3].astype(np.int64) for i in range(n)]
+    return PassDetections(
+        boxes,
+        np.asarray(scores, np.float64),
+        np.asarray(classes, np.int64),
+        list(probs),
+        list(offsets),
+    )
 
 
 def test_fuse_passes_clusters_same_class_overlapping_boxes():
@@ -120,6 +134,7 @@ def test_inference_config_checks_augmentations():
 @pytest.mark.parametrize('augmentations', [2, 8])
 def test_predictor_with_augmentations_returns_objects_inside_the_scene(augmentations):
     from dataclasses import replace
+
     predictor = untrained_predictor(score_threshold=0.0, max_objects=6)
     predictor.config = replace(predictor.config, augmentations=augmentations)
     dims = (40, 32, 24)
@@ -132,7 +147,8 @@ def test_predictor_with_augmentations_returns_objects_inside_the_scene(augmentat
     assert 0 < len(objects) <= 6
     scores = [o.score for o in objects]
     assert scores == sorted(scores, reverse=True) and [o.id for o in objects] == list(
-        range(len(objects)))
+        range(len(objects))
+    )
     vs = grid.voxel_size_m
     for o in objects:
         lo = np.rint((np.asarray(o.origin_m) - grid.origin_m) / vs).astype(int)

@@ -30,8 +30,16 @@ def data_dir(tmp_path_factory):
 
 def _train(data_dir, out, steps, resume=False):
     config = TrainConfig(steps=steps, num_workers=0, log_every=1, checkpoint_every_s=1e9)
-    return train(get_config('lite'), config, data_dir, str(out), resume=resume,
-                 crop_config=CROPS, progress=False, threads=1)
+    return train(
+        get_config('lite'),
+        config,
+        data_dir,
+        str(out),
+        resume=resume,
+        crop_config=CROPS,
+        progress=False,
+        threads=1,
+    )
 
 
 def test_resume_continues_exactly(data_dir, tmp_path):
@@ -49,8 +57,9 @@ def test_resume_continues_exactly(data_dir, tmp_path):
     np.testing.assert_allclose(a['anchors_vox'].numpy(), b['anchors_vox'].numpy())
     for name, value in a['model'].items():
         torch.testing.assert_close(value, b['model'][name], rtol=1e-4, atol=1e-5, msg=name)
-    assert resumed['last_losses']['total'] == pytest.approx(straight['last_losses']['total'],
-                                                            rel=1e-4)
+    assert resumed['last_losses']['total'] == pytest.approx(
+        straight['last_losses']['total'], rel=1e-4
+    )
     with open(tmp_path / 'b' / 'log.csv') as f:
         steps = [int(r['step']) for r in csv.DictReader(f)]
     assert steps == [1, 2, 3, 4]
@@ -61,10 +70,25 @@ def test_resume_continues_exactly(data_dir, tmp_path):
 def test_resume_restarts_the_rate_and_sets_the_iou_loss(data_dir, tmp_path):
     first = _train(data_dir, tmp_path, 2)
     assert load_checkpoint(first['checkpoint'])['config']['completion_iou_loss_weight'] == 0.0
-    config = TrainConfig(steps=4, num_workers=0, log_every=1, checkpoint_every_s=1e9, lr=2e-4,
-                         lr_decay_steps=4, completion_iou_loss_weight=0.5)
-    train(get_config('lite'), config, data_dir, str(tmp_path), resume=True, crop_config=CROPS,
-          progress=False, threads=1)
+    config = TrainConfig(
+        steps=4,
+        num_workers=0,
+        log_every=1,
+        checkpoint_every_s=1e9,
+        lr=2e-4,
+        lr_decay_steps=4,
+        completion_iou_loss_weight=0.5,
+    )
+    train(
+        get_config('lite'),
+        config,
+        data_dir,
+        str(tmp_path),
+        resume=True,
+        crop_config=CROPS,
+        progress=False,
+        threads=1,
+    )
     state = load_checkpoint(str(tmp_path / 'last.pt'))
     assert state['step'] == 4 and state['config']['completion_iou_loss_weight'] == 0.5
     with open(tmp_path / 'log.csv') as f:
@@ -82,9 +106,29 @@ def test_train_and_anchors_commands(data_dir, tmp_path):
     with pytest.raises(ValueError, match='no scene files'):
         cli_main(['anchors', '--data', str(tmp_path), '--out', str(anchors)])
     out = tmp_path / 'run'
-    assert cli_main(['train', '--data', data_dir, '--out', str(out), '--steps', '1',
-                     '--workers', '1', '--anchors', str(anchors), '--no-color',
-                     '--optimizer', 'sgd', '--threads', '1']) == 0
+    assert (
+        cli_main(
+            [
+                'train',
+                '--data',
+                data_dir,
+                '--out',
+                str(out),
+                '--steps',
+                '1',
+                '--workers',
+                '1',
+                '--anchors',
+                str(anchors),
+                '--no-color',
+                '--optimizer',
+                'sgd',
+                '--threads',
+                '1',
+            ]
+        )
+        == 0
+    )
     state = load_checkpoint(str(out / 'last.pt'))
     assert state['step'] == 1 and state['config']['use_color'] is False
     assert state['train_config']['optimizer'] == 'sgd' and state['train_config']['lr'] == 0.005

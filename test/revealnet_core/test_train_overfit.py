@@ -18,8 +18,9 @@ def _crops(tmp_path):
     path = str(tmp_path / 'scene_1.npz')
     save_sample(path, generate_scene(1, config))
     sampler = CropSampler([path], CropConfig(size_vox=(32, 32, 24), max_views=3, augment=False))
-    crops = [c for c in (sampler.sample(np.random.default_rng(i)) for i in range(24))
-             if len(c.classes)]
+    crops = [
+        c for c in (sampler.sample(np.random.default_rng(i)) for i in range(24)) if len(c.classes)
+    ]
     # Prefer two crops showing different objects.
     picked = [crops[0]]
     for c in crops[1:]:
@@ -40,8 +41,11 @@ def completion_map(model, crops, batches) -> float:
         iou = np.zeros((len(det.masks), len(crop.classes)))
         for p, (mask, lo) in enumerate(zip(det.masks, det.offsets)):
             full = np.zeros(dims, bool)
-            full[lo[0]:lo[0] + mask.shape[0], lo[1]:lo[1] + mask.shape[1],
-                 lo[2]:lo[2] + mask.shape[2]] = mask.numpy()
+            full[
+                lo[0] : lo[0] + mask.shape[0],
+                lo[1] : lo[1] + mask.shape[1],
+                lo[2] : lo[2] + mask.shape[2],
+            ] = mask.numpy()
             for g, gt_class in enumerate(crop.classes):
                 if int(det.classes[p]) == int(gt_class):
                     inter = (full & crop.complete[g]).sum()
@@ -53,15 +57,18 @@ def completion_map(model, crops, batches) -> float:
             tps.setdefault(cls, []).extend((match[sel] >= 0).tolist())
             num_gt[cls] = num_gt.get(cls, 0) + int((crop.classes == cls).sum())
     model.train()
-    aps = [average_precision(np.array(scores[c]), np.array(tps[c], bool), num_gt[c])
-           for c in scores if num_gt[c]]
+    aps = [
+        average_precision(np.array(scores[c]), np.array(tps[c], bool), num_gt[c])
+        for c in scores
+        if num_gt[c]
+    ]
     return float(np.mean(aps))
 
 
 @pytest.mark.timeout(400)
 def test_network_overfits_two_crops(tmp_path):
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)     # small tensors: one thread is faster on a busy 2-core machine
+    torch.set_num_threads(1)  # small tensors: one thread is faster on a busy 2-core machine
     try:
         crops = _crops(tmp_path)
         batches = [crop_to_tensors(c) for c in crops]

@@ -21,7 +21,7 @@ import pytest
 from revealnet_core.data.synthetic.trajectory import look_at
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-if REPO not in sys.path:   # packages added after the editable install are found from the repo
+if REPO not in sys.path:  # packages added after the editable install are found from the repo
     sys.path.insert(0, REPO)
 
 READY_LINE = 'revealnet ready'
@@ -66,8 +66,9 @@ class NodeProcess:
         self.command = command
         self.log_path = log_path
         self._log = open(log_path, 'wb')
-        self.process = subprocess.Popen(command, env=env, stdout=self._log,
-                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        self.process = subprocess.Popen(
+            command, env=env, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
 
     def log(self) -> str:
         with open(self.log_path, 'rb') as f:
@@ -79,8 +80,10 @@ class NodeProcess:
             if text in self.log():
                 return
             if self.process.poll() is not None:
-                raise AssertionError(f'node exited with {self.process.returncode} before '
-                                     f'logging {text!r}:\n{self.log()}')
+                raise AssertionError(
+                    f'node exited with {self.process.returncode} before '
+                    f'logging {text!r}:\n{self.log()}'
+                )
             time.sleep(0.1)
         raise AssertionError(f'node did not log {text!r} in {timeout_s} s:\n{self.log()}')
 
@@ -144,8 +147,13 @@ def start_node(ros_env, tmp_path_factory):
     """``start_node(params, name) -> NodeProcess`` once it is ready; all are stopped at the end."""
     started = []
 
-    def start(params: dict, name: str = 'node', executable=None, env_extra=None,
-              ready_timeout_s: float = 90.0) -> NodeProcess:
+    def start(
+        params: dict,
+        name: str = 'node',
+        executable=None,
+        env_extra=None,
+        ready_timeout_s: float = 90.0,
+    ) -> NodeProcess:
         log_path = str(tmp_path_factory.mktemp('node_logs') / f'{name}.log')
         env = dict(ros_env, **(env_extra or {}))
         node = NodeProcess(node_command(params, executable), env, log_path)
@@ -179,8 +187,11 @@ class GraphClient:
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(f'revealnet_test_{os.getpid()}', context=self.context)
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         pub = self.node.create_publisher
         self.publishers = {
             'color': pub(Image, 'color/image', reliable),
@@ -193,13 +204,16 @@ class GraphClient:
         self.received = {'markers': [], 'points': [], 'mesh': [], 'diagnostics': []}
         prefix = f'/{node_name}'
         for key, msg_type, topic, qos in (
-                ('markers', MarkerArray, f'{prefix}/objects/markers', latched),
-                ('points', PointCloud2, f'{prefix}/objects/points', latched),
-                ('mesh', Marker, f'{prefix}/scene/mesh', latched),
-                ('diagnostics', DiagnosticArray, '/diagnostics', reliable)):
+            ('markers', MarkerArray, f'{prefix}/objects/markers', latched),
+            ('points', PointCloud2, f'{prefix}/objects/points', latched),
+            ('mesh', Marker, f'{prefix}/scene/mesh', latched),
+            ('diagnostics', DiagnosticArray, '/diagnostics', reliable),
+        ):
             self.node.create_subscription(msg_type, topic, self._recorder(key), qos)
-        self.clients = {name: self.node.create_client(Trigger, f'{prefix}/{name}')
-                        for name in ('complete', 'reset', 'save')}
+        self.clients = {
+            name: self.node.create_client(Trigger, f'{prefix}/{name}')
+            for name in ('complete', 'reset', 'save')
+        }
         self._trigger_request = Trigger.Request
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -208,6 +222,7 @@ class GraphClient:
 
     def _spin(self):
         from rclpy.executors import ExternalShutdownException
+
         try:
             self.executor.spin()
         except ExternalShutdownException:
@@ -217,6 +232,7 @@ class GraphClient:
         def record(msg):
             with self._lock:
                 self.received[key].append(msg)
+
         return record
 
     def messages(self, key: str) -> list:
@@ -239,8 +255,11 @@ class GraphClient:
     def wait_for_subscribers(self, timeout_s: float = 20.0) -> None:
         for name in ('depth', 'color', 'pose', 'color_info', 'depth_info'):
             pub = self.publishers[name]
-            self.wait_for(lambda p=pub: p.get_subscription_count() > 0, timeout_s,
-                          f'a subscriber on {pub.topic_name}')
+            self.wait_for(
+                lambda p=pub: p.get_subscription_count() > 0,
+                timeout_s,
+                f'a subscriber on {pub.topic_name}',
+            )
 
     def call(self, service: str, timeout_s: float = 30.0):
         """Call a Trigger service of the node; returns ``(response, seconds)``."""
@@ -262,16 +281,24 @@ class GraphClient:
 
     def wait_for_diagnostics(self, predicate, timeout_s: float = 20.0, what='diagnostics'):
         """Wait until the newest diagnostics satisfy ``predicate(values)``; return them."""
+
         def check():
             values = self.diagnostics()
             return values if values and predicate(values) else None
+
         return self.wait_for(check, timeout_s, what)
 
     def publish(self, key: str, msg) -> None:
         self.publishers[key].publish(msg)
 
-    def publish_frame(self, frame: dict, stamp_ns: int, frame_id: str = 'map',
-                      with_color: bool = True, info_keys=('color_info',)) -> None:
+    def publish_frame(
+        self,
+        frame: dict,
+        stamp_ns: int,
+        frame_id: str = 'map',
+        with_color: bool = True,
+        info_keys=('color_info',),
+    ) -> None:
         """Publish one frame of ``scene_frames``: camera info, pose, colour, depth (16UC1)."""
         from msg_adapters import (
             camera_info_from_intrinsics,
@@ -279,12 +306,16 @@ class GraphClient:
             image_from_depth_m,
             pose_stamped_from_matrix,
         )
+
         height, width = frame['depth_m'].shape
         for key in info_keys:
-            self.publish(key, camera_info_from_intrinsics(
-                frame['K'], width, height, frame_id='camera', stamp_ns=stamp_ns))
-        self.publish('pose', pose_stamped_from_matrix(frame['T_world_cam'], frame_id,
-                                                      stamp_ns))
+            self.publish(
+                key,
+                camera_info_from_intrinsics(
+                    frame['K'], width, height, frame_id='camera', stamp_ns=stamp_ns
+                ),
+            )
+        self.publish('pose', pose_stamped_from_matrix(frame['T_world_cam'], frame_id, stamp_ns))
         if with_color:
             self.publish('color', image_from_array(frame['color'], 'rgb8', 'camera', stamp_ns))
         self.publish('depth', image_from_depth_m(frame['depth_m'], '16UC1', 'camera', stamp_ns))
@@ -307,6 +338,7 @@ def graph(ros_env):
 def scene_mesh():
     """A floor with a box (a 'cabinet') and a sphere on it; per-face colours."""
     import trimesh
+
     floor = trimesh.creation.box((3.0, 3.0, 0.05))
     floor.apply_translation((0.0, 0.0, -0.025))
     box = trimesh.creation.box((0.6, 0.5, 0.8))
@@ -323,6 +355,7 @@ def scene_mesh():
 def scene_frames():
     """Twelve 160x120 RGB-D views orbiting the scene: dicts of depth_m, color, K, T_world_cam."""
     from revealnet_core.data.synthetic.render import render_depth
+
     mesh, face_colors = scene_mesh()
     width, height = 160, 120
     K = np.array([[120.0, 0.0, 79.5], [0.0, 120.0, 59.5], [0.0, 0.0, 1.0]])

@@ -15,8 +15,18 @@ import sys
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-PACKAGE_ITEMS = ('setup.py', 'setup.cfg', 'package.xml', 'resource', 'config', 'launch',
-                 'requirements', 'revealnet_core', 'msg_adapters', 'revealnet_ros')
+PACKAGE_ITEMS = (
+    'setup.py',
+    'setup.cfg',
+    'package.xml',
+    'resource',
+    'config',
+    'launch',
+    'requirements',
+    'revealnet_core',
+    'msg_adapters',
+    'revealnet_ros',
+)
 
 
 @pytest.fixture(scope='module')
@@ -33,9 +43,21 @@ def install_space(tmp_path_factory):
             shutil.copy2(path, source / item)
     colcon = os.path.join(os.path.dirname(sys.executable), 'colcon')
     result = subprocess.run(
-        [colcon, '--log-base', str(workspace / 'log'), 'build', '--base-paths', 'src',
-         '--event-handlers', 'console_direct+'],
-        cwd=workspace, capture_output=True, text=True, timeout=300)
+        [
+            colcon,
+            '--log-base',
+            str(workspace / 'log'),
+            'build',
+            '--base-paths',
+            'src',
+            '--event-handlers',
+            'console_direct+',
+        ],
+        cwd=workspace,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert 'Finished <<< revealnet' in result.stdout + result.stderr
     return workspace / 'install' / 'revealnet'
@@ -48,10 +70,13 @@ def installed_env(install, ros_env) -> dict:
 
 def test_install_space_layout(install_space):
     share = install_space / 'share' / 'revealnet'
-    for path in (share / 'package.xml', share / 'config' / 'revealnet.yaml',
-                 share / 'config' / 'fastdds_shm.xml', share / 'launch' / 'revealnet.launch.py',
-                 install_space / 'share' / 'ament_index' / 'resource_index' / 'packages'
-                 / 'revealnet'):
+    for path in (
+        share / 'package.xml',
+        share / 'config' / 'revealnet.yaml',
+        share / 'config' / 'fastdds_shm.xml',
+        share / 'launch' / 'revealnet.launch.py',
+        install_space / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'revealnet',
+    ):
         assert path.is_file(), path
     assert os.access(install_space / 'lib' / 'revealnet' / 'revealnet_node', os.X_OK)
 
@@ -59,21 +84,26 @@ def test_install_space_layout(install_space):
 def test_built_executable_help_runs_from_install(install_space, ros_env):
     env = installed_env(install_space, ros_env)
     exe = str(install_space / 'lib' / 'revealnet' / 'revealnet_node')
-    result = subprocess.run([exe, '--help'], env=env, capture_output=True, text=True,
-                            timeout=60)
+    result = subprocess.run([exe, '--help'], env=env, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert 'voxel_size_m (default 0.0469)' in result.stdout
     where = subprocess.run(
-        [sys.executable, '-c', 'import revealnet_ros.node as n; print(n.__file__)'], env=env,
-        cwd=str(install_space), capture_output=True, text=True, timeout=60)
+        [sys.executable, '-c', 'import revealnet_ros.node as n; print(n.__file__)'],
+        env=env,
+        cwd=str(install_space),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert where.stdout.strip().startswith(str(install_space)), where.stdout + where.stderr
 
 
 def test_built_executable_starts(install_space, ros_env, start_node, node_params):
     env = installed_env(install_space, ros_env)
     exe = str(install_space / 'lib' / 'revealnet' / 'revealnet_node')
-    node = start_node(dict(node_params, mesh_rate_hz=0.0), name='installed', executable=[exe],
-                      env_extra=env)
+    node = start_node(
+        dict(node_params, mesh_rate_hz=0.0), name='installed', executable=[exe], env_extra=env
+    )
     assert node.alive()
     assert node.stop() == 0
 

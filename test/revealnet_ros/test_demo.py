@@ -17,9 +17,16 @@ from revealnet_ros.demo import (
 )
 
 SMALL = DemoConfig(
-    scene=SceneConfig(render_width=160, render_height=120, num_frames=10,
-                      room=RoomConfig(min_size_m=3.0, max_size_m=3.5, min_objects=4,
-                                      max_objects=5, max_clutter=0)), min_classes=2)
+    scene=SceneConfig(
+        render_width=160,
+        render_height=120,
+        num_frames=10,
+        room=RoomConfig(
+            min_size_m=3.0, max_size_m=3.5, min_objects=4, max_objects=5, max_clutter=0
+        ),
+    ),
+    min_classes=2,
+)
 
 
 def test_demo_pipeline_writes_every_output(tmp_path):
@@ -48,10 +55,20 @@ def test_compare_with_ground_truth_scores_the_truth_as_perfect(tmp_path):
 
     sample = generate_scene(5, SMALL.scene)
     v = sample.grid.voxel_size_m
-    truth = [CompletedObject(
-        id=i, class_id=a.class_id, score=1.0, box_min_m=a.box_m[:3], box_max_m=a.box_m[3:],
-        origin_m=np.asarray(sample.grid.origin_m) + a.offset_vox * v, voxel_size_m=v,
-        occupancy=a.complete, observed=a.observed) for i, a in enumerate(sample.objects)]
+    truth = [
+        CompletedObject(
+            id=i,
+            class_id=a.class_id,
+            score=1.0,
+            box_min_m=a.box_m[:3],
+            box_max_m=a.box_m[3:],
+            origin_m=np.asarray(sample.grid.origin_m) + a.offset_vox * v,
+            voxel_size_m=v,
+            occupancy=a.complete,
+            observed=a.observed,
+        )
+        for i, a in enumerate(sample.objects)
+    ]
     comparison = compare_with_ground_truth(truth, sample)
     assert comparison['missed'] == []
     for row, a in zip(comparison['detections'], sample.objects):
@@ -62,9 +79,10 @@ def test_compare_with_ground_truth_scores_the_truth_as_perfect(tmp_path):
 
 def test_one_sided_trajectory_stays_on_one_side():
     from revealnet_core.data.synthetic.rooms import make_room
+
     room = make_room(np.random.default_rng(0), RoomConfig(min_size_m=4, max_size_m=5))
     poses = one_sided_trajectory(None, room, 20)
     W, D = room.size_m
     assert np.all(poses[:, 1, 3] <= 0.45 * D + 1e-9)
     assert np.allclose(poses[:, 2, 3], 1.5)
-    assert np.all(poses[:, 1, 2] > 0)   # optical axis points into the room (+y)
+    assert np.all(poses[:, 1, 2] > 0)  # optical axis points into the room (+y)

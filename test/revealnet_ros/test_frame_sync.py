@@ -39,9 +39,9 @@ def test_in_order_pairs_color_and_exact_pose():
 
 def test_depth_waits_for_color_then_pairs():
     sync = _sync()
-    sync.add_color(0, 'c_early')                  # colour stream is alive
+    sync.add_color(0, 'c_early')  # colour stream is alive
     assert sync.add_pose(50 * MS, _pose(0)) == []
-    assert sync.add_depth(50 * MS, 'd') == []     # colour for 50 ms not here yet: waits
+    assert sync.add_depth(50 * MS, 'd') == []  # colour for 50 ms not here yet: waits
     out = sync.add_color(53 * MS, 'c')
     assert len(out) == 1 and out[0].color == 'c' and out[0].depth == 'd'
 
@@ -70,8 +70,9 @@ def test_interpolation_between_bracketing_poses():
     assert len(out) == 1 and out[0].pose_interpolated and out[0].color is None
     expected = _pose(0.2, 0.04)
     np.testing.assert_allclose(out[0].T_world_cam, expected, atol=1e-9)
-    np.testing.assert_allclose(interpolate_pose(_pose(0, 0), _pose(2, 1.0), 0.5),
-                               _pose(1, 0.5), atol=1e-9)
+    np.testing.assert_allclose(
+        interpolate_pose(_pose(0, 0), _pose(2, 1.0), 0.5), _pose(1, 0.5), atol=1e-9
+    )
 
 
 def test_nearest_pose_when_not_interpolating():
@@ -84,10 +85,10 @@ def test_nearest_pose_when_not_interpolating():
 
 def test_missing_pose_is_dropped_once_the_stream_moves_on():
     sync = _sync()
-    assert sync.add_depth(0, 'd0') == []          # might still get a pose
-    assert sync.add_depth(33 * MS, 'd1') == []    # still within the pose timeout of 50 ms
+    assert sync.add_depth(0, 'd0') == []  # might still get a pose
+    assert sync.add_depth(33 * MS, 'd1') == []  # still within the pose timeout of 50 ms
     assert not sync.drops
-    assert sync.add_depth(66 * MS, 'd2') == []    # stream time moved past 0 + 50 ms
+    assert sync.add_depth(66 * MS, 'd2') == []  # stream time moved past 0 + 50 ms
     assert sync.drops['pose missing'] == 1 and sync.pending == 2
     assert sync.flush() == []
     assert sync.drops['pose missing'] == 3
@@ -97,20 +98,20 @@ def test_stale_pose_and_pose_gap():
     sync = _sync()
     sync.add_pose(0, _pose(0))
     assert sync.add_depth(100 * MS, 'late') == []
-    sync.add_depth(200 * MS, 'later')             # moves stream time on
+    sync.add_depth(200 * MS, 'later')  # moves stream time on
     assert sync.drops['pose too old'] == 1
-    sync.add_pose(300 * MS, _pose(3))             # brackets 'later' but both far away
+    sync.add_pose(300 * MS, _pose(3))  # brackets 'later' but both far away
     assert sync.drops['pose gap'] == 1 and sync.pending == 0
 
 
 def test_depth_only_when_color_never_arrives_or_is_newer():
     sync = _sync()
     sync.add_pose(0, _pose(0))
-    out = sync.add_depth(0, 'd0')                 # no colour ever: geometry only, at once
+    out = sync.add_depth(0, 'd0')  # no colour ever: geometry only, at once
     assert len(out) == 1 and out[0].color is None
     sync.add_color(100 * MS, 'c100')
     sync.add_pose(60 * MS, _pose(6))
-    out = sync.add_depth(60 * MS, 'd60')          # a newer colour exists: do not wait
+    out = sync.add_depth(60 * MS, 'd60')  # a newer colour exists: do not wait
     assert len(out) == 1 and out[0].color is None
     assert sync.counts['emitted without color'] == 2
 
@@ -118,7 +119,7 @@ def test_depth_only_when_color_never_arrives_or_is_newer():
 def test_expect_color_waits_for_the_first_color():
     sync = _sync(expect_color=True)
     sync.add_pose(0, _pose(0))
-    assert sync.add_depth(0, 'd0') == []          # colour expected though none came yet
+    assert sync.add_depth(0, 'd0') == []  # colour expected though none came yet
     out = sync.add_color(1 * MS, 'c0')
     assert [(f.depth, f.color) for f in out] == [('d0', 'c0')]
 
@@ -129,15 +130,15 @@ def test_color_timeout_releases_a_frame_whose_color_is_lost():
     for t in (0, 33, 66):
         sync.add_pose(t * MS, _pose(t))
     sync.add_color(0, 'c0b')
-    out = sync.add_depth(33 * MS, 'd33')          # colour stream stalls at 0 ms
+    out = sync.add_depth(33 * MS, 'd33')  # colour stream stalls at 0 ms
     assert out == []
-    out = sync.add_depth(90 * MS, 'd90')          # 90 > 33 + 50: give up on colour for d33
+    out = sync.add_depth(90 * MS, 'd90')  # 90 > 33 + 50: give up on colour for d33
     assert [f.depth for f in out] == ['d33'] and out[0].color is None
 
 
 def test_overflow_keeps_the_newest():
     sync = FrameSynchronizer(SyncConfig(slop_s=0.01, max_pending=2))
-    sync.add_color(0, 'c')                        # colour alive, so depth frames wait
+    sync.add_color(0, 'c')  # colour alive, so depth frames wait
     sync.add_pose(0, _pose(0))
     for t in (1, 2, 3, 4):
         sync.add_depth(t * MS, f'd{t}')

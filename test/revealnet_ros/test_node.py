@@ -41,14 +41,15 @@ def node(start_node, node_params, volume_path):
 def fused(node, graph, scene_frames):
     """Publish the scene once; returns the number of frames the node fused."""
     graph.wait_for_subscribers()
-    response, _ = graph.call('complete')   # before any frame: the empty-volume answer
+    response, _ = graph.call('complete')  # before any frame: the empty-volume answer
     assert not response.success and 'empty' in response.message
     for i, frame in enumerate(scene_frames):
         graph.publish_frame(frame, STAMP0_NS + i * 100_000_000)
         time.sleep(0.03)
     n = len(scene_frames)
-    values = graph.wait_for_diagnostics(lambda v: int(v['frames_fused']) >= n, 60,
-                                        f'{n} frames fused')
+    values = graph.wait_for_diagnostics(
+        lambda v: int(v['frames_fused']) >= n, 60, f'{n} frames fused'
+    )
     return int(values['frames_fused']), values
 
 
@@ -61,7 +62,7 @@ def test_all_frames_fused_without_drops(fused, scene_frames):
     frames, values = fused
     assert frames == len(scene_frames)
     assert int(values['depth_received']) == len(scene_frames)
-    assert int(values['frames_dropped']) == 1   # only the empty-volume completion
+    assert int(values['frames_dropped']) == 1  # only the empty-volume completion
     assert float(values['fusion_latency_p95_ms']) > 0
     assert float(values['volume_memory_mb']) > 0
     vmin = np.array(values['volume_min_m'].split(), float)
@@ -79,9 +80,9 @@ def test_complete_summary_matches_markers_and_points(fused, graph):
     assert response.success, response.message
     summary = json.loads(response.message)
     assert summary['frames_fused'] == frames and summary['frame_id'] == 'map'
-    assert summary['completion_s'] > 0   # its latency is measured by bench/node.py
+    assert summary['completion_s'] > 0  # its latency is measured by bench/node.py
     objects = summary['objects']
-    assert len(objects) > 0   # the untrained network with threshold 0 reports objects
+    assert len(objects) > 0  # the untrained network with threshold 0 reports objects
 
     markers = graph.wait_for(lambda: graph.messages('markers'), 10, 'markers')[-1].markers
     assert markers[0].action == DELETEALL
@@ -90,8 +91,12 @@ def test_complete_summary_matches_markers_and_points(fused, graph):
     assert cloud.header.frame_id == 'map'
     points = points_from_point_cloud(cloud)
     assert len(points) == sum(o['voxels'] for o in objects)
-    budget = dict(zip([o['id'] for o in objects], marker_voxel_budget(
-        [o['voxels'] for o in objects], MarkerConfig().max_marker_voxels)))
+    budget = dict(
+        zip(
+            [o['id'] for o in objects],
+            marker_voxel_budget([o['voxels'] for o in objects], MarkerConfig().max_marker_voxels),
+        )
+    )
     for obj in objects:
         mine = points[points['instance'] == obj['id']]
         assert len(mine) == obj['voxels']
@@ -107,19 +112,20 @@ def test_complete_summary_matches_markers_and_points(fused, graph):
         assert len(marker_xyz) == budget[obj['id']]
         cloud_keys = {tuple(k) for k in np.round(xyz / 1e-3).astype(np.int64)}
         assert all(tuple(k) in cloud_keys for k in np.round(marker_xyz / 1e-3).astype(np.int64))
-    labels = sorted(m.text.split() for m in markers if m.text)   # "<class> <score:.2f>"
+    labels = sorted(m.text.split() for m in markers if m.text)  # "<class> <score:.2f>"
     expected = sorted([o['class'], o['score']] for o in objects)
     assert [name for name, _ in labels] == [name for name, _ in expected]
     assert np.allclose([float(v) for _, v in labels], [v for _, v in expected], atol=0.006)
 
 
 def test_mesh_is_published(fused, graph):
-    mesh = graph.wait_for(lambda: [m for m in graph.messages('mesh') if m.points], 10,
-                          'a non-empty mesh')[-1]
+    mesh = graph.wait_for(
+        lambda: [m for m in graph.messages('mesh') if m.points], 10, 'a non-empty mesh'
+    )[-1]
     assert mesh.type == TRIANGLE_LIST and mesh.header.frame_id == 'map'
     assert len(mesh.points) % 3 == 0 and len(mesh.points) > 300
     z = np.array([p.z for p in mesh.points])
-    assert z.min() > -0.2 and z.max() < 1.0   # floor at 0, box top at 0.8 m
+    assert z.min() > -0.2 and z.max() < 1.0  # floor at 0, box top at 0.8 m
 
 
 def test_services_answer_while_fusing(fused, graph, scene_frames):
@@ -129,8 +135,9 @@ def test_services_answer_while_fusing(fused, graph, scene_frames):
     def publish_loop():
         while not stop.is_set() and len(published) < 30:
             i = len(published)
-            graph.publish_frame(scene_frames[i % len(scene_frames)],
-                                STAMP0_NS + (100 + i) * 100_000_000)
+            graph.publish_frame(
+                scene_frames[i % len(scene_frames)], STAMP0_NS + (100 + i) * 100_000_000
+            )
             published.append(i)
             time.sleep(0.02)
 
@@ -139,7 +146,7 @@ def test_services_answer_while_fusing(fused, graph, scene_frames):
     thread = threading.Thread(target=publish_loop)
     thread.start()
     try:
-        for _ in range(5):   # answered while frames stream in (latency: bench/node.py)
+        for _ in range(5):  # answered while frames stream in (latency: bench/node.py)
             response, _ = graph.call('save')
             assert response.success, response.message
     finally:
@@ -148,29 +155,31 @@ def test_services_answer_while_fusing(fused, graph, scene_frames):
     # every frame published meanwhile is fused (or, if fusion fell behind, counted as dropped)
     total = frames + len(published)
     graph.wait_for_diagnostics(
-        lambda v: int(v['frames_fused']) + int(v['dropped_queue_full']) == total, 30,
-        f'{total} frames fused or dropped')
+        lambda v: int(v['frames_fused']) + int(v['dropped_queue_full']) == total,
+        30,
+        f'{total} frames fused or dropped',
+    )
 
 
-def test_save_restart_resumes_and_reset(node, graph, start_node, node_params, volume_path,
-                                        fused):
-    for _ in range(5):   # frames of the previous test may still be in the fusion queue
+def test_save_restart_resumes_and_reset(node, graph, start_node, node_params, volume_path, fused):
+    for _ in range(5):  # frames of the previous test may still be in the fusion queue
         response, _ = graph.call('save')
         assert response.success and volume_path in response.message
         before, _ = graph.call('complete', timeout_s=60)
         assert before.success
         saved = json.loads(before.message)
-        if f"saved {saved['frames_fused']} frames" in response.message:
+        if f'saved {saved["frames_fused"]} frames' in response.message:
             break
-    assert f"saved {saved['frames_fused']} frames" in response.message
+    assert f'saved {saved["frames_fused"]} frames' in response.message
     diag = graph.diagnostics()
     assert node.stop() == 0
     log = node.log()
     assert 'Traceback' not in log and 'rror' not in log, log
 
     graph.clear('diagnostics')
-    restarted = start_node(dict(node_params, volume_path=volume_path, complete_rate_hz=2.0),
-                           name='restarted')
+    restarted = start_node(
+        dict(node_params, volume_path=volume_path, complete_rate_hz=2.0), name='restarted'
+    )
     assert 'resumed from' in restarted.log()
     # complete_rate_hz: completions run and publish by themselves on the resumed volume
     graph.clear('markers')

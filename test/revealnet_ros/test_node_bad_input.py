@@ -24,8 +24,14 @@ MISSING_WEIGHTS = '/nonexistent/revealnet/lite.pt'
 
 @pytest.fixture(scope='module')
 def node(start_node, node_params):
-    params = dict(node_params, untrained_model=False, weights_path=MISSING_WEIGHTS,
-                  max_memory_mb=12.0, warn_throttle_s=60.0, mesh_rate_hz=0.0)
+    params = dict(
+        node_params,
+        untrained_model=False,
+        weights_path=MISSING_WEIGHTS,
+        max_memory_mb=12.0,
+        warn_throttle_s=60.0,
+        mesh_rate_hz=0.0,
+    )
     process = start_node(params, name='bad_input')
     yield process
     process.stop()
@@ -48,8 +54,9 @@ def stamps():
 
 
 def wait_cause(graph, cause: str, n: int = 1):
-    return graph.wait_for_diagnostics(lambda v: int(v[f'dropped_{cause}']) >= n, 20,
-                                      f'{n} x {cause} in /diagnostics')
+    return graph.wait_for_diagnostics(
+        lambda v: int(v[f'dropped_{cause}']) >= n, 20, f'{n} x {cause} in /diagnostics'
+    )
 
 
 def publish(graph, frame, stamp_ns, **kwargs):
@@ -88,7 +95,7 @@ def test_bad_encodings_are_logged_once(node, graph, scene_frames, stamps):
         graph.publish('depth', bad_depth)
     wait_cause(graph, 'bad_encoding', 6)
     warnings = [line for line in node.log().splitlines() if 'bad_encoding:' in line]
-    assert len(warnings) == 1, warnings   # throttled: once per cause and period
+    assert len(warnings) == 1, warnings  # throttled: once per cause and period
 
 
 def test_all_invalid_depth(node, graph, scene_frames, stamps):
@@ -102,23 +109,26 @@ def test_colour_of_another_size_fuses_depth_only(node, graph, scene_frames, stam
     frame = dict(scene_frames[4], color=np.zeros((60, 80, 3), np.uint8))
     publish(graph, frame, stamps.next())
     wait_cause(graph, 'size_mismatch')
-    graph.wait_for_diagnostics(lambda v: int(v['frames_fused']) == before + 1, 20,
-                               'the depth fused without colour')
+    graph.wait_for_diagnostics(
+        lambda v: int(v['frames_fused']) == before + 1, 20, 'the depth fused without colour'
+    )
 
 
 def test_depth_camera_info_of_another_size(node, graph, scene_frames, stamps):
     t = stamps.next()
-    graph.publish('depth_info', camera_info_from_intrinsics(scene_frames[0]['K'], 80, 60,
-                                                            stamp_ns=t))
+    graph.publish(
+        'depth_info', camera_info_from_intrinsics(scene_frames[0]['K'], 80, 60, stamp_ns=t)
+    )
     mismatches = int(graph.diagnostics()['dropped_size_mismatch'])
-    time.sleep(0.5)   # let the camera info arrive before the frame
+    time.sleep(0.5)  # let the camera info arrive before the frame
     publish(graph, scene_frames[2], t, info_keys=())
     wait_cause(graph, 'size_mismatch', mismatches + 1)
     # a correct depth camera info makes the next frame fuse again
     before = int(graph.diagnostics()['frames_fused'])
     publish(graph, scene_frames[3], stamps.next(), info_keys=('depth_info',))
-    graph.wait_for_diagnostics(lambda v: int(v['frames_fused']) == before + 1, 20,
-                               'fusing after a good depth/camera_info')
+    graph.wait_for_diagnostics(
+        lambda v: int(v['frames_fused']) == before + 1, 20, 'fusing after a good depth/camera_info'
+    )
 
 
 def test_bad_camera_info(node, graph, scene_frames, stamps):
@@ -152,7 +162,7 @@ def test_depth_without_a_pose_in_the_slop(node, graph, scene_frames, stamps):
 def test_memory_cap_keeps_what_was_fused(node, graph, scene_frames, stamps):
     before = graph.diagnostics()
     far = dict(scene_frames[6], T_world_cam=scene_frames[6]['T_world_cam'].copy())
-    far['T_world_cam'][:3, 3] += (60.0, 0.0, 0.0)   # the volume would span 60 m
+    far['T_world_cam'][:3, 3] += (60.0, 0.0, 0.0)  # the volume would span 60 m
     publish(graph, far, stamps.next())
     values = wait_cause(graph, 'memory_cap')
     assert values['volume_min_m'] == before['volume_min_m']
@@ -163,11 +173,21 @@ def test_memory_cap_keeps_what_was_fused(node, graph, scene_frames, stamps):
 def test_node_survived_everything(node, graph, scene_frames, stamps):
     before = int(graph.diagnostics()['frames_fused'])
     publish(graph, scene_frames[7], stamps.next())
-    values = graph.wait_for_diagnostics(lambda v: int(v['frames_fused']) == before + 1, 20,
-                                        'a good frame fused at the end')
-    for cause in ('missing_camera_info', 'bad_encoding', 'invalid_depth', 'size_mismatch',
-                  'bad_camera_info', 'bad_pose', 'pose_frame_mismatch', 'no_pose', 'memory_cap',
-                  'model_unavailable'):
+    values = graph.wait_for_diagnostics(
+        lambda v: int(v['frames_fused']) == before + 1, 20, 'a good frame fused at the end'
+    )
+    for cause in (
+        'missing_camera_info',
+        'bad_encoding',
+        'invalid_depth',
+        'size_mismatch',
+        'bad_camera_info',
+        'bad_pose',
+        'pose_frame_mismatch',
+        'no_pose',
+        'memory_cap',
+        'model_unavailable',
+    ):
         assert int(values[f'dropped_{cause}']) >= 1, cause
     assert node.alive()
     assert 'Traceback' not in node.log()

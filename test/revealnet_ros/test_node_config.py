@@ -43,16 +43,19 @@ def test_from_values_converts_ints_and_rejects_unknown():
         NodeConfig.from_values({'voxel_size': 0.05})
 
 
-@pytest.mark.parametrize('bad, match', [
-    ({'pose_type': 'tf'}, 'pose_type'),
-    ({'input_qos_reliability': 'sometimes'}, 'input_qos_reliability'),
-    ({'voxel_size_m': 0.0}, 'voxel_size_m'),
-    ({'queue_size': 0}, 'queue_size'),
-    ({'sync_slop_s': -0.1}, 'sync_slop_s'),
-    ({'min_depth_m': 5.0}, 'min_depth_m'),
-    ({'world_frame': ''}, 'world_frame'),
-    ({'augmentations': 3}, 'augmentations must be 1, 2, 4 or 8'),
-])
+@pytest.mark.parametrize(
+    'bad, match',
+    [
+        ({'pose_type': 'tf'}, 'pose_type'),
+        ({'input_qos_reliability': 'sometimes'}, 'input_qos_reliability'),
+        ({'voxel_size_m': 0.0}, 'voxel_size_m'),
+        ({'queue_size': 0}, 'queue_size'),
+        ({'sync_slop_s': -0.1}, 'sync_slop_s'),
+        ({'min_depth_m': 5.0}, 'min_depth_m'),
+        ({'world_frame': ''}, 'world_frame'),
+        ({'augmentations': 3}, 'augmentations must be 1, 2, 4 or 8'),
+    ],
+)
 def test_invalid_values_raise(bad, match):
     with pytest.raises(ValueError, match=match):
         NodeConfig(**bad)

@@ -19,7 +19,7 @@ from revealnet_ros.diagnostics import (
 def test_latency_window_percentiles_against_numpy():
     window = LatencyWindow(capacity=4)
     assert math.isnan(window.percentile_ms(50))
-    for s in (0.010, 0.020, 0.030, 0.040, 0.100):   # the first falls out of the window
+    for s in (0.010, 0.020, 0.030, 0.040, 0.100):  # the first falls out of the window
         window.add(s)
     assert window.count == 5
     assert window.percentile_ms(50) == pytest.approx(np.percentile([20, 30, 40, 100], 50))
@@ -54,9 +54,9 @@ def test_throttle_first_then_once_per_period():
     throttle = WarnThrottle(period_s=10.0)
     assert throttle.should_log('no_pose', 0.0) == (True, 0)
     assert throttle.should_log('no_pose', 1.0) == (False, 0)
-    assert throttle.should_log('bad_pose', 1.0) == (True, 0)   # causes are independent
+    assert throttle.should_log('bad_pose', 1.0) == (True, 0)  # causes are independent
     assert throttle.should_log('no_pose', 5.0) == (False, 0)
-    assert throttle.should_log('no_pose', 10.5) == (True, 2)   # two suppressed in between
+    assert throttle.should_log('no_pose', 10.5) == (True, 2)  # two suppressed in between
     assert throttle.should_log('no_pose', 11.0) == (False, 0)
 
 

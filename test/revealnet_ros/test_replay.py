@@ -23,28 +23,36 @@ FRAMES = 5
 
 
 def _scene():
-    return trimesh.util.concatenate([
-        trimesh.creation.box(extents=(0.6, 0.6, 0.6),
-                             transform=trimesh.transformations.translation_matrix([0, 0, 0.3])),
-        trimesh.creation.box(extents=(1.4, 1.4, 0.02)),
-    ])
+    return trimesh.util.concatenate(
+        [
+            trimesh.creation.box(
+                extents=(0.6, 0.6, 0.6),
+                transform=trimesh.transformations.translation_matrix([0, 0, 0.3]),
+            ),
+            trimesh.creation.box(extents=(1.4, 1.4, 0.02)),
+        ]
+    )
 
 
-def write_bag(path, storage='mcap', color='rgb8', depth='16UC1', pose='PoseStamped',
-              frames=FRAMES):
+def write_bag(
+    path, storage='mcap', color='rgb8', depth='16UC1', pose='PoseStamped', frames=FRAMES
+):
     """A bag of ``frames`` rendered RGB-D frames around a box on a floor (poses in 'map')."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from revealnet_core.data.synthetic.render import render_depth
+
     types = rosbags_types()
     store = types.typestore
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     writer = Writer(path, version=9, storage_plugin=plugin)
     writer.open()
     pose_type = f'geometry_msgs/msg/{pose}'
-    topics = {'depth': ('/camera/depth/image', 'sensor_msgs/msg/Image'),
-              'info': ('/camera/color/camera_info', 'sensor_msgs/msg/CameraInfo'),
-              'pose': ('/camera/pose', pose_type)}
+    topics = {
+        'depth': ('/camera/depth/image', 'sensor_msgs/msg/Image'),
+        'info': ('/camera/color/camera_info', 'sensor_msgs/msg/CameraInfo'),
+        'pose': ('/camera/pose', pose_type),
+    }
     if color:
         topics['color'] = ('/camera/color/image', 'sensor_msgs/msg/Image')
     conns = {k: writer.add_connection(t, m, typestore=store) for k, (t, m) in topics.items()}
@@ -60,10 +68,14 @@ def write_bag(path, storage='mcap', color='rgb8', depth='16UC1', pose='PoseStamp
             pose_msg = pose_stamped_from_matrix(T, 'map', t, types=types)
         else:
             pose_msg = transform_stamped_from_matrix(T, 'map', 'camera', t, types=types)
-        messages = [('info', camera_info_from_intrinsics(K, W, H, frame_id='cam', stamp_ns=t,
-                                                         types=types)),
-                    ('pose', pose_msg),
-                    ('depth', image_from_depth_m(depth_m, depth, 'cam', t, types=types))]
+        messages = [
+            (
+                'info',
+                camera_info_from_intrinsics(K, W, H, frame_id='cam', stamp_ns=t, types=types),
+            ),
+            ('pose', pose_msg),
+            ('depth', image_from_depth_m(depth_m, depth, 'cam', t, types=types)),
+        ]
         if color:
             pixels = rgb if color == 'rgb8' else rgb[..., ::-1]
             messages.append(('color', image_from_array(pixels, color, 'cam', t, types=types)))
@@ -76,8 +88,10 @@ def write_bag(path, storage='mcap', color='rgb8', depth='16UC1', pose='PoseStamp
 @pytest.fixture(scope='module')
 def predictor():
     import torch
+
     torch.set_num_threads(2)
     from revealnet_core.inference import untrained_predictor
+
     return untrained_predictor(max_objects=2)
 
 
@@ -86,19 +100,26 @@ def bags(tmp_path_factory):
     root = tmp_path_factory.mktemp('bags')
     return {
         'mcap': write_bag(str(root / 'mcap_bag'), 'mcap'),
-        'sqlite3': write_bag(str(root / 'sqlite_bag'), 'sqlite3', color='bgr8', depth='32FC1',
-                             pose='TransformStamped'),
+        'sqlite3': write_bag(
+            str(root / 'sqlite_bag'),
+            'sqlite3',
+            color='bgr8',
+            depth='32FC1',
+            pose='TransformStamped',
+        ),
     }
 
 
 def _read_output_bag(path):
     from rosbags.rosbag2 import Reader
+
     store = rosbags_types().typestore
     out = {}
     with Reader(path) as reader:
         for connection, _, raw in reader.messages():
             out.setdefault(connection.topic, []).append(
-                store.deserialize_cdr(raw, connection.msgtype))
+                store.deserialize_cdr(raw, connection.msgtype)
+            )
     return out
 
 
@@ -106,8 +127,12 @@ def _read_output_bag(path):
 def test_replay_writes_everything(storage, bags, predictor, tmp_path):
     out_dir = str(tmp_path / 'out')
     out_bag = str(tmp_path / 'out_bag') if storage == 'mcap' else None
-    result = run_replay(bags[storage], out_dir, predictor,
-                        ReplayConfig(progress=False, max_depth_m=3.0, out_bag=out_bag))
+    result = run_replay(
+        bags[storage],
+        out_dir,
+        predictor,
+        ReplayConfig(progress=False, max_depth_m=3.0, out_bag=out_bag),
+    )
     assert result.error is None
     counts = result.counts
     assert counts['frames fused'] == FRAMES and counts['frames fused without color'] == 0
@@ -118,8 +143,11 @@ def test_replay_writes_everything(storage, bags, predictor, tmp_path):
         summary = json.load(f)
     assert summary['frames']['frames fused'] == FRAMES
     assert summary['run']['topics'] == {
-        'color': '/camera/color/image', 'depth': '/camera/depth/image',
-        'camera_info': '/camera/color/camera_info', 'pose': '/camera/pose'}
+        'color': '/camera/color/image',
+        'depth': '/camera/depth/image',
+        'camera_info': '/camera/color/camera_info',
+        'pose': '/camera/pose',
+    }
     assert summary['run']['world_frame'] == 'map' and summary['run']['reader'] == 'rosbags'
     assert summary['volume']['frames_integrated'] == FRAMES
     assert summary['volume']['keyframes'] >= 2
@@ -131,7 +159,7 @@ def test_replay_writes_everything(storage, bags, predictor, tmp_path):
             np.testing.assert_array_equal(grid['occupancy'], obj.occupancy)
     scene = trimesh.load(os.path.join(out_dir, 'scene_mesh.ply'), process=False)
     lo, hi = scene.bounds
-    assert hi[2] == pytest.approx(0.6, abs=0.07)          # the top of the box was fused
+    assert hi[2] == pytest.approx(0.6, abs=0.07)  # the top of the box was fused
     assert lo[2] == pytest.approx(0.0, abs=0.07) and len(scene.faces) > 500
     assert os.path.getsize(os.path.join(out_dir, 'preview.png')) > 10000
 
@@ -146,7 +174,8 @@ def test_replay_writes_everything(storage, bags, predictor, tmp_path):
         cloud = points_from_point_cloud(topics['/revealnet/objects/points'][-1])
         assert len(cloud) == sum(o.num_voxels for o in result.objects)
         assert sorted(set(cloud['instance'].tolist())) == sorted(
-            o.id for o in result.objects if o.num_voxels)
+            o.id for o in result.objects if o.num_voxels
+        )
         mesh_marker = topics['/revealnet/scene/mesh'][-1]
         assert mesh_marker.type == 11 and len(mesh_marker.points) == 3 * len(scene.faces)
 
@@ -154,12 +183,16 @@ def test_replay_writes_everything(storage, bags, predictor, tmp_path):
 def test_depth_only_bag_and_periodic_completion(predictor, tmp_path):
     bag = write_bag(str(tmp_path / 'bag'), 'mcap', color=None, frames=4)
     out_bag = str(tmp_path / 'out_bag')
-    result = run_replay(bag, str(tmp_path / 'out'), predictor,
-                        ReplayConfig(progress=False, complete_every=2, out_bag=out_bag))
+    result = run_replay(
+        bag,
+        str(tmp_path / 'out'),
+        predictor,
+        ReplayConfig(progress=False, complete_every=2, out_bag=out_bag),
+    )
     assert result.counts['frames fused'] == 4
     assert result.counts['frames fused without color'] == 4
     completions = result.summary['run']['completions']
-    assert [c['frames_fused'] for c in completions] == [2, 4]      # no duplicate at the end
+    assert [c['frames_fused'] for c in completions] == [2, 4]  # no duplicate at the end
     assert result.summary['volume']['keyframes'] == 0
     topics = _read_output_bag(out_bag)
     assert len(topics['/revealnet/objects/markers']) == 2
@@ -191,13 +224,25 @@ def test_truncated_bag_uses_the_frames_before_the_damage(storage, bags, predicto
 def test_cli_replay_truncated_and_garbage(bags, predictor, tmp_path, capsys):
     from revealnet_core.cli import main
     from revealnet_core.model.checkpoint import save_checkpoint
+
     weights = str(tmp_path / 'w.pt')
     save_checkpoint(weights, predictor.model, predictor.anchors_vox)
     bag, storage_file = _truncate_copy(bags['mcap'], str(tmp_path / 'bag'), 0.5)
-    os.remove(os.path.join(bag, 'metadata.yaml'))   # a recorder killed before writing it
+    os.remove(os.path.join(bag, 'metadata.yaml'))  # a recorder killed before writing it
     out = str(tmp_path / 'out')
-    status = main(['replay', bag, '--out', out, '--weights', weights, '--no-progress',
-                   '--score-threshold', '0.999'])
+    status = main(
+        [
+            'replay',
+            bag,
+            '--out',
+            out,
+            '--weights',
+            weights,
+            '--no-progress',
+            '--score-threshold',
+            '0.999',
+        ]
+    )
     captured = capsys.readouterr()
     assert status == 1
     assert storage_file in captured.err and 'before the damage' in captured.err
@@ -209,8 +254,17 @@ def test_cli_replay_truncated_and_garbage(bags, predictor, tmp_path, capsys):
     garbage = tmp_path / 'garbage'
     garbage.mkdir()
     (garbage / 'garbage.mcap').write_bytes(b'\x00' * 100)
-    status = main(['replay', str(garbage), '--out', str(tmp_path / 'out2'), '--weights',
-                   weights, '--no-progress'])
+    status = main(
+        [
+            'replay',
+            str(garbage),
+            '--out',
+            str(tmp_path / 'out2'),
+            '--weights',
+            weights,
+            '--no-progress',
+        ]
+    )
     assert status == 2
     assert 'garbage.mcap' in capsys.readouterr().err
     assert not os.path.exists(tmp_path / 'out2')
@@ -237,28 +291,45 @@ POSE = 'geometry_msgs/msg/PoseStamped'
 
 
 def test_select_topics_rules():
-    topics = _topics(('/cam/color/image_raw', IMG), ('/cam/depth/image_rect', IMG),
-                     ('/cam/color/camera_info', INFO), ('/cam/depth/camera_info', INFO),
-                     ('/slam/pose', POSE), ('/odom', 'nav_msgs/msg/Odometry'))
+    topics = _topics(
+        ('/cam/color/image_raw', IMG),
+        ('/cam/depth/image_rect', IMG),
+        ('/cam/color/camera_info', INFO),
+        ('/cam/depth/camera_info', INFO),
+        ('/slam/pose', POSE),
+        ('/odom', 'nav_msgs/msg/Odometry'),
+    )
     roles = select_topics(topics)
-    assert roles == {'color': '/cam/color/image_raw', 'depth': '/cam/depth/image_rect',
-                     'camera_info': '/cam/depth/camera_info', 'pose': '/slam/pose'}
-    roles = select_topics(topics, ReplayConfig(pose_topic='/odom',
-                                               camera_info_topic='/cam/color/camera_info'))
+    assert roles == {
+        'color': '/cam/color/image_raw',
+        'depth': '/cam/depth/image_rect',
+        'camera_info': '/cam/depth/camera_info',
+        'pose': '/slam/pose',
+    }
+    roles = select_topics(
+        topics, ReplayConfig(pose_topic='/odom', camera_info_topic='/cam/color/camera_info')
+    )
     assert roles['pose'] == '/odom' and roles['camera_info'] == '/cam/color/camera_info'
     # depth-only bag
-    assert select_topics(_topics(('/d/depth', IMG), ('/d/info', INFO), ('/p', POSE)))[
-        'color'] is None
+    assert (
+        select_topics(_topics(('/d/depth', IMG), ('/d/info', INFO), ('/p', POSE)))['color'] is None
+    )
 
 
 def test_select_topics_errors():
-    two_depths = _topics(('/a/depth/image', IMG), ('/b/depth/image', IMG), ('/info', INFO),
-                         ('/pose', POSE))
-    with pytest.raises(ValueError, match=r'ambiguous depth topic: candidates /a/depth/image '
-                                         r'\(sensor_msgs/msg/Image\), /b/depth/image'):
+    two_depths = _topics(
+        ('/a/depth/image', IMG), ('/b/depth/image', IMG), ('/info', INFO), ('/pose', POSE)
+    )
+    with pytest.raises(
+        ValueError,
+        match=r'ambiguous depth topic: candidates /a/depth/image '
+        r'\(sensor_msgs/msg/Image\), /b/depth/image',
+    ):
         select_topics(two_depths)
-    assert select_topics(two_depths, ReplayConfig(depth_topic='/b/depth/image'))[
-        'depth'] == '/b/depth/image'
+    assert (
+        select_topics(two_depths, ReplayConfig(depth_topic='/b/depth/image'))['depth']
+        == '/b/depth/image'
+    )
     with pytest.raises(ValueError, match='--pose-topic /nope is not in the bag'):
         select_topics(two_depths, ReplayConfig(pose_topic='/nope'))
     with pytest.raises(ValueError, match='/info has type sensor_msgs/msg/CameraInfo'):
@@ -266,5 +337,8 @@ def test_select_topics_errors():
     with pytest.raises(ValueError, match='no pose topic in the bag'):
         select_topics(_topics(('/depth', IMG), ('/info', INFO)))
     with pytest.raises(ValueError, match='ambiguous color topic'):
-        select_topics(_topics(('/depth', IMG), ('/left', IMG), ('/right', IMG), ('/info', INFO),
-                              ('/pose', POSE)))
+        select_topics(
+            _topics(
+                ('/depth', IMG), ('/left', IMG), ('/right', IMG), ('/info', INFO), ('/pose', POSE)
+            )
+        )

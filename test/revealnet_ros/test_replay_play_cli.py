@@ -24,9 +24,9 @@ def test_schedule_follows_bag_time_and_rate():
 
 def test_message_class_and_arguments():
     from sensor_msgs.msg import Image
+
     assert message_class('sensor_msgs/msg/Image') is Image
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     args = parser.parse_args(['bag', '--rate', '2', '--topics', '/a', '/b', '--best-effort'])
-    assert (args.bag, args.rate, args.topics, args.best_effort) == ('bag', 2.0, ['/a', '/b'],
-                                                                    True)
+    assert (args.bag, args.rate, args.topics, args.best_effort) == ('bag', 2.0, ['/a', '/b'], True)

@@ -14,7 +14,7 @@ def _intersector(mesh: trimesh.Trimesh):
     """Embree intersector of ``mesh`` (cached on the mesh by trimesh)."""
     try:
         from trimesh.ray.ray_pyembree import RayMeshIntersector
-    except ImportError:   # pragma: no cover - embreex is a pinned dependency
+    except ImportError:  # pragma: no cover - embreex is a pinned dependency
         return mesh.ray
     cache = mesh._cache
     key = 'revealnet_embree'
@@ -39,17 +39,20 @@ def camera_rays(K, T_world_cam, height: int, width: int) -> tuple[np.ndarray, np
         raise ValueError(f'T_world_cam must have shape (4, 4), got {T.shape}')
     if height <= 0 or width <= 0:
         raise ValueError(f'height and width must be positive, got {height} x {width}')
-    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64),
-                       indexing='ij')
-    dirs_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1],
-                         np.ones_like(u)], axis=-1).reshape(-1, 3)
+    v, u = np.meshgrid(
+        np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing='ij'
+    )
+    dirs_cam = np.stack(
+        [(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1
+    ).reshape(-1, 3)
     dirs_world = dirs_cam @ T[:3, :3].T
     origins = np.broadcast_to(T[:3, 3], dirs_world.shape).copy()
     return origins, dirs_world
 
 
-def render_depth(mesh: trimesh.Trimesh, K, T_world_cam, height: int,
-                 width: int) -> tuple[np.ndarray, np.ndarray]:
+def render_depth(
+    mesh: trimesh.Trimesh, K, T_world_cam, height: int, width: int
+) -> tuple[np.ndarray, np.ndarray]:
     """
     Ray-cast a depth image of ``mesh`` seen by a pinhole camera.
 
@@ -70,7 +73,8 @@ def render_depth(mesh: trimesh.Trimesh, K, T_world_cam, height: int,
     if len(mesh.faces) == 0:
         return depth.reshape(height, width), face.reshape(height, width)
     locations, index_ray, index_tri = _intersector(mesh).intersects_location(
-        origins, dirs, multiple_hits=False)
+        origins, dirs, multiple_hits=False
+    )
     if len(index_ray):
         T = np.asarray(T_world_cam, dtype=np.float64)
         # Camera-frame z of the hit: third row of R^T applied to (p - t).

@@ -18,15 +18,15 @@ from revealnet_core.data.synthetic.furniture import CLUTTER, ObjectModel, Part
 
 @dataclass(frozen=True)
 class RoomConfig:
-    min_size_m: float = 3.0            # room side lengths are drawn from [min, max]
+    min_size_m: float = 3.0  # room side lengths are drawn from [min, max]
     max_size_m: float = 8.0
     min_height_m: float = 2.4
     max_height_m: float = 2.9
     wall_thickness_m: float = 0.1
-    min_objects: int = 4               # objects of the eight classes
+    min_objects: int = 4  # objects of the eight classes
     max_objects: int = 15
-    max_clutter: int = 3               # extra non-class objects
-    margin_m: float = 0.03             # minimum gap between footprints
+    max_clutter: int = 3  # extra non-class objects
+    margin_m: float = 0.03  # minimum gap between footprints
     max_object_height_m: float = 2.0
 
 
@@ -80,16 +80,16 @@ class PlacedObject:
 
     model: ObjectModel
     footprint: Footprint
-    supported_by: int = -1                       # index of the object it stands on, or -1
+    supported_by: int = -1  # index of the object it stands on, or -1
     carries: list[int] = field(default_factory=list)
 
 
 @dataclass
 class Room:
-    size_m: tuple[float, float]                  # interior (W, D)
+    size_m: tuple[float, float]  # interior (W, D)
     height_m: float
     room_type: str
-    structure: list[Part]                        # floor and walls, world frame
+    structure: list[Part]  # floor and walls, world frame
     door_zones: list[Footprint]
     objects: list[PlacedObject]
 
@@ -112,14 +112,18 @@ def _walls(rng, W: float, D: float, H: float, t: float) -> tuple[list[Part], lis
     """Four walls with a door in one of them and 0-3 windows; returns parts and door zones."""
     parts = [furniture.box_from_bounds((-t, -t, -0.05), (W + t, D + t, 0.0))]
     # Walls: (start xy, direction, length, outward normal); along-wall coordinate s in [0, L].
-    walls = [((0.0, 0.0), (1, 0), W, (0, -1)), ((W, 0.0), (0, 1), D, (1, 0)),
-             ((W, D), (-1, 0), W, (0, 1)), ((0.0, D), (0, -1), D, (-1, 0))]
+    walls = [
+        ((0.0, 0.0), (1, 0), W, (0, -1)),
+        ((W, 0.0), (0, 1), D, (1, 0)),
+        ((W, D), (-1, 0), W, (0, 1)),
+        ((0.0, D), (0, -1), D, (-1, 0)),
+    ]
     door_wall = int(rng.integers(4))
     n_windows = int(rng.integers(0, 4))
     window_walls = rng.choice(4, size=n_windows, replace=True)
     zones = []
     for w, (start, direction, length, normal) in enumerate(walls):
-        openings = []   # (s0, s1, z0, z1)
+        openings = []  # (s0, s1, z0, z1)
         if w == door_wall:
             dw = rng.uniform(0.8, 1.0)
             s0 = rng.uniform(0.3, length - dw - 0.3)
@@ -134,8 +138,7 @@ def _walls(rng, W: float, D: float, H: float, t: float) -> tuple[list[Part], lis
         openings.sort()
         start, direction, normal = np.array(start), np.array(direction), np.array(normal)
 
-        def seg(s0, s1, z0, z1, start=start, direction=direction, normal=normal,
-                length=length):
+        def seg(s0, s1, z0, z1, start=start, direction=direction, normal=normal, length=length):
             # Wall piece from s0 to s1 (extended over the corners at the wall ends).
             a = start + direction * (s0 - (t if s0 <= 0 else 0.0))
             b = start + direction * (s1 + (t if s1 >= length else 0.0)) + normal * t
@@ -149,7 +152,7 @@ def _walls(rng, W: float, D: float, H: float, t: float) -> tuple[list[Part], lis
                 seg(s0, s1, 0.0, z0)
             seg(s0, s1, z1, H)
             s = s1
-            if z0 == 0.0:   # a door: keep the floor in front of it free
+            if z0 == 0.0:  # a door: keep the floor in front of it free
                 mid = start + direction * (s0 + s1) / 2 - normal * 0.45
                 half = np.abs(direction) * (s1 - s0) / 2 + np.abs(normal) * 0.45
                 zones.append(Footprint(mid, half + 0.05, 0.0))
@@ -157,12 +160,14 @@ def _walls(rng, W: float, D: float, H: float, t: float) -> tuple[list[Part], lis
     return parts, zones
 
 
-def make_room(rng: np.random.Generator, config: RoomConfig = RoomConfig(),
-              room_type: str | None = None) -> Room:
+def make_room(
+    rng: np.random.Generator, config: RoomConfig = RoomConfig(), room_type: str | None = None
+) -> Room:
     """A random furnished room (see the module docstring)."""
     if not 0 < config.min_size_m <= config.max_size_m:
-        raise ValueError(f'room sizes must satisfy 0 < min <= max, got {config.min_size_m}, '
-                         f'{config.max_size_m}')
+        raise ValueError(
+            f'room sizes must satisfy 0 < min <= max, got {config.min_size_m}, {config.max_size_m}'
+        )
     if room_type is not None and room_type not in ROOM_TYPES:
         raise ValueError(f'room_type must be one of {sorted(ROOM_TYPES)}, got {room_type!r}')
     room_type = room_type or str(rng.choice(sorted(ROOM_TYPES)))
@@ -203,22 +208,26 @@ def _fits(room: Room, fp: Footprint, config: RoomConfig) -> bool:
         return False
     if any(footprints_overlap(fp, z) for z in room.door_zones):
         return False
-    return not any(o.supported_by < 0 and footprints_overlap(fp, o.footprint, config.margin_m)
-                   for o in room.objects)
+    return not any(
+        o.supported_by < 0 and footprints_overlap(fp, o.footprint, config.margin_m)
+        for o in room.objects
+    )
 
 
 def _add(room: Room, model: ObjectModel, yaw: float, position, supported_by: int = -1) -> int:
     lo, hi = model.bounds_m
     fp = Footprint(np.asarray(position[:2], np.float64), (hi[:2] - lo[:2]) / 2, float(yaw))
-    room.objects.append(PlacedObject(model.transformed(yaw_transform(yaw, position)), fp,
-                                     supported_by))
+    room.objects.append(
+        PlacedObject(model.transformed(yaw_transform(yaw, position)), fp, supported_by)
+    )
     if supported_by >= 0:
         room.objects[supported_by].carries.append(len(room.objects) - 1)
     return len(room.objects) - 1
 
 
-def _place_on_floor(rng, room: Room, config: RoomConfig, model: ObjectModel,
-                    tries: int = 30) -> int | None:
+def _place_on_floor(
+    rng, room: Room, config: RoomConfig, model: ObjectModel, tries: int = 30
+) -> int | None:
     if model.top_z_m > config.max_object_height_m:
         return None
     W, D = room.size_m
@@ -252,9 +261,15 @@ def _place_on_floor(rng, room: Room, config: RoomConfig, model: ObjectModel,
 
 def _place_on_support(rng, room: Room, config: RoomConfig) -> bool:
     """Put a monitor on a free desk, table or low cabinet, facing the same way."""
-    candidates = [i for i, o in enumerate(room.objects)
-                  if o.supported_by < 0 and not o.carries and o.model.class_id in (1, 6)
-                  and 0.4 < o.model.top_z_m < 1.2 and o.model.kind != 'table_round_legs']
+    candidates = [
+        i
+        for i, o in enumerate(room.objects)
+        if o.supported_by < 0
+        and not o.carries
+        and o.model.class_id in (1, 6)
+        and 0.4 < o.model.top_z_m < 1.2
+        and o.model.kind != 'table_round_legs'
+    ]
     if not candidates:
         return False
     parent_index = int(candidates[int(rng.integers(len(candidates)))])
@@ -270,8 +285,13 @@ def _place_on_support(rng, room: Room, config: RoomConfig) -> bool:
     local = np.array([rng.uniform(-slack[0], slack[0]), rng.uniform(0.0, slack[1])])
     c, s = np.cos(parent.footprint.yaw_rad), np.sin(parent.footprint.yaw_rad)
     pos = parent.footprint.center + np.array([[c, -s], [s, c]]) @ local
-    _add(room, model, parent.footprint.yaw_rad, (pos[0], pos[1], parent.model.top_z_m + 0.002),
-         supported_by=parent_index)
+    _add(
+        room,
+        model,
+        parent.footprint.yaw_rad,
+        (pos[0], pos[1], parent.model.top_z_m + 0.002),
+        supported_by=parent_index,
+    )
     return True
 
 
@@ -279,7 +299,7 @@ def _chairs_around(rng, room: Room, config: RoomConfig, table_index: int, budget
     """Place up to ``budget`` chairs at the sides of a table, facing it."""
     table = room.objects[table_index].footprint
     added = 0
-    sides = rng.permutation(4)[:int(rng.integers(1, 5))]
+    sides = rng.permutation(4)[: int(rng.integers(1, 5))]
     for side in sides:
         if added >= budget:
             break
@@ -287,12 +307,16 @@ def _chairs_around(rng, room: Room, config: RoomConfig, table_index: int, budget
         lo, hi = chair.bounds_m
         half = (hi[:2] - lo[:2]) / 2
         d_local = [np.array([0, -1]), np.array([1, 0]), np.array([0, 1]), np.array([-1, 0])][side]
-        R = np.array([[np.cos(table.yaw_rad), -np.sin(table.yaw_rad)],
-                      [np.sin(table.yaw_rad), np.cos(table.yaw_rad)]])
+        R = np.array(
+            [
+                [np.cos(table.yaw_rad), -np.sin(table.yaw_rad)],
+                [np.sin(table.yaw_rad), np.cos(table.yaw_rad)],
+            ]
+        )
         d = R @ d_local
         reach = float(np.abs(d_local) @ table.half) + half[1] + rng.uniform(0.05, 0.2)
         pos = table.center + d * reach
-        yaw = float(np.arctan2(-d[0], d[1]))   # the chair's front (-y) faces the table
+        yaw = float(np.arctan2(-d[0], d[1]))  # the chair's front (-y) faces the table
         fp = Footprint(pos, half, yaw)
         if _fits(room, fp, config):
             _add(room, chair, yaw, (pos[0], pos[1], 0.0))

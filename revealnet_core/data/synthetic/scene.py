@@ -40,36 +40,42 @@ class SceneConfig:
 
     voxel_size_m: float = 0.0469
     truncation_voxels: float = 3.0
-    render_width: int = 320               # ray-cast resolution
+    render_width: int = 320  # ray-cast resolution
     render_height: int = 240
-    focal_scale: float = 0.9              # fx = fy = focal_scale * render_width (ScanNet-like)
+    focal_scale: float = 0.9  # fx = fy = focal_scale * render_width (ScanNet-like)
     num_frames: int = 60
-    max_keyframes: int = 40               # keyframes kept (at 160 x 120) in the sample
+    max_keyframes: int = 40  # keyframes kept (at 160 x 120) in the sample
     keyframe_min_translation_m: float = 0.15
     keyframe_min_rotation_deg: float = 8.0
-    min_observed_fraction: float = 0.05   # objects seen less than this are not annotated
+    min_observed_fraction: float = 0.05  # objects seen less than this are not annotated
     keyframe_width: int = 160
     keyframe_height: int = 120
-    floor_voxels: int = 3                 # scene grid starts this many voxels below the floor
-    height_voxels: int = 48               # scene grid Z (48 * 4.69 cm = 2.25 m)
-    margin_voxels: int = 2                # around the walls in x and y
-    filled_gt: bool = False               # complete masks with solid interiors
+    floor_voxels: int = 3  # scene grid starts this many voxels below the floor
+    height_voxels: int = 48  # scene grid Z (48 * 4.69 cm = 2.25 m)
+    margin_voxels: int = 2  # around the walls in x and y
+    filled_gt: bool = False  # complete masks with solid interiors
     room: RoomConfig = field(default_factory=RoomConfig)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
 
     def __post_init__(self):
         if self.render_width < 8 or self.render_height < 8:
-            raise ValueError(f'render size must be at least 8 x 8, got {self.render_width} x '
-                             f'{self.render_height}')
+            raise ValueError(
+                f'render size must be at least 8 x 8, got {self.render_width} x '
+                f'{self.render_height}'
+            )
         if self.num_frames < 1 or self.max_keyframes < 1:
-            raise ValueError(f'num_frames and max_keyframes must be >= 1, got {self.num_frames}, '
-                             f'{self.max_keyframes}')
+            raise ValueError(
+                f'num_frames and max_keyframes must be >= 1, got {self.num_frames}, '
+                f'{self.max_keyframes}'
+            )
 
     def intrinsics(self) -> np.ndarray:
         f = self.focal_scale * self.render_width
-        return np.array([[f, 0, (self.render_width - 1) / 2],
-                         [0, f, (self.render_height - 1) / 2], [0, 0, 1]], np.float64)
+        return np.array(
+            [[f, 0, (self.render_width - 1) / 2], [0, f, (self.render_height - 1) / 2], [0, 0, 1]],
+            np.float64,
+        )
 
 
 @dataclass
@@ -77,8 +83,8 @@ class SceneMesh:
     """The room as one mesh with per-face owner (-1 structure, else room object index)."""
 
     mesh: trimesh.Trimesh
-    face_owner: np.ndarray          # (F,) int64
-    face_color: np.ndarray          # (F, 3) float RGB in [0, 1]
+    face_owner: np.ndarray  # (F,) int64
+    face_color: np.ndarray  # (F, 3) float RGB in [0, 1]
 
 
 def scene_grid(room: Room, config: SceneConfig) -> Grid:
@@ -111,15 +117,22 @@ def _scene_rngs(seed: int) -> list[np.random.Generator]:
     return [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4)]
 
 
-def scene_room(seed: int, config: SceneConfig = SceneConfig(),
-               room_type: str | None = None) -> Room:
+def scene_room(
+    seed: int, config: SceneConfig = SceneConfig(), room_type: str | None = None
+) -> Room:
     """The furnished room of scene ``seed``, without scanning it (cheap)."""
     return make_room(_scene_rngs(seed)[0], config.room, room_type=room_type)
 
 
-def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | None = None,
-                   device='cpu', room_type: str | None = None, trajectory=None,
-                   on_frame=None) -> SceneSample:
+def generate_scene(
+    seed: int,
+    config: SceneConfig = SceneConfig(),
+    name: str | None = None,
+    device='cpu',
+    room_type: str | None = None,
+    trajectory=None,
+    on_frame=None,
+) -> SceneSample:
     """
     Generate, scan and fuse the synthetic scene of ``seed`` (see the module docstring).
 
@@ -138,19 +151,30 @@ def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | N
     scene = build_scene_mesh(room, rng_color)
     light = sensor.random_light(rng_color)
     poses = (trajectory or partial(make_trajectory, config=config.trajectory))(
-        rng_traj, room, config.num_frames)
+        rng_traj, room, config.num_frames
+    )
     K = config.intrinsics()
     H, W = config.render_height, config.render_width
 
-    volume = TSDFVolume(TSDFConfig(
-        voxel_size_m=config.voxel_size_m, truncation_voxels=config.truncation_voxels,
-        max_depth_m=config.sensor.max_depth_m, bounds_min_m=tuple(grid.origin_m),
-        bounds_max_m=tuple(float(x) for x in grid.max_m)), device=device)
-    store = KeyframeStore(KeyframeConfig(max_keyframes=config.max_keyframes,
-                                         image_width=config.keyframe_width,
-                                         image_height=config.keyframe_height,
-                                         min_translation_m=config.keyframe_min_translation_m,
-                                         min_rotation_deg=config.keyframe_min_rotation_deg))
+    volume = TSDFVolume(
+        TSDFConfig(
+            voxel_size_m=config.voxel_size_m,
+            truncation_voxels=config.truncation_voxels,
+            max_depth_m=config.sensor.max_depth_m,
+            bounds_min_m=tuple(grid.origin_m),
+            bounds_max_m=tuple(float(x) for x in grid.max_m),
+        ),
+        device=device,
+    )
+    store = KeyframeStore(
+        KeyframeConfig(
+            max_keyframes=config.max_keyframes,
+            image_width=config.keyframe_width,
+            image_height=config.keyframe_height,
+            min_translation_m=config.keyframe_min_translation_m,
+            min_rotation_deg=config.keyframe_min_rotation_deg,
+        )
+    )
     v = config.voxel_size_m
     renderer = sensor.FrameRenderer(scene.mesh, K, H, W)
     face_normals = renderer.face_normals
@@ -158,7 +182,7 @@ def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | N
     n_objects = len(room.objects)
     grid_lattice = np.rint(np.asarray(grid.origin_m) / v).astype(np.int64)
     dims = np.asarray(grid.dims, np.int64)
-    hit_keys = []   # object * (X * Y * Z) + flat scene-grid index of voxels hit on that object
+    hit_keys = []  # object * (X * Y * Z) + flat scene-grid index of voxels hit on that object
     for T in poses:
         depth, face, dirs = renderer.render(T)
         cos = sensor.incidence_cos(face_normals, face, dirs)
@@ -191,20 +215,31 @@ def generate_scene(seed: int, config: SceneConfig = SceneConfig(), name: str | N
         offset, complete = voxelize_mesh(vertices, faces, v, filled=config.filled_gt)
         observed = np.zeros_like(complete)
         local_offset = offset - grid_lattice
-        idx = np.stack(np.unravel_index(hit_flat[starts[i]:starts[i + 1]], tuple(dims)), axis=1)
+        idx = np.stack(np.unravel_index(hit_flat[starts[i] : starts[i + 1]], tuple(dims)), axis=1)
         idx -= local_offset
         idx = idx[np.all((idx >= 0) & (idx < complete.shape), axis=1)]
         observed[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        observed &= paste_mask(crop.known, -local_offset, complete.shape)   # fused as known
+        observed &= paste_mask(crop.known, -local_offset, complete.shape)  # fused as known
         observed &= complete
         n = int(complete.sum())
         fraction = float(observed.sum() / n) if n else 0.0
         if fraction < config.min_observed_fraction:
             continue
-        objects.append(ObjectAnnotation(
-            class_id=int(placed.model.class_id),
-            box_m=np.concatenate([vertices.min(0), vertices.max(0)]),
-            offset_vox=local_offset.astype(np.int64), complete=complete,
-            observed=observed, observed_fraction=fraction))
-    return SceneSample(name or f'scene_{int(seed):07d}', grid, crop.tsdf_vox.astype(np.float32),
-                       crop.known.astype(bool), store.keyframes(), objects)
+        objects.append(
+            ObjectAnnotation(
+                class_id=int(placed.model.class_id),
+                box_m=np.concatenate([vertices.min(0), vertices.max(0)]),
+                offset_vox=local_offset.astype(np.int64),
+                complete=complete,
+                observed=observed,
+                observed_fraction=fraction,
+            )
+        )
+    return SceneSample(
+        name or f'scene_{int(seed):07d}',
+        grid,
+        crop.tsdf_vox.astype(np.float32),
+        crop.known.astype(bool),
+        store.keyframes(),
+        objects,
+    )

@@ -19,11 +19,23 @@ from revealnet_core.data.synthetic.furniture import CLUTTER, ObjectModel, ROLE_D
 WOOD = ((0.55, 0.38, 0.22), (0.72, 0.55, 0.35), (0.40, 0.26, 0.15), (0.85, 0.72, 0.52))
 WHITE = ((0.93, 0.93, 0.91), (0.85, 0.85, 0.82), (0.90, 0.87, 0.80))
 DARK = ((0.12, 0.12, 0.13), (0.30, 0.30, 0.32), (0.55, 0.55, 0.57))
-FABRIC = ((0.55, 0.15, 0.15), (0.20, 0.30, 0.55), (0.35, 0.45, 0.30), (0.60, 0.55, 0.45),
-          (0.45, 0.45, 0.48))
+FABRIC = (
+    (0.55, 0.15, 0.15),
+    (0.20, 0.30, 0.55),
+    (0.35, 0.45, 0.30),
+    (0.60, 0.55, 0.45),
+    (0.45, 0.45, 0.48),
+)
 METAL = ((0.72, 0.72, 0.74), (0.20, 0.20, 0.21), (0.50, 0.50, 0.52))
-VIVID = ((0.80, 0.20, 0.20), (0.20, 0.50, 0.80), (0.20, 0.65, 0.30), (0.90, 0.75, 0.20),
-         (0.60, 0.30, 0.65), (0.95, 0.95, 0.95), (0.15, 0.15, 0.15))
+VIVID = (
+    (0.80, 0.20, 0.20),
+    (0.20, 0.50, 0.80),
+    (0.20, 0.65, 0.30),
+    (0.90, 0.75, 0.20),
+    (0.60, 0.30, 0.65),
+    (0.95, 0.95, 0.95),
+    (0.15, 0.15, 0.15),
+)
 
 # Main-body palette per class (display, table, bathtub, trashbin, sofa, chair, cabinet, shelf).
 CLASS_PALETTES = (
@@ -45,14 +57,14 @@ FLOOR_PALETTE = WOOD + DARK[1:] + ((0.70, 0.68, 0.62),)
 class SensorConfig:
     """Noise and shading of the simulated RGB-D camera."""
 
-    depth_noise_base_m: float = 0.0012       # sigma = base + quad * (z - 0.4)^2
+    depth_noise_base_m: float = 0.0012  # sigma = base + quad * (z - 0.4)^2
     depth_noise_quad_per_m: float = 0.0019
-    grazing_cos_low: float = 0.08            # |cos(incidence)| below this: always missing
-    grazing_cos_high: float = 0.25           # ... above this: never missing for that reason
-    dropout_probability: float = 0.01        # independent missing pixels
-    max_holes: int = 3                       # random small holes per frame
+    grazing_cos_low: float = 0.08  # |cos(incidence)| below this: always missing
+    grazing_cos_high: float = 0.25  # ... above this: never missing for that reason
+    dropout_probability: float = 0.01  # independent missing pixels
+    max_holes: int = 3  # random small holes per frame
     max_depth_m: float = 4.5
-    color_noise_std: float = 3.0             # uint8 units
+    color_noise_std: float = 3.0  # uint8 units
     ambient: float = 0.35
     diffuse: float = 0.45
     headlight: float = 0.25
@@ -69,8 +81,11 @@ def _jitter(rng, color: np.ndarray) -> np.ndarray:
 
 def object_part_colors(rng: np.random.Generator, model: ObjectModel) -> np.ndarray:
     """``(P, 3)`` float RGB in [0, 1] per part of ``model``."""
-    palette = CLASS_PALETTES[model.class_id] if model.class_id != CLUTTER else (
-        WOOD + WHITE + DARK + FABRIC + VIVID)
+    palette = (
+        CLASS_PALETTES[model.class_id]
+        if model.class_id != CLUTTER
+        else (WOOD + WHITE + DARK + FABRIC + VIVID)
+    )
     main = _jitter(rng, _pick(rng, palette))
     frame = _jitter(rng, _pick(rng, FRAME_PALETTE)) if rng.random() < 0.6 else main
     detail_same = rng.random() < 0.5
@@ -79,11 +94,14 @@ def object_part_colors(rng: np.random.Generator, model: ObjectModel) -> np.ndarr
         if part.role == ROLE_FRAME:
             colors.append(frame)
         elif part.role == ROLE_DETAIL:
-            if model.class_id == 7:   # books
+            if model.class_id == 7:  # books
                 colors.append(_jitter(rng, _pick(rng, VIVID)))
             else:
-                colors.append(main * rng.uniform(0.9, 1.1) if detail_same
-                              else _jitter(rng, _pick(rng, palette)))
+                colors.append(
+                    main * rng.uniform(0.9, 1.1)
+                    if detail_same
+                    else _jitter(rng, _pick(rng, palette))
+                )
         else:
             colors.append(main)
     return np.clip(np.asarray(colors, np.float64).reshape(-1, 3), 0.0, 1.0)
@@ -108,9 +126,14 @@ def face_light(face_normal: np.ndarray, light_dir: np.ndarray) -> np.ndarray:
     return np.abs(np.einsum('ij,j->i', np.asarray(face_normal, np.float64), light_dir))
 
 
-def shade(face_color: np.ndarray, face_lambert: np.ndarray, face_index: np.ndarray,
-          cos_incidence: np.ndarray, rng: np.random.Generator,
-          config: SensorConfig = SensorConfig()) -> np.ndarray:
+def shade(
+    face_color: np.ndarray,
+    face_lambert: np.ndarray,
+    face_index: np.ndarray,
+    cos_incidence: np.ndarray,
+    rng: np.random.Generator,
+    config: SensorConfig = SensorConfig(),
+) -> np.ndarray:
     """
     Colour image of a ray-cast frame.
 
@@ -124,26 +147,31 @@ def shade(face_color: np.ndarray, face_lambert: np.ndarray, face_index: np.ndarr
     """
     H, W = face_index.shape
     if cos_incidence.shape != (H, W):
-        raise ValueError(
-            f'cos_incidence must have shape {(H, W)}, got {cos_incidence.shape}')
+        raise ValueError(f'cos_incidence must have shape {(H, W)}, got {cos_incidence.shape}')
     flat = face_index.reshape(-1)
     hit = flat >= 0
     f = flat[hit]
-    s = (config.ambient + config.diffuse * face_lambert[f]
-         + config.headlight * cos_incidence.reshape(-1)[hit])
+    s = (
+        config.ambient
+        + config.diffuse * face_lambert[f]
+        + config.headlight * cos_incidence.reshape(-1)[hit]
+    )
     out = np.zeros((H * W, 3), np.float64)
     out[hit] = face_color[f] * (s * 255.0)[:, None] + rng.normal(
-        0.0, config.color_noise_std, (len(f), 3))
+        0.0, config.color_noise_std, (len(f), 3)
+    )
     return np.clip(np.rint(out), 0, 255).astype(np.uint8).reshape(H, W, 3)
 
 
-def incidence_cos(face_normal: np.ndarray, face_index: np.ndarray,
-                  ray_dirs_world: np.ndarray) -> np.ndarray:
+def incidence_cos(
+    face_normal: np.ndarray, face_index: np.ndarray, ray_dirs_world: np.ndarray
+) -> np.ndarray:
     """``(H, W)`` ``|cos|`` of the angle between pixel rays and the hit faces (0: no hit)."""
     H, W = face_index.shape
     if ray_dirs_world.shape != (H * W, 3):
         raise ValueError(
-            f'ray_dirs_world must have shape ({H * W}, 3), got {ray_dirs_world.shape}')
+            f'ray_dirs_world must have shape ({H * W}, 3), got {ray_dirs_world.shape}'
+        )
     flat = face_index.reshape(-1)
     hit = flat >= 0
     out = np.zeros(H * W)
@@ -153,8 +181,12 @@ def incidence_cos(face_normal: np.ndarray, face_index: np.ndarray,
     return out.reshape(H, W)
 
 
-def noisy_depth(depth_m: np.ndarray, cos_incidence: np.ndarray, rng: np.random.Generator,
-                config: SensorConfig = SensorConfig()) -> np.ndarray:
+def noisy_depth(
+    depth_m: np.ndarray,
+    cos_incidence: np.ndarray,
+    rng: np.random.Generator,
+    config: SensorConfig = SensorConfig(),
+) -> np.ndarray:
     """
     Apply the depth noise model (module docstring) to an ideal depth image.
 
@@ -166,8 +198,10 @@ def noisy_depth(depth_m: np.ndarray, cos_incidence: np.ndarray, rng: np.random.G
         ``(H, W)`` float32 noisy depth, 0 = missing.
     """
     if depth_m.shape != cos_incidence.shape or depth_m.ndim != 2:
-        raise ValueError(f'depth_m {depth_m.shape} and cos_incidence {cos_incidence.shape} '
-                         'must be equal (H, W) shapes')
+        raise ValueError(
+            f'depth_m {depth_m.shape} and cos_incidence {cos_incidence.shape} '
+            'must be equal (H, W) shapes'
+        )
     H, W = depth_m.shape
     z = depth_m.astype(np.float64)
     sigma = config.depth_noise_base_m + config.depth_noise_quad_per_m * (z - 0.4) ** 2
@@ -202,10 +236,12 @@ class FrameRenderer:
         self.mesh = mesh
         self.K = K
         self.height, self.width = int(height), int(width)
-        v, u = np.meshgrid(np.arange(height, dtype=np.float64),
-                           np.arange(width, dtype=np.float64), indexing='ij')
-        self.dirs_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1],
-                                  np.ones_like(u)], axis=-1).reshape(-1, 3)    # camera z = 1
+        v, u = np.meshgrid(
+            np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing='ij'
+        )
+        self.dirs_cam = np.stack(
+            [(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1
+        ).reshape(-1, 3)  # camera z = 1
         self._intersector = _intersector(mesh)
         self.face_normals = np.asarray(mesh.face_normals, np.float64)
         self._v0 = np.asarray(mesh.vertices, np.float64)[np.asarray(mesh.faces)[:, 0]]
@@ -218,7 +254,7 @@ class FrameRenderer:
         T = np.asarray(T_world_cam, np.float64)
         if T.shape != (4, 4):
             raise ValueError(f'T_world_cam must have shape (4, 4), got {T.shape}')
-        dirs = np.einsum('nk,jk->nj', self.dirs_cam, T[:3, :3])   # no BLAS threads
+        dirs = np.einsum('nk,jk->nj', self.dirs_cam, T[:3, :3])  # no BLAS threads
         origin = T[:3, 3]
         origins = np.broadcast_to(origin, dirs.shape)
         face = np.asarray(self._intersector.intersects_first(origins, dirs), np.int64)

@@ -22,12 +22,12 @@ class TrajectoryConfig:
     max_height_m: float = 1.7
     min_waypoints: int = 3
     max_waypoints: int = 6
-    min_step_m: float = 1.0            # distance between waypoints
+    min_step_m: float = 1.0  # distance between waypoints
     max_step_m: float = 2.5
-    clearance_m: float = 0.25          # from walls and object footprints
+    clearance_m: float = 0.25  # from walls and object footprints
     max_roll_deg: float = 3.0
     min_target_distance_m: float = 1.2
-    max_pitch_down_deg: float = 35.0   # people scanning a room rarely look down more steeply
+    max_pitch_down_deg: float = 35.0  # people scanning a room rarely look down more steeply
 
 
 def look_at(position_m: np.ndarray, target_m: np.ndarray, roll_rad: float = 0.0) -> np.ndarray:
@@ -41,7 +41,7 @@ def look_at(position_m: np.ndarray, target_m: np.ndarray, roll_rad: float = 0.0)
         raise ValueError(f'target {target_m} coincides with position {position_m}')
     z /= norm
     x = np.cross(z, [0.0, 0.0, 1.0])
-    if np.linalg.norm(x) < 1e-6:   # looking straight up or down
+    if np.linalg.norm(x) < 1e-6:  # looking straight up or down
         x = np.array([1.0, 0.0, 0.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
@@ -56,8 +56,12 @@ def free_mask(room: Room, points_xy: np.ndarray, clearance_m: float) -> np.ndarr
     """``(N,)`` bool: floor points ``(N, 2)`` at least ``clearance_m`` from walls and objects."""
     p = np.asarray(points_xy, np.float64).reshape(-1, 2)
     W, D = room.size_m
-    ok = ((p[:, 0] >= clearance_m) & (p[:, 0] <= W - clearance_m)
-          & (p[:, 1] >= clearance_m) & (p[:, 1] <= D - clearance_m))
+    ok = (
+        (p[:, 0] >= clearance_m)
+        & (p[:, 0] <= W - clearance_m)
+        & (p[:, 1] >= clearance_m)
+        & (p[:, 1] <= D - clearance_m)
+    )
     for o in room.objects:
         if o.supported_by < 0:
             ok &= ~o.footprint.contains(p, clearance_m)
@@ -77,8 +81,12 @@ def _segment_free(room: Room, a, b, clearance: float) -> bool:
     return bool(free_mask(room, a + t * (b - a), clearance).all())
 
 
-def make_trajectory(rng: np.random.Generator, room: Room, num_frames: int,
-                    config: TrajectoryConfig = TrajectoryConfig()) -> np.ndarray:
+def make_trajectory(
+    rng: np.random.Generator,
+    room: Room,
+    num_frames: int,
+    config: TrajectoryConfig = TrajectoryConfig(),
+) -> np.ndarray:
     """
     Camera poses ``(num_frames, 4, 4)`` float64 for scanning ``room``.
 
@@ -98,7 +106,7 @@ def make_trajectory(rng: np.random.Generator, room: Room, num_frames: int,
     n_way = int(rng.integers(config.min_waypoints, config.max_waypoints + 1))
     for _ in range(n_way - 1):
         for attempt in range(40):
-            c = clearance if attempt < 25 else 0.5 * clearance   # crowded rooms: squeeze
+            c = clearance if attempt < 25 else 0.5 * clearance  # crowded rooms: squeeze
             a = rng.uniform(0, 2 * np.pi)
             step = rng.uniform(config.min_step_m, config.max_step_m) * (1 - attempt / 50)
             cand = waypoints[-1] + step * np.array([np.cos(a), np.sin(a)])
@@ -107,8 +115,9 @@ def make_trajectory(rng: np.random.Generator, room: Room, num_frames: int,
                 break
     waypoints = np.asarray(waypoints)
     # Targets: objects near the path (centre at mid height), otherwise a point in the room.
-    centres = np.array([(o.model.bounds_m[0] + o.model.bounds_m[1]) / 2 for o in room.objects]
-                       ).reshape(-1, 3)
+    centres = np.array(
+        [(o.model.bounds_m[0] + o.model.bounds_m[1]) / 2 for o in room.objects]
+    ).reshape(-1, 3)
     n_targets = max(len(waypoints), int(rng.integers(3, 6)))
     targets = []
     unseen = np.ones(len(centres), bool)
@@ -143,19 +152,24 @@ def make_trajectory(rng: np.random.Generator, room: Room, num_frames: int,
     h0 = rng.uniform(config.min_height_m + 0.1, config.max_height_m - 0.1)
     amp = rng.uniform(0.0, 0.1)
     phase = rng.uniform(0, 2 * np.pi)
-    height = np.clip(h0 + amp * np.sin(2 * np.pi * rng.uniform(0.5, 1.5) * u + phase),
-                     config.min_height_m, config.max_height_m)
-    roll = np.radians(config.max_roll_deg) * np.sin(2 * np.pi * rng.uniform(0.3, 1.0) * u
-                                                    + rng.uniform(0, 2 * np.pi))
+    height = np.clip(
+        h0 + amp * np.sin(2 * np.pi * rng.uniform(0.5, 1.5) * u + phase),
+        config.min_height_m,
+        config.max_height_m,
+    )
+    roll = np.radians(config.max_roll_deg) * np.sin(
+        2 * np.pi * rng.uniform(0.3, 1.0) * u + rng.uniform(0, 2 * np.pi)
+    )
     poses = np.zeros((num_frames, 4, 4))
     for i in range(num_frames):
         p = np.array([xy[i, 0], xy[i, 1], height[i]])
         t = tgt[i]
         d = t - p
-        if np.linalg.norm(d[:2]) < config.min_target_distance_m:   # too close: look past it
+        if np.linalg.norm(d[:2]) < config.min_target_distance_m:  # too close: look past it
             dxy = d[:2] if np.linalg.norm(d[:2]) > 1e-3 else np.array([1.0, 0.0])
-            t = np.array([*(p[:2] + dxy / np.linalg.norm(dxy) * config.min_target_distance_m),
-                          t[2]])
+            t = np.array(
+                [*(p[:2] + dxy / np.linalg.norm(dxy) * config.min_target_distance_m), t[2]]
+            )
         horizontal = np.linalg.norm(t[:2] - p[:2])
         t = t.copy()
         t[2] = max(t[2], p[2] - horizontal * np.tan(np.radians(config.max_pitch_down_deg)))
