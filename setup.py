@@ -37,7 +37,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'revealnet = revealnet_core.cli:main',
+            'revealnet = revealnet_ros.cli:main',
             'revealnet_node = revealnet_ros.node:main',
         ],
     },

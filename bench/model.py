@@ -108,10 +108,10 @@ def _sync(device):
 def run_case(config_name, footprint, device, threads, queue):
     import torch
 
-    from revealnet_core.inference import network_input
     from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
     from revealnet_core.model.color import back_project, ColorViews, surface_candidates
     from revealnet_core.model.config import get_config
+    from revealnet_core.model.network_input import network_input
     from revealnet_core.model.revealnet import build_model
 
     torch.set_num_threads(threads)

@@ -248,7 +248,7 @@ def run_demo(
     # Redraw the preview from behind the objects, where the scan never looked.
     import trimesh
 
-    from revealnet_core.export import ExportConfig, write_preview
+    from revealnet_core.io.results import ExportConfig, write_preview
 
     scene_mesh = trimesh.load(os.path.join(out_dir, 'scene_mesh.ply'), process=False)
     write_preview(

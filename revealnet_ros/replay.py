@@ -4,7 +4,7 @@ Offline replay of a recorded bag: fuse, complete, export (``revealnet replay``; 
 Messages are deserialised with the rosbags ROS 2 Jazzy typestore, paired by header stamp with the
 node's :class:`FrameSynchronizer`, fused into a ``TSDFVolume`` (colour keyframes kept in a
 ``KeyframeStore``) and completed with a ``RevealNetPredictor`` at the end (and every
-``complete_every`` fused frames). Results go to files through :mod:`revealnet_core.export` and,
+``complete_every`` fused frames). Results go to files through :mod:`revealnet_core.io.results` and,
 optionally, to an MCAP bag of the node's output topics.
 
 A bag damaged part way is not fatal: the frames read before the damage are fused and exported and
@@ -330,7 +330,7 @@ def run_replay(
     from rosbags.typesys import get_typestore, Stores
     from tqdm import tqdm
 
-    from revealnet_core.export import write_results
+    from revealnet_core.io.results import write_results
 
     source = open_bag(bag_path)
     if getattr(source, 'fallback_reason', None):

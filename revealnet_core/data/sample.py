@@ -34,6 +34,7 @@ import zipfile
 import numpy as np
 
 from revealnet_core.geometry.grid import Grid
+from revealnet_core.model.network_input import network_input
 from revealnet_core.objects import Keyframes
 
 FORMAT_VERSION = 1
@@ -85,9 +86,8 @@ class SceneSample:
     objects: list[ObjectAnnotation]
 
     def network_input(self) -> np.ndarray:
-        """``(2, X, Y, Z)`` float32: TSDF clipped to +-3 voxels (-3 where unknown), known flag."""
-        tsdf = np.where(self.known, np.clip(self.tsdf_vox, -3.0, 3.0), -3.0)
-        return np.stack([tsdf, self.known]).astype(np.float32)
+        """``(2, X, Y, Z)`` float32, the network input (``model.network_input``)."""
+        return network_input(self.tsdf_vox, self.known)
 
 
 def paste_mask(mask: np.ndarray, offset_vox, dims) -> np.ndarray:

@@ -705,17 +705,6 @@ class TSDFVolume:
             color.cpu().numpy(),
         )
 
-    def network_input(self, grid: Grid) -> torch.Tensor:
-        """
-        Network input ``(2, X, Y, Z)`` float32 on the volume's device.
-
-        Channel 0: TSDF in voxel units clipped to [-3, 3] (unobserved = -3); channel 1: known flag.
-        """
-        tsdf, weight, _ = self._extract_tensors(grid)
-        known = weight > 0
-        sdf_vox = torch.where(known, tsdf / self.config.voxel_size_m, -3.0).clamp_(-3.0, 3.0)
-        return torch.stack([sdf_vox, known.float()], dim=0)
-
     def extract_mesh(self, grid: Grid | None = None):
         """
         Surface mesh (world frame, metres) at the TSDF zero crossing, vertex colours if fused.

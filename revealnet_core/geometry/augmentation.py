@@ -3,7 +3,7 @@ The 8 symmetries of the square about z (gravity) on a voxel grid: an optional fl
 by quarter turns about z, applied to voxel arrays, boxes and colour keyframes.
 
 Training crops are augmented with them (:mod:`revealnet_core.data.crops`) and test-time
-augmentation runs the network on them (:mod:`revealnet_core.test_time_augmentation`). The
+augmentation runs the network on them (:mod:`revealnet_core.inference.tta`). The
 augmented world is ``p' = A p`` with ``A`` the same motion in metres about the grid, whose origin
 is kept; a keyframe pose becomes ``A @ T_world_cam``. A flip is a reflection, so its cameras are
 also mirrored (``A @ T_world_cam @ diag(-1, 1, 1, 1)``), which keeps poses rigid; their images and

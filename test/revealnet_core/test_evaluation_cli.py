@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from revealnet_core.classes import CLASS_NAMES
-from revealnet_core.cli import SUBCOMMANDS
 from revealnet_core.data.sample import ObjectAnnotation
 from revealnet_core.evaluation import evaluate_cli
 from revealnet_core.evaluation.evaluate_cli import evaluate_predictors, find_scenes, write_report
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import CompletedObject, Keyframes
+from revealnet_ros.cli import SUBCOMMANDS
 
 VOXEL_M = 0.05
 CHAIR = CLASS_NAMES.index('chair')

@@ -10,6 +10,7 @@ from revealnet_core.data.synthetic.trajectory import look_at
 from revealnet_core.fusion import TSDFConfig, TSDFVolume, VolumeMemoryError
 from revealnet_core.fusion.tsdf import CHUNK_VOXELS
 from revealnet_core.geometry import Grid
+from revealnet_core.model.network_input import network_input
 
 K_SMALL = np.array([[14.0, 0, 9.5], [0, 14.0, 7.5], [0, 0, 1.0]])
 
@@ -102,10 +103,11 @@ def test_free_space_is_known_and_positive_truncation():
         crop.tsdf_vox[0, 0, 9:15], [2.5, 1.5, 0.5, -0.5, -1.5, -2.5], atol=1e-4
     )
     assert crop.known[:, :, 1:].all()
-    net = vol.network_input(Grid((-0.1, -0.1, -0.2), 0.1, (2, 2, 4)))
-    assert net.shape == (2, 2, 2, 4) and net.dtype == torch.float32
-    np.testing.assert_array_equal(net[1, 0, 0].numpy(), [0, 0, 0, 1])  # z < 0 unobserved
-    np.testing.assert_array_equal(net[0, 0, 0].numpy(), [-3, -3, -3, 3])
+    below = vol.extract(Grid((-0.1, -0.1, -0.2), 0.1, (2, 2, 4)))
+    net = network_input(below.tsdf_vox, below.known)
+    assert net.shape == (2, 2, 2, 4) and net.dtype == np.float32
+    np.testing.assert_array_equal(net[1, 0, 0], [0, 0, 0, 1])  # z < 0 unobserved
+    np.testing.assert_array_equal(net[0, 0, 0], [-3, -3, -3, 3])
 
 
 def test_frame_order_does_not_matter():

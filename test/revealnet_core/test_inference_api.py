@@ -10,7 +10,6 @@ from revealnet_core.fusion.surface import observed_surface
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.inference import (
     InferenceConfig,
-    network_input,
     RevealNetPredictor,
     untrained_predictor,
 )
@@ -22,6 +21,7 @@ from revealnet_core.model.checkpoint import (
     save_checkpoint,
 )
 from revealnet_core.model.config import get_config
+from revealnet_core.model.network_input import network_input
 from revealnet_core.model.revealnet import build_model
 from revealnet_core.objects import Keyframes
 

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from revealnet_core.cli import main as cli_main
 from revealnet_core.data.crops import CropConfig
 from revealnet_core.data.sample import save_sample
 from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
 from revealnet_core.model.checkpoint import load_checkpoint
 from revealnet_core.model.config import get_config
 from revealnet_core.train import train, TrainConfig
+from revealnet_ros.cli import main as cli_main
 
 CROPS = CropConfig(size_vox=(32, 32, 24), max_views=2)
 

@@ -222,8 +222,8 @@ def test_truncated_bag_uses_the_frames_before_the_damage(storage, bags, predicto
 
 
 def test_cli_replay_truncated_and_garbage(bags, predictor, tmp_path, capsys):
-    from revealnet_core.cli import main
     from revealnet_core.model.checkpoint import save_checkpoint
+    from revealnet_ros.cli import main
 
     weights = str(tmp_path / 'w.pt')
     save_checkpoint(weights, predictor.model, predictor.anchors_vox)

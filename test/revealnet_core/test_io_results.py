@@ -9,13 +9,13 @@ import trimesh
 
 from revealnet_core.classes import CLASS_NAMES
 from revealnet_core.data.synthetic.trajectory import look_at
-from revealnet_core.export import (
+from revealnet_core.fusion import KeyframeStore, TSDFConfig, TSDFVolume
+from revealnet_core.io.results import (
     ExportConfig,
     load_object_grid,
     occupancy_mesh,
     write_results,
 )
-from revealnet_core.fusion import KeyframeStore, TSDFConfig, TSDFVolume
 from revealnet_core.objects import CompletedObject
 
 

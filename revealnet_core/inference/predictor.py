@@ -8,7 +8,7 @@ occupancy lives on the scene lattice: voxel (0, 0, 0) of ``occupancy`` is scene 
 ``offset``, so ``origin_m = grid.origin_m + offset * voxel_size_m``. ``observed`` marks the
 occupied voxels on the observed surface (known and ``|tsdf| < 1`` voxel). With
 ``InferenceConfig.augmentations > 1`` the network runs on that many flipped / rotated copies of
-the scene and the detections are fused (:mod:`revealnet_core.test_time_augmentation`).
+the scene and the detections are fused (:mod:`revealnet_core.inference.tta`).
 """
 
 from dataclasses import dataclass
@@ -20,15 +20,18 @@ import torch
 from revealnet_core.fusion.surface import observed_surface
 from revealnet_core.geometry.augmentation import AUGMENTATIONS
 from revealnet_core.geometry.grid import Grid
-from revealnet_core.objects import CompletedObject, Keyframes
-from revealnet_core.test_time_augmentation import (
+from revealnet_core.inference.tta import (
     augment_scene,
     fuse_passes,
     pass_to_scene,
     PassDetections,
 )
+from revealnet_core.model.network_input import network_input
+from revealnet_core.objects import CompletedObject, Keyframes
 
-DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'weights', 'lite.pt')
+DEFAULT_WEIGHTS = os.path.join(
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'weights', 'lite.pt'
+)
 
 
 @dataclass(frozen=True)
@@ -50,19 +53,6 @@ class InferenceConfig:
             raise ValueError(f'augmentations must be 1, 2, 4 or 8, got {self.augmentations}')
         if not 0.0 < self.cluster_iou <= 1.0:
             raise ValueError(f'cluster_iou must be in (0, 1], got {self.cluster_iou}')
-
-
-def network_input(tsdf_vox: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """``(2, X, Y, Z)`` float32: TSDF clipped to +-3 (-3 where unknown) and the known flag."""
-    tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
-    known = np.asarray(known, dtype=bool)
-    if tsdf_vox.ndim != 3 or tsdf_vox.shape != known.shape:
-        raise ValueError(
-            f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf_vox.shape} '
-            f'and {known.shape}'
-        )
-    tsdf = np.where(known, np.clip(tsdf_vox, -3.0, 3.0), -3.0)
-    return np.stack([tsdf, known.astype(np.float32)]).astype(np.float32)
 
 
 class RevealNetPredictor:

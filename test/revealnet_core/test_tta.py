@@ -12,13 +12,13 @@ from revealnet_core.geometry.augmentation import (
 )
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.inference import InferenceConfig, untrained_predictor
-from revealnet_core.objects import Keyframes
-from revealnet_core.test_time_augmentation import (
+from revealnet_core.inference.tta import (
     augment_scene,
     fuse_passes,
     pass_to_scene,
     PassDetections,
 )
+from revealnet_core.objects import Keyframes
 
 
 @pytest.mark.parametrize('flip_x,quarter_turns', AUGMENTATIONS)

@@ -1,0 +1,1 @@
+"""Files the core writes for users: completion results (objects, meshes, grids, preview)."""
