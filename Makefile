@@ -1,10 +1,12 @@
-# The two commands of the README: `make demo` (the main job) and `make test`.
+# The two commands of the README: `make demo` (the main job) and `make test` (lint, format check
+# and the whole suite; .ci/run calls it). `make check`: lint, format check and the fast tests
+# (no `ros` and no `slow` marker, see pytest.ini), under a minute on a 2-core CPU.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint setup clean
+.PHONY: demo test check lint setup clean
 
 setup: $(STAMP)
 
@@ -19,9 +21,13 @@ demo: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test: lint
 	$(PY) -m pytest -q test
+
+check: lint
+	$(PY) -m pytest -q -m 'not ros and not slow' test
 
 clean:
 	rm -rf $(VENV) build install log demo_out

@@ -5,14 +5,16 @@ Scenes have the paper's appendix footprints (124 x 136, 176 x 296, 232 x 428 vox
 a room (floor, walls) with random boxes as furniture, TSDF from a Euclidean distance transform,
 and keyframes rendered as z-buffers of the surface voxels from cameras around the room. For both
 configurations it measures the 2D encoder and the back-projection of 49, 107 and 121 images,
-the forward pass (backbone, RPN, classification, completion of up to 20 objects; random
-weights) and the peak memory (process RSS on CPU, allocator peak on CUDA). Every case runs in a
-fresh process so peaks do not mix.
+the forward pass (backbone, RPN, classification, completion of up to 20 objects with the
+predictor's post-processing ``InferenceConfig().detection``, every score kept; random weights;
+one pass, no test-time augmentation) and the peak memory (process RSS on CPU, allocator peak on
+CUDA). Every case runs in a fresh process so peaks do not mix.
 
     .venv/bin/python bench/model.py [--device cpu|cuda|auto] [--threads 2]
 """
 
 import argparse
+from dataclasses import replace
 import multiprocessing as mp
 import os
 import resource
@@ -108,6 +110,7 @@ def _sync(device):
 def run_case(config_name, footprint, device, threads, queue):
     import torch
 
+    from revealnet_core.inference import InferenceConfig
     from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
     from revealnet_core.model.color import back_project, ColorViews, surface_candidates
     from revealnet_core.model.config import get_config
@@ -119,6 +122,8 @@ def run_case(config_name, footprint, device, threads, queue):
     tsdf, known = make_scene(footprint)
     model = build_model(get_config(config_name), DEFAULT_ANCHORS_VOX).to(device).eval()
     x = torch.from_numpy(network_input(tsdf, known))[None].to(device)
+    # The predictor's post-processing (mask boxes, mask scoring, recompletion), all scores kept.
+    detection = replace(InferenceConfig().detection, score_threshold=0.0, max_objects=20)
     result = {'config': config_name, 'scene': f'{footprint[0]}x{footprint[1]}x{HEIGHT_VOX}'}
     cand = surface_candidates(x[0, 0], x[0, 1] > 0.5, model.config.surface_band_vox)
     result['surface_voxels'] = int(cand.sum())
@@ -143,7 +148,7 @@ def run_case(config_name, footprint, device, threads, queue):
         for _ in range(2):
             _sync(device)
             t0 = time.perf_counter()
-            det = model.detect(x, None, score_threshold=0.0, max_detections=20)
+            det = model.detect(x, None, detection)
             _sync(device)
             times.append(time.perf_counter() - t0)
         result['forward_s'] = min(times)

@@ -159,12 +159,12 @@ def main(argv=None) -> int:
     )
 
     params = {
-        'voxel_size_m': args.voxel_size_m,
-        'max_depth_m': 4.0,
-        'integrate_stride_px': args.integrate_stride_px,
+        'tsdf.voxel_size_m': args.voxel_size_m,
+        'tsdf.max_depth_m': 4.0,
+        'fusion.integrate_stride_px': args.integrate_stride_px,
         'untrained_model': not weights,
-        'weights_path': weights or '""',
-        'score_threshold': 0.5 if weights else 0.0,
+        'inference.weights_path': weights or '""',
+        'inference.score_threshold': 0.5 if weights else 0.0,
     }
     command = [sys.executable, '-m', 'revealnet_ros.node', '--ros-args']
     for name, value in params.items():

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS profile for the revealnet node and its tests (see ROS_NOTES.md).
+  Fast DDS profile for the revealnet node and its tests.
 
   The default shared-memory segment (0.5 MB) is smaller than one 640x480 colour image, so images
   fall back to UDP and frames are lost. This profile gives every participant a 32 MB shared-memory

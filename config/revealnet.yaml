@@ -2,67 +2,127 @@
   ros__parameters:
     # Fixed frame of the poses and of every output; poses in another frame are dropped.
     world_frame: 'map'
-    # Message type on the pose topic: pose_stamped, transform_stamped or odometry. The pose is
-    # T_world_cam of the depth camera optical frame (no tf2 here, so it comes on a topic).
+    # Message type on the pose topic: pose_stamped, transform_stamped or odometry. The pose
+    # is T_world_cam of the depth camera optical frame (it comes on a topic, not from tf).
     pose_type: 'pose_stamped'
-    # TSDF voxel edge length (the paper uses 4.69 cm).
-    voxel_size_m: 0.0469
-    # TSDF truncation distance in voxels.
-    truncation_voxels: 3.0
-    # Depth readings closer than this are ignored.
-    min_depth_m: 0.1
-    # Depth readings farther than this are ignored.
-    max_depth_m: 4.0
-    # Cap of the per-voxel fusion weight (running average window).
-    max_weight: 64.0
-    # Volume memory cap; frames that would grow the volume past it are dropped.
-    max_memory_mb: 4096.0
-    # Fuse every n-th depth pixel in each direction (1 = full resolution).
-    integrate_stride_px: 1
-    # Largest stamp difference between paired depth, colour and pose messages.
-    sync_slop_s: 0.02
-    # Synchronised frames waiting for fusion; when full the oldest frame is dropped.
+    tsdf:
+      # TSDF voxel edge length in metres (the paper uses 4.69 cm). Range [0.001, 1].
+      voxel_size_m: 0.0469
+      # TSDF truncation distance in voxels. Range [0.5, 32].
+      truncation_voxels: 3.0
+      # Depth readings closer than this (metres) are ignored. Range [0, 100].
+      min_depth_m: 0.1
+      # Depth readings farther than this (metres) are ignored. Range [0.01, 100].
+      max_depth_m: 4.0
+      # Cap of the per-voxel fusion weight (running average window). Range [1, 1e+06].
+      max_weight: 64.0
+      # Volume memory cap in MiB; frames that would grow the volume past it are dropped.
+      # Range [0.01, 1e+07].
+      max_memory_mb: 4096.0
+    keyframes:
+      # Colour keyframes kept for the network colour stream. Range [1, 10000].
+      max_keyframes: 60
+      # Keyframes are stored resized to this width (pixels; K is scaled). Range [8, 8192].
+      image_width: 160
+      # Keyframes are stored resized to this height (pixels). Range [8, 8192].
+      image_height: 120
+      # A frame becomes a keyframe when the camera moved at least this far (metres) ...
+      # Range [0, 100].
+      min_translation_m: 0.25
+      # ... or turned at least this much (degrees) from every kept keyframe. Range [0,
+      # 180].
+      min_rotation_deg: 15.0
+    fusion:
+      # Fuse every n-th depth pixel in each direction (1 = full resolution). Range [1, 16].
+      integrate_stride_px: 1
+      # Undistort images whose camera info has non-zero distortion coefficients (plumb_bob,
+      # rational_polynomial, equidistant) before fusing them.
+      undistort: true
+      # Torch device of the TSDF volume (cpu, cuda, cuda:0, ...).
+      device: 'cpu'
+    # A warning for the same cause is repeated at most once per this period (s). Range [0,
+    # 3600].
+    warn_throttle_s: 10.0
+    sync:
+      # Largest stamp difference (s) between paired depth, colour and pose messages. Range
+      # [0, 10].
+      slop_s: 0.02
+      # Depth frames waiting for their colour / pose; the oldest is dropped. Range [1,
+      # 10000].
+      max_pending: 30
+      # Colour frames kept for matching. Range [1, 10000].
+      max_colors: 30
+      # Poses kept for matching (poses may come at a high rate). Range [1, 100000].
+      max_poses: 400
+      # Stream time (s) a depth frame waits for a late colour image. Range [0, 60].
+      color_timeout_s: 0.2
+      # Stream time (s) a depth frame waits for a late pose. Range [0, 60].
+      pose_timeout_s: 0.5
+      # Interpolate the pose between the two poses bracketing the depth stamp.
+      interpolate_poses: true
+      # Wait for colour even before the first colour image arrived.
+      expect_color: false
+    # Synchronised frames waiting for fusion; when full the oldest frame is dropped. Range
+    # [1, 1000].
     queue_size: 15
     # Reliability of the input subscriptions: best_effort (sensor data) or reliable.
     input_qos_reliability: 'best_effort'
-    # History depth of the input subscriptions.
+    # History depth of the input subscriptions. Range [1, 1000].
     input_qos_depth: 10
-    # Colour keyframes kept for the network colour stream.
-    max_keyframes: 60
-    # Keyframes are stored resized to this width.
-    keyframe_width_px: 160
-    # Keyframes are stored resized to this height.
-    keyframe_height_px: 120
-    # A frame becomes a keyframe after the camera moved this far ...
-    keyframe_min_translation_m: 0.25
-    # ... or turned this much since the last keyframe.
-    keyframe_min_rotation_deg: 15.0
-    # Network checkpoint; '' = the shipped weights.
-    weights_path: ''
+    inference:
+      # Network checkpoint (.pt) to load; unset ('' or None) = the shipped weights
+      # (revealnet_core/weights/lite.pt).
+      weights_path: ''
+      # Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...
+      device: 'cpu'
+      # Most colour keyframes whose image features are back-projected into the scene per
+      # completion (chosen to cover the observed surface); more views cost time and memory.
+      # Range [1, 1000]. Live (ros2 param set applies it).
+      max_views: 20
+      # Network passes on flipped / rotated copies of the scene, whose detections are
+      # fused: 8 is the most accurate, 1 about 8x faster. Live (ros2 param set applies it).
+      augmentations: 8
+      # Detections of the same class from different passes whose boxes overlap by at least
+      # this IoU are fused into one object (used with augmentations > 1). Range [0.01, 1].
+      # Live (ros2 param set applies it).
+      cluster_iou: 0.4
+      # Detections scoring below this are dropped. A score is the class probability (times
+      # the mean occupancy probability of the completed shape with mask_scoring; averaged
+      # over the passes with augmentations > 1). Range [0, 1]. Live (ros2 param set applies
+      # it).
+      score_threshold: 0.5
+      # Of two detections of the same class whose boxes overlap by at least this IoU, only
+      # the higher-scoring one is kept (lower = fewer duplicates, but touching objects may
+      # merge). Range [0, 1]. Live (ros2 param set applies it).
+      nms_iou: 0.3
+      # Most objects reported per completion (the highest-scoring ones). Range [1, 1000].
+      # Live (ros2 param set applies it).
+      max_objects: 64
+      # Final box = (1 - w) x the regressed box + w x the box of the object's completed
+      # shape; 0 keeps the regressed box. Range [0, 1]. Live (ros2 param set applies it).
+      mask_box_weight: 0.75
+      # Multiply a detection's class probability by the mean occupancy probability of its
+      # completed shape, so that well-completed objects score higher. Live (ros2 param set
+      # applies it).
+      mask_scoring: true
+      # Complete each object a second time inside its blended box (needs mask_box_weight >
+      # 0): the first completion, cropped at the regressed box, can cut off part of the
+      # object. Live (ros2 param set applies it).
+      recomplete: true
     # Use a small randomly initialised network instead of weights (tests, no weights).
     untrained_model: false
-    # Torch device for fusion and inference (cpu, cuda, cuda:0, ...).
-    device: 'cpu'
     # Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared CPU:
-    # with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.
+    # with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms. Range
+    # [0, 256].
     torch_threads: 1
-    # Detections scoring below this are not reported.
-    score_threshold: 0.5
-    # Keyframes the network back-projects colour features from.
-    max_views: 20
-    # Network passes on flipped / rotated copies of the scene, fused (1, 2, 4 or 8): 8 is the
-    # most accurate, 1 about 8x faster.
-    augmentations: 8
-    # Run completion periodically at this rate; 0 = only on ~/complete.
+    # Run completion periodically at this rate; 0 = only on ~/complete. Range [0, 100].
     complete_rate_hz: 0.0
-    # Also publish the fused surface on ~/scene/mesh at this rate (it is always published after
-    # a completion); 0 = only after completions.
+    # Also publish the fused surface on ~/scene/mesh at this rate (it is always published
+    # after a completion); 0 = only after completions. Range [0, 100].
     mesh_rate_hz: 0.0
-    # Most triangles in the ~/scene/mesh marker (evenly thinned).
+    # Most triangles in the ~/scene/mesh marker (evenly thinned). Range [0, 1e+07].
     mesh_max_triangles: 20000
-    # Publish /diagnostics at this rate.
+    # Publish /diagnostics at this rate. Range [0.01, 100].
     diagnostics_rate_hz: 1.0
     # Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none.
     volume_path: ''
-    # A warning for the same cause is repeated at most once per this period.
-    warn_throttle_s: 10.0

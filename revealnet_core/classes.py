@@ -1,4 +1,4 @@
-"""The eight Scan2CAD benchmark classes used throughout the project (DESIGN.md)."""
+"""The eight Scan2CAD benchmark classes used throughout the project (docs/DESIGN.md)."""
 
 CLASS_NAMES = (
     'display',

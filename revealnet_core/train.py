@@ -9,9 +9,15 @@ DataLoader worker, so the CPU is never idle waiting for data. Randomness depends
 
 Outputs in ``out_dir``: ``last.pt`` (every ``checkpoint_every_s`` and at exit, SIGINT / SIGTERM
 included), ``best.pt`` (lowest validation loss, with ``--val``), ``log.csv`` and ``losses.png``.
+
+Structure: builders (:func:`load_or_build_model`, :func:`build_optimizer`,
+:func:`build_scheduler`, :func:`build_data`, :func:`build_validation`, :func:`build_callbacks`),
+one optimisation step (:func:`train_step`) and the loop in :func:`train`; what happens around
+the steps is in :mod:`revealnet_core.training.callbacks`, the settings in
+:class:`~revealnet_core.training.config.TrainConfig`.
 """
 
-import csv
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 import glob
 import math
@@ -23,55 +29,38 @@ import numpy as np
 import torch
 
 from revealnet_core.model.config import ModelConfig
-
-LOG_FIELDS = (
-    'step',
-    'time_s',
-    'lr',
-    'objectness',
-    'box',
-    'class',
-    'completion',
-    'proxy',
-    'total',
-    'val_total',
+from revealnet_core.training.callbacks import (
+    Callback,
+    CheckpointCallback,
+    CsvLogCallback,
+    LOG_FIELDS,
+    plot_losses,
+    ProgressCallback,
+    SignalStop,
+    TrainState,
+    ValidationCallback,
 )
+from revealnet_core.training.config import TrainConfig
 
-
-@dataclass(frozen=True)
-class TrainConfig:
-    steps: int = 20000
-    # 'sgd' (the paper: lr 0.005, momentum 0.9) or 'adam'. None picks adam for 'lite': with one
-    # small crop per step on a CPU, SGD at the paper's rate needs ~10x more steps to get the
-    # completion head off the ground, Adam (lr 1e-3) converges within a CPU-hour budget.
-    optimizer: str | None = None
-    lr: float | None = None  # None: 0.005 for sgd, 0.001 for adam
-    # On resume, an explicit ``lr`` restarts at that rate (else the saved rate goes on).
-    momentum: float = 0.9
-    weight_decay: float = 0.0
-    lr_decay_steps: int = 100_000  # step decay (paper: x0.1 every 100k of 200k steps)
-    lr_decay_gamma: float = 0.1
-    grad_clip: float = 10.0
-    checkpoint_every_s: float = 300.0
-    log_every: int = 10
-    val_every: int = 500
-    val_crops: int = 8
-    seed: int = 0
-    num_workers: int = 1
-    # Replaces the model configuration's completion_iou_loss_weight (new or resumed run); None
-    # keeps it. Stored in the checkpoint's configuration like every model field.
-    completion_iou_loss_weight: float | None = None
-
-    def optimizer_name(self, model_config: ModelConfig) -> str:
-        name = self.optimizer or ('adam' if model_config.name == 'lite' else 'sgd')
-        if name not in ('sgd', 'adam'):
-            raise ValueError(f"optimizer must be 'sgd' or 'adam', got {name!r}")
-        return name
-
-    def learning_rate(self, model_config: ModelConfig) -> float:
-        if self.lr is not None:
-            return self.lr
-        return 0.005 if self.optimizer_name(model_config) == 'sgd' else 0.001
+__all__ = [
+    'LOG_FIELDS',
+    'TrainConfig',
+    'batch_inputs',
+    'build_callbacks',
+    'build_data',
+    'build_optimizer',
+    'build_scheduler',
+    'build_validation',
+    'crop_to_tensors',
+    'CropStream',
+    'load_or_build_model',
+    'run_loop',
+    'plot_losses',
+    'scene_paths',
+    'train',
+    'train_step',
+    'validation_loss',
+]
 
 
 # ----------------------------------------------------------------------------- data
@@ -146,41 +135,151 @@ def scene_paths(data_dir: str) -> list[str]:
     return paths
 
 
-# ----------------------------------------------------------------------------- logging
-def plot_losses(csv_path: str, png_path: str) -> None:
-    """Loss curves (log scale, moving average over 20 logged points) from ``log.csv``."""
-    import matplotlib
+def build_data(
+    paths: list[str], crop_config, train_config: TrainConfig, rank: int, start: int
+) -> torch.utils.data.DataLoader:
+    """
+    The training crops of this rank for steps ``start .. train_config.steps - 1``, in order, as
+    ``(step, crop)`` pairs (``crop``: a :func:`crop_to_tensors` dict, unbatched), sampled in
+    ``train_config.num_workers`` worker processes (0: in this one).
+    """
+    workers = train_config.num_workers
+    return torch.utils.data.DataLoader(
+        CropStream(paths, crop_config, train_config.seed, rank, start, train_config.steps),
+        batch_size=None,
+        num_workers=workers,
+        worker_init_fn=_worker_init if workers else None,
+        persistent_workers=False,
+        prefetch_factor=2 if workers else None,
+    )
 
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
 
-    with open(csv_path) as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        return
-    steps = np.array([float(r['step']) for r in rows])
-    fig, ax = plt.subplots(figsize=(8, 5))
-    for name in ('objectness', 'box', 'class', 'completion', 'proxy', 'total', 'val_total'):
-        vals = np.array(
-            [float(r[name]) if r.get(name) not in (None, '') else np.nan for r in rows]
+def build_validation(val_dir: str, crop_config, train_config: TrainConfig) -> list[dict]:
+    """``train_config.val_crops`` fixed validation crops (:func:`crop_to_tensors` dicts)."""
+    from revealnet_core.data.crops import CropSampler
+
+    sampler = CropSampler(scene_paths(val_dir), crop_config, seed=train_config.seed)
+    return [
+        crop_to_tensors(sampler.sample(np.random.default_rng([10**6, i])))
+        for i in range(train_config.val_crops)
+    ]
+
+
+# ----------------------------------------------------------------------------- model, optimizer
+def load_or_build_model(
+    model_config: ModelConfig,
+    train_config: TrainConfig,
+    paths: list[str],
+    last_path: str,
+    resume: bool,
+    anchors_path: str | None = None,
+) -> tuple[torch.nn.Module, np.ndarray, dict | None]:
+    """
+    ``(model, anchors_vox (A, 3) float32, checkpoint or None)``, the model on the CPU.
+
+    ``resume``: the model, anchors and configuration of the checkpoint ``last_path`` (returned
+    too, for the optimizer, scheduler and step). Else a new model of ``model_config`` (seeded by
+    ``train_config.seed``) with the anchors of ``anchors_path`` or k-means over the boxes of
+    ``paths``; an existing ``last_path`` is a ValueError, so a run is never overwritten. Either
+    way ``train_config.completion_iou_loss_weight``, where set, replaces the model's.
+    """
+    from revealnet_core.model.anchors import (
+        box_sizes_from_samples,
+        DEFAULT_ANCHORS_VOX,
+        kmeans_anchors,
+        load_anchors,
+    )
+    from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
+    from revealnet_core.model.revealnet import build_model
+
+    saved = None
+    if resume:
+        saved = load_checkpoint(last_path)
+        model, anchors = model_from_checkpoint(saved, 'cpu', last_path)
+    else:
+        if os.path.exists(last_path):
+            raise ValueError(f'{last_path} exists: pass resume=True (--resume) or a new --out')
+        if anchors_path:
+            anchors = load_anchors(anchors_path)
+        else:
+            try:
+                anchors = kmeans_anchors(box_sizes_from_samples(paths), 9, seed=train_config.seed)
+            except ValueError:
+                anchors = DEFAULT_ANCHORS_VOX
+        torch.manual_seed(train_config.seed)
+        model = build_model(model_config, anchors)
+    if train_config.completion_iou_loss_weight is not None:
+        model.config = replace(
+            model.config, completion_iou_loss_weight=train_config.completion_iou_loss_weight
         )
-        ok = np.isfinite(vals) & (vals > 0)
-        if not ok.any():
-            continue
-        s, v = steps[ok], vals[ok]
-        if name != 'val_total' and len(v) >= 5:
-            w = min(20, len(v))
-            v = np.convolve(v, np.ones(w) / w, mode='valid')
-            s = s[w - 1 :]
-        ax.plot(s, v, label=name, linestyle='--' if name == 'val_total' else '-')
-    ax.set_yscale('log')
-    ax.set_xlabel('step')
-    ax.set_ylabel('loss')
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=100)
-    plt.close(fig)
+    return model, anchors, saved
+
+
+def build_optimizer(
+    model: torch.nn.Module,
+    train_config: TrainConfig,
+    model_config: ModelConfig,
+    saved: dict | None = None,
+) -> torch.optim.Optimizer:
+    """
+    SGD (with ``momentum``) or Adam over ``model``'s parameters, as
+    :meth:`TrainConfig.optimizer_name` and :meth:`TrainConfig.learning_rate` say; ``saved``: an
+    ``optimizer.state_dict()`` to go on from (moments and the saved learning rates).
+    """
+    lr = train_config.learning_rate(model_config)
+    if train_config.optimizer_name(model_config) == 'sgd':
+        optimizer = torch.optim.SGD(
+            model.parameters(),
+            lr=lr,
+            momentum=train_config.momentum,
+            weight_decay=train_config.weight_decay,
+        )
+    else:
+        optimizer = torch.optim.Adam(
+            model.parameters(), lr=lr, weight_decay=train_config.weight_decay
+        )
+    if saved is not None:
+        optimizer.load_state_dict(saved)
+    return optimizer
+
+
+def build_scheduler(
+    optimizer: torch.optim.Optimizer,
+    train_config: TrainConfig,
+    saved: dict | None = None,
+    restart_lr: float | None = None,
+) -> torch.optim.lr_scheduler.StepLR:
+    """
+    Step decay: the learning rate is multiplied by ``lr_decay_gamma`` at every multiple of
+    ``lr_decay_steps`` steps (``scheduler.step()`` once per step, after ``optimizer.step()``).
+
+    ``saved`` (a ``scheduler.state_dict()``, on resume): its step count and rate go on, under
+    the decay schedule of ``train_config`` (a resumed run may change it). ``restart_lr`` (warm
+    restart on resume): every param group goes on at this rate, the step count is the saved one,
+    so the next decay comes at the same step as without a restart. The optimizer must hold its
+    resumed state already.
+
+    Public scheduler API only. A new ``StepLR``'s implicit first step is step 0, never a decay
+    step, so it records the optimizer's rates as they are (``get_last_lr()``); a warm restart
+    then takes only ``last_epoch`` from ``saved`` (torch's private counter behind its "step
+    order" warning starts anew, the rates do not depend on it). ``StepLR(last_epoch=N)`` is
+    not used: its implicit step goes on to step N + 1 and decays when that is a decay step.
+    """
+    if restart_lr is not None:
+        for group in optimizer.param_groups:
+            group['lr'] = restart_lr
+    scheduler = torch.optim.lr_scheduler.StepLR(
+        optimizer, train_config.lr_decay_steps, train_config.lr_decay_gamma
+    )
+    if restart_lr is not None:
+        scheduler.base_lrs = [restart_lr] * len(optimizer.param_groups)
+        if saved is not None:
+            scheduler.last_epoch = int(saved['last_epoch'])
+    elif saved is not None:
+        scheduler.load_state_dict(saved)
+        scheduler.step_size = train_config.lr_decay_steps
+        scheduler.gamma = train_config.lr_decay_gamma
+    return scheduler
 
 
 # ----------------------------------------------------------------------------- training
@@ -192,6 +291,28 @@ def _distributed() -> tuple[int, int, int]:
         torch.distributed.init_process_group(backend=backend)
     rank = int(os.environ.get('RANK', '0'))
     return rank, world, int(os.environ.get('LOCAL_RANK', '0'))
+
+
+def _select_device(device: str, world: int, local_rank: int, threads: int | None) -> str:
+    """The device of this process (``cuda:LOCAL_RANK`` under DDP); sets CPU threads alone."""
+    if device.startswith('cuda') and world > 1:
+        device = f'cuda:{local_rank}'
+    if device.startswith('cuda'):
+        torch.cuda.set_device(torch.device(device))
+    elif world == 1:
+        torch.set_num_threads(threads or max(1, os.cpu_count() or 1))
+    return device
+
+
+def _wrap_ddp(model: torch.nn.Module, world: int, local_rank: int, device: str):
+    """``model`` itself, or wrapped in DDP when there are several processes."""
+    if world == 1:
+        return model
+    return torch.nn.parallel.DistributedDataParallel(
+        model,
+        device_ids=[local_rank] if device.startswith('cuda') else None,
+        find_unused_parameters=True,
+    )
 
 
 def _step_seed(seed: int, rank: int, step: int) -> int:
@@ -210,6 +331,122 @@ def validation_loss(model, batches: list[dict], device) -> float:
     return float(np.mean(totals)) if totals else float('nan')
 
 
+def train_step(
+    net, optimizer, scheduler, batch: dict, seed: int, device, grad_clip: float
+) -> dict[str, float]:
+    """
+    One optimisation step on one crop (a :func:`crop_to_tensors` dict): forward with the losses
+    (torch and the network's samplers seeded by ``seed``), backward, clipping of the gradients
+    to a global L2 norm of ``grad_clip`` (<= 0: none), optimizer step, scheduler step. Returns
+    the network's losses as floats (``'total'`` and its terms).
+    """
+    torch.manual_seed(seed)
+    x, views, targets = batch_inputs(batch, device)
+    out = net(x, views, targets, generator=torch.Generator().manual_seed(seed))
+    optimizer.zero_grad(set_to_none=True)
+    out['total'].backward()
+    if grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    optimizer.step()
+    scheduler.step()
+    return {k: float(v.detach()) for k, v in out.items()}
+
+
+def run_loop(
+    loader,
+    step_fn: Callable[[int, dict], tuple[dict[str, float], float]],
+    state: TrainState,
+    callbacks: Sequence[Callback],
+    stop: SignalStop,
+) -> list[float]:
+    """
+    The training loop. For each ``(step, crop)`` of ``loader``: ``step_fn(step, crop)`` (the
+    step's losses and the learning rate after it), ``state`` updated, every ``on_step``; ends
+    after the last crop, a stop request or a non-finite total loss, then every ``on_end`` (an
+    exception included). Returns the seconds of each ``step_fn`` call.
+    """
+    step_times = []
+    state.t_start = time.time()
+    try:
+        for step_id, batch in loader:
+            t0 = time.time()
+            losses, lr = step_fn(step_id, batch)
+            step_times.append(time.time() - t0)
+            state.step, state.lr, state.losses, state.val_total = step_id + 1, lr, losses, None
+            for callback in callbacks:
+                callback.on_step(state)
+            if stop.requested or not math.isfinite(losses['total']):
+                break
+    finally:
+        for callback in callbacks:
+            callback.on_end(state)
+    return step_times
+
+
+@dataclass
+class _Saver:
+    """Writes ``last.pt`` (and refreshes ``losses.png``) and ``best.pt`` of a run."""
+
+    out_dir: str
+    model: torch.nn.Module
+    anchors: np.ndarray
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LRScheduler
+    train_dict: dict
+
+    def _save(self, name: str, state: TrainState, resumable: bool) -> None:
+        from revealnet_core.model.checkpoint import save_checkpoint
+
+        save_checkpoint(
+            os.path.join(self.out_dir, name),
+            self.model,
+            self.anchors,
+            self.optimizer if resumable else None,
+            self.scheduler if resumable else None,
+            state.step,
+            self.train_dict,
+            extra={'best_val': state.best_val},
+        )
+
+    def last(self, state: TrainState) -> None:
+        self._save('last.pt', state, resumable=True)
+        csv_path = os.path.join(self.out_dir, 'log.csv')
+        if os.path.exists(csv_path):
+            plot_losses(csv_path, os.path.join(self.out_dir, 'losses.png'))
+
+    def best(self, state: TrainState) -> None:
+        self._save('best.pt', state, resumable=False)
+
+
+def build_callbacks(
+    saver: _Saver,
+    train_config: TrainConfig,
+    evaluate,
+    start: int,
+    rank: int,
+    resume: bool,
+    progress: bool,
+) -> list[Callback]:
+    """
+    The callbacks of a run, in their order: validation (where ``evaluate`` is given: a function
+    returning the validation loss), CSV log, progress bar, checkpoint; rank 0 writes the files.
+    """
+    callbacks: list[Callback] = []
+    if evaluate is not None:
+        callbacks.append(
+            ValidationCallback(evaluate, train_config.val_every, train_config.steps, saver.best)
+        )
+    if rank == 0:
+        csv_path = os.path.join(saver.out_dir, 'log.csv')
+        callbacks.append(CsvLogCallback(csv_path, train_config.log_every, append=resume))
+    desc = f'train {saver.model.config.name}'
+    disable = rank != 0 or not progress
+    callbacks.append(ProgressCallback(train_config.steps, start, desc, disable=disable))
+    if rank == 0:
+        callbacks.append(CheckpointCallback(saver.last, train_config.checkpoint_every_s))
+    return callbacks
+
+
 def train(
     model_config: ModelConfig,
     train_config: TrainConfig,
@@ -222,235 +459,71 @@ def train(
     crop_config=None,
     progress: bool = True,
     threads: int | None = None,
+    callbacks: Sequence[Callback] = (),
 ) -> dict:
     """
-    Train (or resume) and return ``{'step', 'last_losses', 'checkpoint', 'seconds_per_step'}``.
+    Train (or resume); returns ``{'step', 'last_losses', 'checkpoint', 'interrupted',
+    'seconds_per_step'}`` (``last_losses``: floats; ``seconds_per_step``: median, seconds).
 
     ``resume`` continues from ``out_dir/last.pt`` (model, optimizer, scheduler, step, anchors,
     configuration of that checkpoint); without it an existing ``last.pt`` is an error, so a run
     is never overwritten by accident. ``threads``: CPU threads (default all cores; on a machine
     shared with other jobs, fewer threads avoid OpenMP oversubscription, which is much slower).
+    ``callbacks``: more :class:`Callback` objects, run after the run's own ones.
     """
-    from tqdm import tqdm
-
-    from revealnet_core.data.crops import CropConfig, CropSampler
-    from revealnet_core.model.anchors import (
-        box_sizes_from_samples,
-        DEFAULT_ANCHORS_VOX,
-        kmeans_anchors,
-        load_anchors,
-    )
-    from revealnet_core.model.checkpoint import (
-        load_checkpoint,
-        model_from_checkpoint,
-        save_checkpoint,
-    )
-    from revealnet_core.model.revealnet import build_model
+    from revealnet_core.data.crops import CropConfig
 
     rank, world, local_rank = _distributed()
     previous_threads = torch.get_num_threads()
-    if device.startswith('cuda') and world > 1:
-        device = f'cuda:{local_rank}'
-    if device.startswith('cuda'):
-        torch.cuda.set_device(torch.device(device))
-    elif world == 1:
-        torch.set_num_threads(threads or max(1, os.cpu_count() or 1))
+    device = _select_device(device, world, local_rank, threads)
     crop_config = crop_config or CropConfig()
     paths = scene_paths(data_dir)
     os.makedirs(out_dir, exist_ok=True)
     last_path = os.path.join(out_dir, 'last.pt')
-    csv_path = os.path.join(out_dir, 'log.csv')
-    state = None
-    if resume:
-        state = load_checkpoint(last_path)
-        model, anchors = model_from_checkpoint(state, 'cpu', last_path)
-        model_config = model.config
-    else:
-        if os.path.exists(last_path):
-            raise ValueError(f'{last_path} exists: pass resume=True (--resume) or a new --out')
-        if anchors_path:
-            anchors = load_anchors(anchors_path)
-        else:
-            try:
-                anchors = kmeans_anchors(box_sizes_from_samples(paths), 9, seed=train_config.seed)
-            except ValueError:
-                anchors = DEFAULT_ANCHORS_VOX
-        torch.manual_seed(train_config.seed)
-        model = build_model(model_config, anchors)
-    if train_config.completion_iou_loss_weight is not None:
-        model.config = replace(
-            model.config, completion_iou_loss_weight=train_config.completion_iou_loss_weight
-        )
-        model_config = model.config
+    model, anchors, saved = load_or_build_model(
+        model_config, train_config, paths, last_path, resume, anchors_path
+    )
+    model_config = model.config
     model.to(device)
-    opt_name = train_config.optimizer_name(model_config)
-    lr = train_config.learning_rate(model_config)
-    if opt_name == 'sgd':
-        optimizer = torch.optim.SGD(
-            model.parameters(),
-            lr=lr,
-            momentum=train_config.momentum,
-            weight_decay=train_config.weight_decay,
-        )
-    else:
-        optimizer = torch.optim.Adam(
-            model.parameters(), lr=lr, weight_decay=train_config.weight_decay
-        )
-    scheduler = torch.optim.lr_scheduler.StepLR(
-        optimizer, train_config.lr_decay_steps, train_config.lr_decay_gamma
+    saved = saved or {}
+    optimizer = build_optimizer(model, train_config, model_config, saved.get('optimizer'))
+    restart_lr = train_config.lr if resume else None
+    scheduler = build_scheduler(optimizer, train_config, saved.get('scheduler'), restart_lr)
+    best_val = float(saved.get('extra', {}).get('best_val', math.inf))
+    state = TrainState(step=int(saved.get('step', 0)), best_val=best_val)
+    net = _wrap_ddp(model, world, local_rank, device)
+    val_batches = (
+        build_validation(val_dir, crop_config, train_config) if val_dir and rank == 0 else []
     )
-    start = 0
-    best_val = float('inf')
-    if state is not None:
-        if 'optimizer' in state:
-            optimizer.load_state_dict(state['optimizer'])
-        if 'scheduler' in state:
-            scheduler.load_state_dict(state['scheduler'])
-            # The decay schedule given now wins over the one saved (a resumed run may shorten it).
-            scheduler.step_size = train_config.lr_decay_steps
-            scheduler.gamma = train_config.lr_decay_gamma
-        if train_config.lr is not None:  # warm restart at the rate asked for
-            for group in optimizer.param_groups:
-                group['lr'] = train_config.lr
-            scheduler.base_lrs = [train_config.lr] * len(optimizer.param_groups)
-            scheduler._last_lr = [train_config.lr] * len(optimizer.param_groups)
-        start = int(state['step'])
-        best_val = float(state.get('extra', {}).get('best_val', float('inf')))
-    net = model
-    if world > 1:
-        net = torch.nn.parallel.DistributedDataParallel(
-            model,
-            device_ids=[local_rank] if device.startswith('cuda') else None,
-            find_unused_parameters=True,
-        )
-    val_batches = []
-    if val_dir and rank == 0:
-        val_sampler = CropSampler(scene_paths(val_dir), crop_config, seed=train_config.seed)
-        val_batches = [
-            crop_to_tensors(val_sampler.sample(np.random.default_rng([10**6, i])))
-            for i in range(train_config.val_crops)
-        ]
-    loader = torch.utils.data.DataLoader(
-        CropStream(paths, crop_config, train_config.seed, rank, start, train_config.steps),
-        batch_size=None,
-        num_workers=train_config.num_workers,
-        worker_init_fn=_worker_init if train_config.num_workers else None,
-        persistent_workers=False,
-        prefetch_factor=2 if train_config.num_workers else None,
+    loader = build_data(paths, crop_config, train_config, rank, state.step)
+    train_dict = {
+        **asdict(train_config),
+        'optimizer': train_config.optimizer_name(model_config),
+        'lr': train_config.learning_rate(model_config),
+    }
+    saver = _Saver(out_dir, model, anchors, optimizer, scheduler, train_dict)
+    evaluate = (lambda: validation_loss(net, val_batches, device)) if val_batches else None
+    run_callbacks = build_callbacks(
+        saver, train_config, evaluate, state.step, rank, resume, progress
     )
+    run_callbacks += callbacks
 
-    stop = {'signal': None}
+    def step_fn(step_id: int, batch: dict) -> tuple[dict[str, float], float]:
+        seed = _step_seed(train_config.seed, rank, step_id)
+        losses = train_step(net, optimizer, scheduler, batch, seed, device, train_config.grad_clip)
+        return losses, scheduler.get_last_lr()[0]
 
-    def on_signal(signum, _frame):
-        stop['signal'] = signum
-
-    old_handlers = {}
-    if rank == 0 or world == 1:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            old_handlers[sig] = signal.signal(sig, on_signal)
-
-    train_dict = {**asdict(train_config), 'optimizer': opt_name, 'lr': lr}
-
-    def checkpoint(step_done: int) -> None:
-        if rank != 0:
-            return
-        save_checkpoint(
-            last_path,
-            model,
-            anchors,
-            optimizer,
-            scheduler,
-            step_done,
-            train_dict,
-            extra={'best_val': best_val},
-        )
-        if os.path.exists(csv_path):
-            plot_losses(csv_path, os.path.join(out_dir, 'losses.png'))
-
-    new_csv = rank == 0 and (not resume or not os.path.exists(csv_path))
-    csv_file = open(csv_path, 'w' if new_csv else 'a', newline='') if rank == 0 else None
-    writer = csv.DictWriter(csv_file, LOG_FIELDS) if csv_file else None
-    if new_csv:
-        writer.writeheader()
-    bar = tqdm(
-        total=train_config.steps,
-        initial=start,
-        disable=(rank != 0) or not progress,
-        dynamic_ncols=True,
-        desc=f'train {model_config.name}',
-    )
-    running = {}
-    last_losses = {}
-    step = start
-    t_start = time.time()
-    t_ckpt = time.time()
-    step_times = []
-    try:
-        for step_id, batch in loader:
-            t0 = time.time()
-            seed = _step_seed(train_config.seed, rank, step_id)
-            torch.manual_seed(seed)
-            x, views, targets = batch_inputs(batch, device)
-            out = net(x, views, targets, generator=torch.Generator().manual_seed(seed))
-            optimizer.zero_grad(set_to_none=True)
-            out['total'].backward()
-            if train_config.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), train_config.grad_clip)
-            optimizer.step()
-            scheduler.step()
-            step = step_id + 1
-            step_times.append(time.time() - t0)
-            last_losses = {k: float(v.detach()) for k, v in out.items()}
-            for k in ('objectness', 'box', 'class', 'completion', 'proxy', 'total'):
-                v = last_losses[k]
-                running[k] = v if k not in running else 0.95 * running[k] + 0.05 * v
-            val_total = ''
-            if val_batches and (step % train_config.val_every == 0 or step == train_config.steps):
-                val_total = validation_loss(net, val_batches, device)
-                if val_total < best_val:
-                    best_val = val_total
-                    save_checkpoint(
-                        os.path.join(out_dir, 'best.pt'),
-                        model,
-                        anchors,
-                        None,
-                        None,
-                        step,
-                        train_dict,
-                        extra={'best_val': best_val},
-                    )
-            if writer and (step % train_config.log_every == 0 or val_total != ''):
-                writer.writerow(
-                    {
-                        'step': step,
-                        'time_s': round(time.time() - t_start, 2),
-                        'lr': optimizer.param_groups[0]['lr'],
-                        **{k: round(last_losses[k], 5) for k in LOG_FIELDS[3:9]},
-                        'val_total': val_total if val_total == '' else round(val_total, 5),
-                    }
-                )
-                csv_file.flush()
-            bar.update(1)
-            bar.set_postfix({k[:4]: f'{v:.3f}' for k, v in running.items()}, refresh=False)
-            if time.time() - t_ckpt > train_config.checkpoint_every_s:
-                checkpoint(step)
-                t_ckpt = time.time()
-            if stop['signal'] is not None or not math.isfinite(last_losses['total']):
-                break
-    finally:
-        bar.close()
-        if csv_file:
-            csv_file.close()
-        checkpoint(step)
-        for sig, handler in old_handlers.items():
-            signal.signal(sig, handler)
-        torch.set_num_threads(previous_threads)
-    if last_losses and not math.isfinite(last_losses['total']):
-        raise FloatingPointError(f'loss became {last_losses["total"]} at step {step}')
+    with SignalStop(enabled=rank == 0 or world == 1) as stop:
+        try:
+            step_times = run_loop(loader, step_fn, state, run_callbacks, stop)
+        finally:
+            torch.set_num_threads(previous_threads)
+    if state.losses and not math.isfinite(state.losses['total']):
+        raise FloatingPointError(f'loss became {state.losses["total"]} at step {state.step}')
     return {
-        'step': step,
-        'last_losses': last_losses,
+        'step': state.step,
+        'last_losses': state.losses,
         'checkpoint': last_path,
-        'interrupted': stop['signal'] is not None,
+        'interrupted': stop.requested,
         'seconds_per_step': float(np.median(step_times)) if step_times else float('nan'),
     }

@@ -1,13 +1,38 @@
 """``revealnet train``: train RevealNet on generated scenes (see :mod:`revealnet_core.train`)."""
 
+# Options that set a TrainConfig field: option dest -> field. They default to None, "the
+# config's default", so TrainConfig stays the only place a default is written.
+CONFIG_OPTIONS = {
+    'steps': 'steps',
+    'optimizer': 'optimizer',
+    'lr': 'lr',
+    'lr_decay_steps': 'lr_decay_steps',
+    'completion_iou_loss': 'completion_iou_loss_weight',
+    'checkpoint_every_s': 'checkpoint_every_s',
+    'val_every': 'val_every',
+    'workers': 'num_workers',
+    'seed': 'seed',
+}
+
 
 def add_arguments(parser) -> None:
+    from dataclasses import replace
+
+    from revealnet_core.model.config import ModelConfig
+    from revealnet_core.training.config import TrainConfig  # light: no torch import
+
+    d = TrainConfig()
+    sgd_lr, adam_lr = (
+        replace(d, optimizer=o).learning_rate(ModelConfig()) for o in ('sgd', 'adam')
+    )
     parser.add_argument('--data', required=True, help='directory of training scenes (*.npz)')
     parser.add_argument('--out', required=True, help='run directory (checkpoints, log, plot)')
     parser.add_argument(
         '--config', default='lite', choices=('lite', 'paper'), help='network configuration'
     )
-    parser.add_argument('--steps', type=int, default=20000, help='total training steps')
+    parser.add_argument(
+        '--steps', type=int, default=None, help=f'total training steps (default {d.steps})'
+    )
     parser.add_argument('--resume', action='store_true', help='continue from OUT/last.pt')
     parser.add_argument('--device', default='cpu', help="'cpu', 'cuda' or 'cuda:N'")
     parser.add_argument('--val', default=None, help='directory of validation scenes (*.npz)')
@@ -22,13 +47,14 @@ def add_arguments(parser) -> None:
         '--lr',
         type=float,
         default=None,
-        help='default 0.005 sgd, 0.001 adam; with --resume: restart at this rate',
+        help=f'default {sgd_lr} sgd, {adam_lr} adam; with --resume: restart at this rate',
     )
     parser.add_argument(
         '--lr-decay-steps',
         type=int,
-        default=100_000,
-        help='multiply the learning rate by 0.1 every this many steps',
+        default=None,
+        help=f'multiply the learning rate by {d.lr_decay_gamma} every this many steps '
+        f'(default {d.lr_decay_steps})',
     )
     parser.add_argument(
         '--completion-iou-loss',
@@ -38,10 +64,25 @@ def add_arguments(parser) -> None:
         help='add W * (1 - soft IoU) per box to the completion BCE '
         "(default: the configuration's / checkpoint's, 0 = paper)",
     )
-    parser.add_argument('--checkpoint-every-s', type=float, default=300.0)
-    parser.add_argument('--val-every', type=int, default=500)
-    parser.add_argument('--workers', type=int, default=1, help='DataLoader workers for crops')
-    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument(
+        '--checkpoint-every-s',
+        type=float,
+        default=None,
+        help=f'seconds between two saves of OUT/last.pt (default {d.checkpoint_every_s})',
+    )
+    parser.add_argument(
+        '--val-every',
+        type=int,
+        default=None,
+        help=f'validate every this many steps (default {d.val_every})',
+    )
+    parser.add_argument(
+        '--workers',
+        type=int,
+        default=None,
+        help=f'DataLoader workers for crops (default {d.num_workers})',
+    )
+    parser.add_argument('--seed', type=int, default=None, help=f'random seed (default {d.seed})')
     parser.add_argument(
         '--threads', type=int, default=None, help='CPU threads (default: all cores)'
     )
@@ -50,9 +91,21 @@ def add_arguments(parser) -> None:
     parser.add_argument('--no-completion', action='store_true', help="ablation 'no completion'")
 
 
+def train_config_from_args(args):
+    """The :class:`TrainConfig` of the options given; the others keep its defaults."""
+    from revealnet_core.training.config import TrainConfig
+
+    given = {
+        field: getattr(args, dest)
+        for dest, field in CONFIG_OPTIONS.items()
+        if getattr(args, dest) is not None
+    }
+    return TrainConfig(**given)
+
+
 def run(args) -> int:
     from revealnet_core.model.config import get_config
-    from revealnet_core.train import train, TrainConfig
+    from revealnet_core.train import train
 
     model_config = get_config(
         args.config,
@@ -60,20 +113,9 @@ def run(args) -> int:
         use_proxy_loss=not args.no_proxy,
         use_completion=not args.no_completion,
     )
-    train_config = TrainConfig(
-        steps=args.steps,
-        optimizer=args.optimizer,
-        lr=args.lr,
-        lr_decay_steps=args.lr_decay_steps,
-        checkpoint_every_s=args.checkpoint_every_s,
-        val_every=args.val_every,
-        seed=args.seed,
-        num_workers=args.workers,
-        completion_iou_loss_weight=args.completion_iou_loss,
-    )
     result = train(
         model_config,
-        train_config,
+        train_config_from_args(args),
         args.data,
         args.out,
         device=args.device,

@@ -2,28 +2,13 @@
 
 import argparse
 
+from revealnet_ros.replay_cli import add_completion_arguments, inference_config
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', default='demo_out', help='output directory (default demo_out)')
-    parser.add_argument(
-        '--weights', default=None, help='RevealNet checkpoint (default: the shipped lite weights)'
-    )
-    parser.add_argument('--device', default='cpu', help='torch device, e.g. cpu or cuda')
     parser.add_argument('--seed', type=int, default=None, help='demo scene seed')
-    parser.add_argument(
-        '--score-threshold',
-        type=float,
-        default=None,
-        help='minimum detection score (default: the predictor default)',
-    )
-    parser.add_argument(
-        '--augmentations',
-        type=int,
-        default=None,
-        choices=(1, 2, 4, 8),
-        help='network passes on flipped / rotated copies of the scene, fused '
-        '(default: the predictor default, 8; 1 is ~8x faster)',
-    )
+    add_completion_arguments(parser)
     parser.add_argument('--no-progress', action='store_true', help='hide progress bars')
 
 
@@ -32,17 +17,12 @@ def run(args: argparse.Namespace) -> int:
     import os
     import time
 
-    from revealnet_core.inference import InferenceConfig, RevealNetPredictor
+    from revealnet_core.inference import RevealNetPredictor
     from revealnet_ros.demo import DemoConfig, run_demo
 
     start = time.time()
-    inference = InferenceConfig(weights_path=args.weights, device=args.device)
-    if args.score_threshold is not None:
-        inference = replace(inference, score_threshold=args.score_threshold)
-    if args.augmentations is not None:
-        inference = replace(inference, augmentations=args.augmentations)
     try:
-        predictor = RevealNetPredictor(inference)
+        predictor = RevealNetPredictor(inference_config(args))
     except (FileNotFoundError, ValueError) as err:
         print(f'error: {err}')
         return 2

@@ -31,30 +31,52 @@ from typing import Any
 import numpy as np
 
 from msg_adapters.pose import matrix_from_translation_quaternion, quaternion_from_matrix
+from revealnet_core.settings import setting, validate
+
+# The scan session's drop cause of each synchroniser drop reason.
+SYNC_DROP_CAUSES = {
+    'queue overflow': 'queue_full',
+    'pose missing': 'no_pose',
+    'pose too old': 'no_pose',
+    'pose gap': 'no_pose',
+}
 
 
 @dataclass(frozen=True)
 class SyncConfig:
     """Timestamp pairing of depth, colour and pose."""
 
-    slop_s: float = 0.02  # max |t_depth - t_colour| and |t_depth - t_pose|
-    max_pending: int = 30  # depth frames waiting for colour / pose
-    max_colors: int = 30  # colour frames kept for matching
-    max_poses: int = 400  # poses kept for matching (poses may come at a high rate)
-    color_timeout_s: float = 0.2  # stream time a depth frame waits for a late colour
-    pose_timeout_s: float = 0.5  # stream time a depth frame waits for a late pose
-    interpolate_poses: bool = True
-    expect_color: bool = False  # wait for colour even before the first colour arrived
+    slop_s: float = setting(
+        0.02,
+        'Largest stamp difference (s) between paired depth, colour and pose messages.',
+        low=0.0,
+        high=10.0,
+    )
+    max_pending: int = setting(
+        30,
+        'Depth frames waiting for their colour / pose; the oldest is dropped.',
+        low=1,
+        high=10000,
+    )
+    max_colors: int = setting(30, 'Colour frames kept for matching.', low=1, high=10000)
+    max_poses: int = setting(
+        400, 'Poses kept for matching (poses may come at a high rate).', low=1, high=100000
+    )
+    color_timeout_s: float = setting(
+        0.2, 'Stream time (s) a depth frame waits for a late colour image.', low=0.0, high=60.0
+    )
+    pose_timeout_s: float = setting(
+        0.5, 'Stream time (s) a depth frame waits for a late pose.', low=0.0, high=60.0
+    )
+    interpolate_poses: bool = setting(
+        True, 'Interpolate the pose between the two poses bracketing the depth stamp.'
+    )
+    expect_color: bool = setting(
+        False, 'Wait for colour even before the first colour image arrived.'
+    )
 
     def __post_init__(self):
-        if not self.slop_s >= 0:
-            raise ValueError(f'slop_s must be >= 0, got {self.slop_s}')
-        for name in ('max_pending', 'max_colors', 'max_poses'):
-            if getattr(self, name) < 1:
-                raise ValueError(f'{name} must be >= 1, got {getattr(self, name)}')
-        for name in ('color_timeout_s', 'pose_timeout_s'):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f'{name} must be >= 0, got {getattr(self, name)}')
+        validate(self)
 
 
 @dataclass
@@ -96,6 +118,7 @@ class FrameSynchronizer:
         self._pose_timeout_ns = int(round(config.pose_timeout_s * 1e9))
         self._lock = threading.Lock()
         self.drops = Counter()  # depth frames not emitted, by reason
+        self._drops_taken = Counter()
         self.counts = Counter()  # received / emitted per stream
         self.reset()
 
@@ -107,6 +130,13 @@ class FrameSynchronizer:
             self._poses = []  # sorted (stamp_ns, seq, T_world_cam)
             self._seq = 0
             self._now_ns = None
+
+    def take_drops(self) -> Counter:
+        """The drops (by reason) since the last call: each drop is handed out once."""
+        with self._lock:
+            new = self.drops - self._drops_taken
+            self._drops_taken = Counter(self.drops)
+            return new
 
     @property
     def pending(self) -> int:

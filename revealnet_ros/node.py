@@ -14,18 +14,28 @@ Outputs (private): ``~/objects/markers`` (MarkerArray), ``~/objects/points`` (Po
 ``~/complete`` (the response message is the JSON summary of the objects), ``~/reset`` and
 ``~/save`` (writes ``volume_path``; a node started with an existing ``volume_path`` resumes).
 
+The node is a thin adapter over :class:`revealnet_core.pipeline.ScanSession`: messages ->
+arrays (``msg_adapters``) -> ``FrameSynchronizer`` -> :class:`~revealnet_core.pipeline.Frame` ->
+``ScanSession.fuse``; ``~/complete`` -> ``ScanSession.complete`` -> messages. Every check of a
+frame (camera, sizes, depth range, pose, memory cap) and every drop counter lives in the session,
+shared with ``revealnet replay``.
+
+Parameters (``revealnet_ros.node_config``): dotted names of the composed configs (``tsdf.*``,
+``keyframes.*``, ``fusion.*``, ``sync.*``, ``inference.*``) and the node's own; each declared with
+its range and read-only flag. The ``inference.*`` post-processing parameters are live: ``ros2
+param set`` applies them at the next completion; the others are read-only.
+
 Threads: one SingleThreadedExecutor runs every ROS callback; subscription callbacks only convert
 and queue (a bounded queue, the newest frames kept). Fusion runs in its own thread, woken when
 frames are queued; completion, the mesh and ``~/save`` run in a second worker thread, and the
 ``~/complete`` / ``~/save`` callbacks are coroutines that await the worker's result, so inputs
 keep flowing and services answer while frames are fused and while the network runs. (rclpy's
 MultiThreadedExecutor spends a core on its own bookkeeping at 30 Hz RGB-D and drops most frames;
-see bench/node.py.) The fusion kernels and torch release the GIL. The volume lock is held while
+see bench/node.py.) The fusion kernels and torch release the GIL. The session's lock is held while
 a frame is integrated and while the network input is copied, never while the network runs.
 """
 
 from collections import deque
-import dataclasses
 from dataclasses import dataclass
 import json
 import os
@@ -38,7 +48,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -52,6 +62,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from msg_adapters import (
     depth_m_from_image,
+    header_stamp_ns,
     intrinsics_from_camera_info,
     marker_array_from_objects,
     matrix_from_odometry,
@@ -60,34 +71,31 @@ from msg_adapters import (
     mesh_marker_from_trimesh,
     point_cloud_from_objects,
     rgb_from_image,
-    undistort_image,
     undistortion_maps,
 )
 from msg_adapters.cdr import cdr_types, serialize
-from revealnet_core.fusion import (
-    KeyframeConfig,
-    KeyframeStore,
-    TSDFConfig,
-    TSDFVolume,
-    VolumeMemoryError,
+from revealnet_core.geometry.camera_model import CameraModel
+from revealnet_core.pipeline import (
+    CompletionError,
+    Frame,
+    ScanSession,
+    SessionConfig,
 )
-from revealnet_core.fusion.mesh import mesh_from_tsdf
-from revealnet_core.fusion.tsdf import MESH_MAX_STEP_VOXELS
-from revealnet_ros.diagnostics import (
-    diagnostic_array_from_snapshot,
-    NodeStats,
-    StatsSnapshot,
-    WarnThrottle,
+from revealnet_ros.diagnostics import diagnostic_array_from_snapshot
+from revealnet_ros.frame_sync import FrameSynchronizer, SYNC_DROP_CAUSES, SyncedFrame
+from revealnet_ros.node_config import (
+    help_text,
+    NodeConfig,
+    parameter_descriptor,
+    parameter_table,
 )
-from revealnet_ros.frame_sync import FrameSynchronizer, SyncConfig, SyncedFrame
-from revealnet_ros.node_config import NodeConfig, PARAMETERS
 
 NODE_NAME = 'revealnet'
 
 
 @dataclass
-class DepthFrame:
-    """A converted depth image waiting for its pose (and colour)."""
+class DepthImage:
+    """A converted depth image waiting in the synchroniser for its pose (and colour)."""
 
     stamp_ns: int
     depth_m: np.ndarray  # (H, W) float32 metres, 0 = invalid
@@ -95,67 +103,22 @@ class DepthFrame:
     arrival_s: float  # time.monotonic() when the message arrived
 
 
-@dataclass
-class FusionFrame:
-    """A synchronised frame ready to fuse."""
-
-    stamp_ns: int
-    depth_m: np.ndarray  # (H, W) float32 metres
-    T_world_cam: np.ndarray  # (4, 4) float64
-    color_rgb: np.ndarray | None  # (H', W', 3) uint8 or None
-    arrival_s: float
-
-
-def stamp_to_ns(stamp) -> int:
-    """Nanoseconds of a ``builtin_interfaces/Time``."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def is_rigid(T: np.ndarray, atol: float = 1e-3) -> bool:
-    """True if ``T`` is a finite 4x4 rigid transform (orthonormal rotation, last row 0 0 0 1)."""
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        return False
-    R = T[:3, :3]
-    return (
-        np.allclose(R @ R.T, np.eye(3), atol=atol)
-        and np.linalg.det(R) > 0
-        and np.allclose(T[3], [0, 0, 0, 1], atol=atol)
-    )
-
-
-def strided_intrinsics(K: np.ndarray, stride: int) -> np.ndarray:
-    """
-    Intrinsics of ``image[::stride, ::stride]``.
-
-    Pixel ``u'`` of the strided image is pixel ``stride * u'`` of the original, so
-    ``fx' = fx / s`` and ``cx' = cx / s`` (likewise for y).
-    """
-    K = np.asarray(K, dtype=np.float64).copy()
-    K[:2, :] /= stride
-    return K
-
-
-def warm_up_fusion(config: TSDFConfig, device: str) -> None:
-    """Fuse a tiny frame into a throwaway volume: loads (or compiles) the fusion kernels now."""
+def warm_up_fusion(config: SessionConfig) -> None:
+    """Fuse a tiny frame into a throwaway session: loads (or compiles) the fusion kernels now."""
     K = np.array([[8.0, 0.0, 3.5], [0.0, 8.0, 3.5], [0.0, 0.0, 1.0]])
-    depth = np.full((8, 8), (config.min_depth_m + config.max_depth_m) / 2, np.float32)
-    TSDFVolume(config, device=device).integrate(
-        depth, K, np.eye(4), color=np.zeros((8, 8, 3), np.uint8)
-    )
+    tsdf = config.tsdf
+    depth = np.full((8, 8), (tsdf.min_depth_m + tsdf.max_depth_m) / 2, np.float32)
+    camera = CameraModel(K, np.zeros(5), 'plumb_bob', 8, 8)
+    frame = Frame(0, depth, np.eye(4), camera, color_rgb=np.zeros((8, 8, 3), np.uint8))
+    if not ScanSession(config).fuse(frame):
+        raise RuntimeError('the fusion warm-up frame was not fused')
 
 
 def declare_config(node) -> NodeConfig:
-    """Declare every parameter of ``PARAMETERS`` in one call and build the frozen config."""
-    node.declare_parameters(
-        '',
-        [
-            (name, default, ParameterDescriptor(description=description))
-            for name, default, description in PARAMETERS
-        ],
-    )
-    values = {name: node.get_parameter(name).value for name, _, _ in PARAMETERS}
-    return NodeConfig.from_values(values)
+    """Declare every parameter of the table (with its descriptor) and build the frozen config."""
+    table = parameter_table()
+    node.declare_parameters('', [(p.name, p.default, parameter_descriptor(p)) for p in table])
+    return NodeConfig.from_values({p.name: node.get_parameter(p.name).value for p in table})
 
 
 def build_predictor(config: NodeConfig):
@@ -163,33 +126,21 @@ def build_predictor(config: NodeConfig):
     The network predictor of ``config``; raises with the reason when it cannot be built.
 
     ``untrained_model`` gives the small seeded random network of ``untrained_predictor``;
-    otherwise ``weights_path`` ('' = shipped) is loaded. The model's voxel size must be the
-    volume's, or every completion would fail: that is an error here, at start-up.
+    otherwise ``inference.weights_path`` ('' = shipped) is loaded. The model's voxel size must be
+    the volume's, or every completion would fail: that is an error here, at start-up.
     """
     from revealnet_core import inference
 
     if config.untrained_model:
-        predictor = inference.untrained_predictor(
-            device=config.device, score_threshold=config.score_threshold
-        )
-        predictor.config = dataclasses.replace(
-            predictor.config, max_views=config.max_views, augmentations=config.augmentations
-        )
+        predictor = inference.untrained_predictor(device=config.inference.device)
+        predictor.config = config.inference
     else:
-        predictor = inference.RevealNetPredictor(
-            inference.InferenceConfig(
-                weights_path=config.weights_path or None,
-                device=config.device,
-                score_threshold=config.score_threshold,
-                max_views=config.max_views,
-                augmentations=config.augmentations,
-            )
-        )
+        predictor = inference.RevealNetPredictor(config.inference)
     model_voxel_m = float(predictor.model.config.voxel_size_m)
-    if abs(model_voxel_m - config.voxel_size_m) > 0.01 * model_voxel_m:
+    voxel_m = config.session.tsdf.voxel_size_m
+    if abs(model_voxel_m - voxel_m) > 0.01 * model_voxel_m:
         raise ValueError(
-            f'the network works at voxel_size_m={model_voxel_m}, the node is set '
-            f'to {config.voxel_size_m}'
+            f'the network works at voxel_size_m={model_voxel_m}, the node is set to {voxel_m}'
         )
     return predictor
 
@@ -207,60 +158,36 @@ def pose_reader(pose_type: str):
 
 
 class RevealNetNode(Node):
-    """Thin shell over ``TSDFVolume``, ``KeyframeStore`` and ``RevealNetPredictor``."""
+    """Thin ROS shell over a :class:`ScanSession` (see the module docstring)."""
 
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self.config = cfg = declare_config(self)
         if cfg.torch_threads > 0:
             torch.set_num_threads(cfg.torch_threads)
-        self.stats = NodeStats(latency_window=4096)
-        self._throttle = WarnThrottle(cfg.warn_throttle_s)
-        self._volume_lock = threading.Lock()  # volume + keyframe store
         self._input_lock = threading.Lock()  # synchroniser, camera infos, queue
-        self._completion_lock = threading.Lock()  # one completion at a time
-        self._queue: deque[FusionFrame] = deque()
+        self._queue: deque[Frame] = deque()
         self._frames_queued = threading.Condition(self._input_lock)  # wakes the fusion thread
         self._jobs: queue.SimpleQueue = queue.SimpleQueue()  # for the worker thread
         self._jobs_pending: set[str] = set()  # periodic jobs queued (not queued twice)
         self._stopping = False
-        self._camera_info = {}  # 'color'/'depth' -> (K, (H, W))
-        self._last_snapshot: StatsSnapshot | None = None
-        self._last_objects = []
+        self._camera_info: dict[str, CameraModel] = {}  # 'color' / 'depth'
+        self._last_snapshot = None
 
-        self._tsdf_config = TSDFConfig(
-            voxel_size_m=cfg.voxel_size_m,
-            truncation_voxels=cfg.truncation_voxels,
-            min_depth_m=cfg.min_depth_m,
-            max_depth_m=cfg.max_depth_m,
-            max_weight=cfg.max_weight,
-            max_memory_mb=cfg.max_memory_mb,
-        )
-        self.volume = TSDFVolume(self._tsdf_config, device=cfg.device)
-        warm_up_fusion(self._tsdf_config, cfg.device)
-        self.keyframe_store = KeyframeStore(
-            KeyframeConfig(
-                max_keyframes=cfg.max_keyframes,
-                image_width=cfg.keyframe_width_px,
-                image_height=cfg.keyframe_height_px,
-                min_translation_m=cfg.keyframe_min_translation_m,
-                min_rotation_deg=cfg.keyframe_min_rotation_deg,
-            )
-        )
+        warm_up_fusion(cfg.session)
+        self.session = ScanSession(cfg.session, warn=self.get_logger().warning)
         self._resume()
-        self._sync = FrameSynchronizer(SyncConfig(slop_s=cfg.sync_slop_s))
-        self._sync_drops_seen = {}
-
-        self.predictor = None
+        self._sync = FrameSynchronizer(cfg.sync)
         try:
-            self.predictor = build_predictor(cfg)
+            self.session.predictor = build_predictor(cfg)
         except Exception as e:  # noqa: BLE001 - any load failure keeps the node fusing
             reason = f'{type(e).__name__}: {e}'
-            self.stats.set_model_error(reason)
+            self.session.stats.set_model_error(reason)
             self.get_logger().error(
                 f'could not load the network ({reason}); fusing only, ~/complete will '
                 'answer success=False until the node is restarted with usable weights'
             )
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         reliability = (
             ReliabilityPolicy.BEST_EFFORT
@@ -284,8 +211,18 @@ class RevealNetNode(Node):
         # taken before the images of the same instant when callbacks lag behind.
         sub = self.create_subscription
         sub(pose_msg_type, 'pose', self._on_pose, input_qos)
-        sub(CameraInfo, 'color/camera_info', lambda m: self._on_camera_info(m, 'color'), input_qos)
-        sub(CameraInfo, 'depth/camera_info', lambda m: self._on_camera_info(m, 'depth'), input_qos)
+        sub(
+            CameraInfo,
+            'color/camera_info',
+            lambda m: self._on_camera_info(m, 'color'),
+            input_qos,
+        )
+        sub(
+            CameraInfo,
+            'depth/camera_info',
+            lambda m: self._on_camera_info(m, 'depth'),
+            input_qos,
+        )
         sub(Image, 'color/image', self._on_color, input_qos)
         sub(Image, 'depth/image', self._on_depth, input_qos)
 
@@ -316,19 +253,16 @@ class RevealNetNode(Node):
         for thread in self._threads:
             thread.start()
         self.get_logger().info(
-            f'revealnet ready: voxel {cfg.voxel_size_m} m, device {cfg.device}, '
-            f'model {"ok" if self.predictor is not None else "UNAVAILABLE"}, '
-            f'{self.volume.frames_integrated} frames in the volume'
+            f'revealnet ready: voxel {cfg.session.tsdf.voxel_size_m} m, '
+            f'fusion on {cfg.session.fusion.device}, network on {cfg.inference.device}, '
+            f'model {"ok" if self.session.predictor is not None else "UNAVAILABLE"}, '
+            f'{self.session.frames_fused} frames in the volume'
         )
 
     # ---------------------------------------------------------------- helpers
     def _drop(self, cause: str, text: str, n: int = 1) -> None:
         """Count a dropped input by cause and log it, throttled per cause."""
-        self.stats.dropped(cause, n)
-        log_it, suppressed = self._throttle.should_log(cause, time.monotonic())
-        if log_it:
-            more = f' ({suppressed} more since the last warning)' if suppressed else ''
-            self.get_logger().warning(f'{cause}: {text}{more}')
+        self.session.drop(cause, text, n)
 
     def _now_msg(self):
         return self.get_clock().now().to_msg()
@@ -341,23 +275,23 @@ class RevealNetNode(Node):
             self.get_logger().info(f'volume_path {path} does not exist yet; ~/save writes it')
             return
         try:
-            volume, keyframes = TSDFVolume.load(path, device=self.config.device)
+            frames, keyframes = self.session.resume(path)
         except Exception as e:  # noqa: BLE001 - a bad file must not kill the node
             self.get_logger().error(f'could not resume from {path}: {e}; starting empty')
             return
-        self.volume = volume
-        if keyframes is not None:
-            for i in range(len(keyframes)):
-                self.keyframe_store.add(
-                    keyframes.images[i],
-                    keyframes.depths_m[i],
-                    keyframes.K[i],
-                    keyframes.T_world_cam[i],
-                )
-        self.get_logger().info(
-            f'resumed from {path}: {volume.frames_integrated} frames, '
-            f'{0 if keyframes is None else len(keyframes)} keyframes'
-        )
+        self.get_logger().info(f'resumed from {path}: {frames} frames, {keyframes} keyframes')
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Apply live parameters (read-only ones are refused by rclpy before this is called)."""
+        values = self.config.values()
+        values.update({p.name: p.value for p in params})
+        try:
+            config = NodeConfig.from_values(values)
+        except ValueError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        self.config = config
+        self.session.set_inference_config(config.inference)
+        return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- callbacks
     def _on_camera_info(self, msg, which: str) -> None:
@@ -373,28 +307,28 @@ class RevealNetNode(Node):
 
     def _on_depth(self, msg) -> None:
         arrival_s = time.monotonic()
-        self.stats.received('depth')
+        self.session.received('depth')
         try:
             depth_m = depth_m_from_image(msg)
         except ValueError as e:
             self._drop('bad_encoding', f'depth/image: {e}')
             return
-        frame = DepthFrame(stamp_to_ns(msg.header.stamp), depth_m, msg.header.frame_id, arrival_s)
+        image = DepthImage(header_stamp_ns(msg), depth_m, msg.header.frame_id, arrival_s)
         with self._input_lock:
-            self._queue_synced(self._sync.add_depth(frame.stamp_ns, frame))
+            self._queue_synced(self._sync.add_depth(image.stamp_ns, image))
 
     def _on_color(self, msg) -> None:
-        self.stats.received('color')
+        self.session.received('color')
         try:
             rgb = rgb_from_image(msg)
         except ValueError as e:
             self._drop('bad_encoding', f'color/image: {e}')
             return
         with self._input_lock:
-            self._queue_synced(self._sync.add_color(stamp_to_ns(msg.header.stamp), rgb))
+            self._queue_synced(self._sync.add_color(header_stamp_ns(msg), rgb))
 
     def _on_pose(self, msg) -> None:
-        self.stats.received('pose')
+        self.session.received('pose')
         frame_id = msg.header.frame_id
         if frame_id and frame_id.lstrip('/') != self.config.world_frame:
             self._drop(
@@ -404,40 +338,35 @@ class RevealNetNode(Node):
             )
             return
         try:
-            T = np.asarray(self._pose_reader(msg), dtype=np.float64)
+            T = self.session.valid_pose(self._pose_reader(msg))
         except ValueError as e:
             self._drop('bad_pose', f'pose: {e}')
             return
-        if not is_rigid(T):
-            self._drop('bad_pose', f'pose is not a finite rigid transform: {T.tolist()}')
+        if T is None:
             return
         with self._input_lock:
-            self._queue_synced(self._sync.add_pose(stamp_to_ns(msg.header.stamp), T))
+            self._queue_synced(self._sync.add_pose(header_stamp_ns(msg), T))
 
     def _queue_synced(self, frames: list[SyncedFrame]) -> None:
         """Count new synchroniser drops and queue its frames for fusion (``_input_lock`` held)."""
-        for reason, total in self._sync.drops.items():
-            new = total - self._sync_drops_seen.get(reason, 0)
-            if new > 0:
-                self._sync_drops_seen[reason] = total
-                cause = 'queue_full' if reason == 'queue overflow' else 'no_pose'
-                self._drop(
-                    cause,
-                    f'{reason}: depth frame without a pose within {self.config.sync_slop_s} s',
-                    new,
-                )
+        for reason, n in self._sync.take_drops().items():
+            self._drop(
+                SYNC_DROP_CAUSES[reason],
+                f'{reason}: depth frame without a pose within {self.config.sync.slop_s} s',
+                n,
+            )
         for synced in frames:
-            depth: DepthFrame = synced.depth
+            depth: DepthImage = synced.depth
             if len(self._queue) >= self.config.queue_size:
                 self._queue.popleft()
                 self._drop('queue_full', 'fusion is behind; dropped the oldest frame')
             self._queue.append(
-                FusionFrame(
+                Frame(
                     depth.stamp_ns,
                     depth.depth_m,
                     synced.T_world_cam,
-                    synced.color,
-                    depth.arrival_s,
+                    color_rgb=synced.color,
+                    arrival_s=depth.arrival_s,
                 )
             )
         if frames:
@@ -453,11 +382,9 @@ class RevealNetNode(Node):
                 if self._stopping:
                     return
                 frame = self._queue.popleft()
-                infos = dict(self._camera_info)
-            try:
-                self._fuse(frame, infos)
-            except Exception as e:  # noqa: BLE001 - a bad frame must not stop fusion
-                self._drop('fusion_error', f'{type(e).__name__}: {e}')
+                frame.camera = self._camera_info.get('depth')
+                frame.color_camera = self._camera_info.get('color')
+            self.session.fuse(frame)  # validates, counts and logs its own drops
 
     def _worker_loop(self) -> None:
         """The worker thread: completion, mesh and save jobs, in order, until the node stops."""
@@ -504,116 +431,18 @@ class RevealNetNode(Node):
             thread.join(timeout=30)
         return super().destroy_node()
 
-    @staticmethod
-    def _depth_camera(depth_m: np.ndarray, infos: dict):
-        """``(CameraModel, None, None)`` of the depth image, or ``(None, cause, text)``."""
-        height, width = depth_m.shape
-        depth_info, color_info = infos.get('depth'), infos.get('color')
-        if depth_info is not None:
-            if (depth_info.height, depth_info.width) != (height, width):
-                return (
-                    None,
-                    'size_mismatch',
-                    (
-                        f'depth image {width}x{height} but depth/camera_info '
-                        f'{depth_info.width}x{depth_info.height}'
-                    ),
-                )
-            return depth_info, None, None
-        if color_info is not None:
-            if (color_info.height, color_info.width) != (height, width):
-                return (
-                    None,
-                    'missing_camera_info',
-                    (
-                        f'no depth/camera_info, and color/camera_info is '
-                        f'{color_info.width}x{color_info.height} but depth {width}x{height}'
-                    ),
-                )
-            return color_info, None, None
-        return None, 'missing_camera_info', 'no camera_info received yet'
-
-    def _fuse(self, frame: FusionFrame, infos: dict) -> None:
-        cfg = self.config
-        depth_m = frame.depth_m
-        camera, cause, text = self._depth_camera(depth_m, infos)
-        if camera is None:
-            self._drop(cause, text)
-            return
-        K = camera.K
-        color = frame.color_rgb
-        if color is not None and color.shape[:2] != depth_m.shape:
-            self._drop(
-                'size_mismatch',
-                f'colour {color.shape[1]}x{color.shape[0]} is not registered to '
-                f'depth {depth_m.shape[1]}x{depth_m.shape[0]}; fusing depth only',
-            )
-            color = None
-        if camera.is_distorted:
-            depth_m = undistort_image(depth_m, camera, interpolation='nearest')
-            if color is not None:
-                color = undistort_image(color, camera)
-        valid = np.count_nonzero((depth_m >= cfg.min_depth_m) & (depth_m <= cfg.max_depth_m))
-        if valid == 0:
-            self._drop(
-                'invalid_depth', f'no depth pixel in [{cfg.min_depth_m}, {cfg.max_depth_m}] m'
-            )
-            return
-        s = cfg.integrate_stride_px
-        depth_s = depth_m[::s, ::s] if s > 1 else depth_m
-        color_s = color[::s, ::s] if (color is not None and s > 1) else color
-        K_s = strided_intrinsics(K, s) if s > 1 else K
-        try:
-            with self._volume_lock:
-                t0 = time.monotonic()
-                self.volume.integrate(depth_s, K_s, frame.T_world_cam, color=color_s)
-                t1 = time.monotonic()
-                if color is not None:
-                    self.keyframe_store.add(color, depth_m, K, frame.T_world_cam)
-        except VolumeMemoryError as e:
-            self._drop('memory_cap', f'{e}; keeping what was fused')
-            return
-        except (ValueError, RuntimeError) as e:
-            self._drop('fusion_error', f'{type(e).__name__}: {e}')
-            return
-        self.stats.fused(time.monotonic() - frame.arrival_s, t1 - t0)
-
     # ---------------------------------------------------------------- completion
     def complete(self) -> tuple[bool, str]:
         """Run the network on the fused volume, publish the objects; (success, message)."""
-        if self.predictor is None:
-            self._drop('model_unavailable', self.stats.snapshot().model_error)
-            return False, f'model unavailable: {self.stats.snapshot().model_error}'
-        with self._completion_lock:
-            t0 = time.monotonic()
-            with self._volume_lock:
-                grid = self.volume.observed_grid()
-                if grid is not None:
-                    crop = self.volume.extract(grid)
-                    tsdf_vox = np.array(crop.tsdf_vox, dtype=np.float32, copy=True)
-                    known = np.array(crop.known, dtype=bool, copy=True)
-                    keyframes = self.keyframe_store.keyframes()
-                frames = self.volume.frames_integrated
-            if grid is None:
-                self._drop('empty_volume', 'completion requested on an empty volume')
-                return False, 'volume is empty: no frame fused yet'
-            try:
-                objects = self.predictor.predict(tsdf_vox, known, grid, keyframes)
-            except Exception as e:  # noqa: BLE001 - report, keep running
-                self.get_logger().error(f'completion failed: {type(e).__name__}: {e}')
-                return False, f'completion failed: {type(e).__name__}: {e}'
-            self._last_objects = objects
-            self.publish_objects(objects)
-            self._submit(self.publish_mesh, 'mesh')  # the surface follows, after this call
-            duration_s = time.monotonic() - t0
-            self.stats.completed(duration_s, len(objects))
-        summary = {
-            'frame_id': self.config.world_frame,
-            'frames_fused': int(frames),
-            'completion_s': round(duration_s, 4),
-            'objects': [o.summary() for o in objects],
-        }
-        return True, json.dumps(summary)
+        try:
+            completion = self.session.complete()
+        except CompletionError as e:
+            if e.cause == 'completion_failed':
+                self.get_logger().error(str(e))
+            return False, str(e)
+        self.publish_objects(completion.objects)
+        self._submit(self.publish_mesh, 'mesh')  # the surface follows, after this call
+        return True, json.dumps(completion.summary(self.config.world_frame))
 
     def publish_objects(self, objects) -> None:
         stamp_ns = self.get_clock().now().nanoseconds
@@ -633,28 +462,13 @@ class RevealNetNode(Node):
 
     def _complete_if_ready(self) -> None:
         """The periodic completion: only once something is fused and the model loaded."""
-        with self._volume_lock:
-            empty = self.volume.frames_integrated == 0
-        if not empty and self.predictor is not None:
+        if self.session.frames_fused > 0 and self.session.predictor is not None:
             self.complete()
 
     def publish_mesh(self) -> None:
-        """Publish the fused surface; the volume is copied under the lock, meshed outside it."""
-        with self._volume_lock:
-            grid = self.volume.observed_grid(margin_voxels=1)
-            crop = self.volume.extract(grid) if grid is not None else None
-        if crop is None:
-            return
-        color = crop.color if crop.color.any() else None
-        mesh = mesh_from_tsdf(
-            crop.tsdf_vox,
-            crop.known,
-            color,
-            grid.origin_m,
-            grid.voxel_size_m,
-            max_step=MESH_MAX_STEP_VOXELS,
-        )
-        if len(mesh.faces) == 0:
+        """Publish the fused surface (the session copies the volume under its lock)."""
+        mesh = self.session.mesh(margin_voxels=1)
+        if mesh is None or len(mesh.faces) == 0:
             return
         self._mesh_pub.publish(
             serialize(
@@ -673,10 +487,7 @@ class RevealNetNode(Node):
         with self._input_lock:
             self._queue.clear()
             self._sync.reset()
-        with self._volume_lock:
-            self.volume.reset()
-            self.keyframe_store.reset()
-        self._last_objects = []
+        self.session.reset()
         response.success = True
         response.message = 'volume and keyframes cleared'
         self.get_logger().info('reset: volume and keyframes cleared')
@@ -692,10 +503,7 @@ class RevealNetNode(Node):
         if not path:
             return False, 'volume_path is empty; set it to save the volume'
         try:
-            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-            with self._volume_lock:
-                self.volume.save(path, self.keyframe_store.keyframes())
-                frames = self.volume.frames_integrated
+            frames = self.session.save(path)
         except (OSError, ValueError) as e:
             message = f'could not save {path}: {e}'
             self.get_logger().error(message)
@@ -704,17 +512,7 @@ class RevealNetNode(Node):
 
     # ---------------------------------------------------------------- diagnostics
     def publish_diagnostics(self) -> None:
-        with self._volume_lock:
-            grid = self.volume.observed_grid()
-            memory = self.volume.memory_bytes
-            keyframes = len(self.keyframe_store.keyframes())
-        self.stats.set_volume(
-            memory,
-            None if grid is None else grid.origin_m,
-            None if grid is None else grid.max_m,
-            keyframes,
-        )
-        snapshot = self.stats.snapshot()
+        snapshot = self.session.snapshot()
         self._diag_pub.publish(
             diagnostic_array_from_snapshot(
                 snapshot,
@@ -737,8 +535,7 @@ def print_help(out=sys.stdout) -> None:
         'Services: ~/complete, ~/reset, ~/save (std_srvs/Trigger).\n\nparameters:',
         file=out,
     )
-    for name, default, description in PARAMETERS:
-        print(f'  {name} (default {default!r}): {description}', file=out)
+    print(help_text(), file=out)
 
 
 def main(args=None) -> int:

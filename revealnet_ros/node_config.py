@@ -1,233 +1,186 @@
 """
-Parameters of the ``revealnet`` node: one table, one frozen config.
+Parameters of the ``revealnet`` node: the core's configs plus the node's own, one frozen value.
 
-``PARAMETERS`` is the single list of ``(name, default, description)``; the node declares it in one
-``declare_parameters`` call, ``config/revealnet.yaml`` mirrors it (a test checks that), and
-``NodeConfig.from_values`` turns the declared values into the frozen config the node is built
-from. Units are in the names (``_m``, ``_s``, ``_hz``, ``_mb``, ``_px``, ``_deg``).
+``NodeConfig`` is composed of the core's ``SessionConfig`` (``tsdf.*``, ``keyframes.*``,
+``fusion.*``, ``warn_throttle_s``), the synchroniser's ``SyncConfig`` (``sync.*``) and
+``InferenceConfig`` (``inference.*``), plus the node's own settings. Every default, description
+and range is declared once, on the dataclass field (:func:`revealnet_core.settings.setting`);
+from those this module derives the ROS parameter table (:func:`parameter_table`: dotted names,
+types, descriptors with ranges and read-only flags), ``config/revealnet.yaml``
+(:func:`parameters_yaml`; a test checks the shipped file is what it writes) and the ``--help``
+text. Units are in the names (``_m``, ``_s``, ``_hz``, ``_mb``, ``_px``, ``_deg``).
 """
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 import textwrap
+
+from revealnet_core.inference.predictor import InferenceConfig
+from revealnet_core.pipeline.session import SessionConfig
+from revealnet_core.settings import (
+    config_from_flat,
+    flat_settings,
+    flat_values,
+    FlatSetting,
+    group,
+    setting,
+    validate,
+)
+from revealnet_ros.frame_sync import SyncConfig
 
 POSE_TYPES = ('pose_stamped', 'transform_stamped', 'odometry')
 RELIABILITIES = ('best_effort', 'reliable')
 
-# (name, default, description). The default's Python type is the parameter's ROS type.
-PARAMETERS: tuple[tuple[str, object, str], ...] = (
-    (
-        'world_frame',
-        'map',
-        'Fixed frame of the poses and of every output; poses in another frame are dropped.',
-    ),
-    (
-        'pose_type',
-        'pose_stamped',
-        'Message type on the pose topic: pose_stamped, transform_stamped or odometry. The pose is '
-        'T_world_cam of the depth camera optical frame (no tf2 here, so it comes on a topic).',
-    ),
-    ('voxel_size_m', 0.0469, 'TSDF voxel edge length (the paper uses 4.69 cm).'),
-    ('truncation_voxels', 3.0, 'TSDF truncation distance in voxels.'),
-    ('min_depth_m', 0.1, 'Depth readings closer than this are ignored.'),
-    ('max_depth_m', 4.0, 'Depth readings farther than this are ignored.'),
-    ('max_weight', 64.0, 'Cap of the per-voxel fusion weight (running average window).'),
-    (
-        'max_memory_mb',
-        4096.0,
-        'Volume memory cap; frames that would grow the volume past it are dropped.',
-    ),
-    (
-        'integrate_stride_px',
-        1,
-        'Fuse every n-th depth pixel in each direction (1 = full resolution).',
-    ),
-    (
-        'sync_slop_s',
-        0.02,
-        'Largest stamp difference between paired depth, colour and pose messages.',
-    ),
-    (
-        'queue_size',
-        15,
-        'Synchronised frames waiting for fusion; when full the oldest frame is dropped.',
-    ),
-    (
-        'input_qos_reliability',
-        'best_effort',
-        'Reliability of the input subscriptions: best_effort (sensor data) or reliable.',
-    ),
-    ('input_qos_depth', 10, 'History depth of the input subscriptions.'),
-    ('max_keyframes', 60, 'Colour keyframes kept for the network colour stream.'),
-    ('keyframe_width_px', 160, 'Keyframes are stored resized to this width.'),
-    ('keyframe_height_px', 120, 'Keyframes are stored resized to this height.'),
-    (
-        'keyframe_min_translation_m',
-        0.25,
-        'A frame becomes a keyframe after the camera moved this far ...',
-    ),
-    ('keyframe_min_rotation_deg', 15.0, '... or turned this much since the last keyframe.'),
-    ('weights_path', '', "Network checkpoint; '' = the shipped weights."),
-    (
-        'untrained_model',
-        False,
-        'Use a small randomly initialised network instead of weights (tests, no weights).',
-    ),
-    ('device', 'cpu', 'Torch device for fusion and inference (cpu, cuda, cuda:0, ...).'),
-    (
-        'torch_threads',
-        1,
-        'Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared CPU: '
-        'with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.',
-    ),
-    ('score_threshold', 0.5, 'Detections scoring below this are not reported.'),
-    ('max_views', 20, 'Keyframes the network back-projects colour features from.'),
-    (
-        'augmentations',
-        8,
-        'Network passes on flipped / rotated copies of the scene, fused (1, 2, 4 or 8): 8 is the '
-        'most accurate, 1 about 8x faster.',
-    ),
-    ('complete_rate_hz', 0.0, 'Run completion periodically at this rate; 0 = only on ~/complete.'),
-    (
-        'mesh_rate_hz',
-        0.0,
-        'Also publish the fused surface on ~/scene/mesh at this rate (it is always published '
-        'after '
-        'a completion); 0 = only after completions.',
-    ),
-    ('mesh_max_triangles', 20000, 'Most triangles in the ~/scene/mesh marker (evenly thinned).'),
-    ('diagnostics_rate_hz', 1.0, 'Publish /diagnostics at this rate.'),
-    (
-        'volume_path',
-        '',
-        "Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none.",
-    ),
-    (
-        'warn_throttle_s',
-        10.0,
-        'A warning for the same cause is repeated at most once per this period.',
-    ),
-)
-
-PARAMETER_NAMES = tuple(name for name, _, _ in PARAMETERS)
-
 
 @dataclass(frozen=True)
 class NodeConfig:
-    """The node's parameters as one frozen value (see ``PARAMETERS`` for meanings)."""
+    """The node's parameters as one frozen value (see each field's description)."""
 
-    world_frame: str = 'map'
-    pose_type: str = 'pose_stamped'
-    voxel_size_m: float = 0.0469
-    truncation_voxels: float = 3.0
-    min_depth_m: float = 0.1
-    max_depth_m: float = 4.0
-    max_weight: float = 64.0
-    max_memory_mb: float = 4096.0
-    integrate_stride_px: int = 1
-    sync_slop_s: float = 0.02
-    queue_size: int = 15
-    input_qos_reliability: str = 'best_effort'
-    input_qos_depth: int = 10
-    max_keyframes: int = 60
-    keyframe_width_px: int = 160
-    keyframe_height_px: int = 120
-    keyframe_min_translation_m: float = 0.25
-    keyframe_min_rotation_deg: float = 15.0
-    weights_path: str = ''
-    untrained_model: bool = False
-    device: str = 'cpu'
-    torch_threads: int = 1
-    score_threshold: float = 0.5
-    max_views: int = 20
-    augmentations: int = 8
-    complete_rate_hz: float = 0.0
-    mesh_rate_hz: float = 0.0
-    mesh_max_triangles: int = 20000
-    diagnostics_rate_hz: float = 1.0
-    volume_path: str = ''
-    warn_throttle_s: float = 10.0
+    world_frame: str = setting(
+        'map', 'Fixed frame of the poses and of every output; poses in another frame are dropped.'
+    )
+    pose_type: str = setting(
+        'pose_stamped',
+        'Message type on the pose topic: pose_stamped, transform_stamped or odometry. The pose '
+        'is T_world_cam of the depth camera optical frame (it comes on a topic, not from tf).',
+        choices=POSE_TYPES,
+    )
+    session: SessionConfig = group(SessionConfig, prefix='')
+    sync: SyncConfig = group(SyncConfig)
+    queue_size: int = setting(
+        15,
+        'Synchronised frames waiting for fusion; when full the oldest frame is dropped.',
+        low=1,
+        high=1000,
+    )
+    input_qos_reliability: str = setting(
+        'best_effort',
+        'Reliability of the input subscriptions: best_effort (sensor data) or reliable.',
+        choices=RELIABILITIES,
+    )
+    input_qos_depth: int = setting(
+        10, 'History depth of the input subscriptions.', low=1, high=1000
+    )
+    inference: InferenceConfig = group(InferenceConfig)
+    untrained_model: bool = setting(
+        False,
+        'Use a small randomly initialised network instead of weights (tests, no weights).',
+    )
+    torch_threads: int = setting(
+        1,
+        'Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared '
+        'CPU: with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.',
+        low=0,
+        high=256,
+    )
+    complete_rate_hz: float = setting(
+        0.0,
+        'Run completion periodically at this rate; 0 = only on ~/complete.',
+        low=0.0,
+        high=100.0,
+    )
+    mesh_rate_hz: float = setting(
+        0.0,
+        'Also publish the fused surface on ~/scene/mesh at this rate (it is always published '
+        'after a completion); 0 = only after completions.',
+        low=0.0,
+        high=100.0,
+    )
+    mesh_max_triangles: int = setting(
+        20000,
+        'Most triangles in the ~/scene/mesh marker (evenly thinned).',
+        low=0,
+        high=10_000_000,
+    )
+    diagnostics_rate_hz: float = setting(
+        1.0, 'Publish /diagnostics at this rate.', low=0.01, high=100.0
+    )
+    volume_path: str = setting(
+        '',
+        "Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none.",
+    )
 
     def __post_init__(self):
-        if self.pose_type not in POSE_TYPES:
-            raise ValueError(f'pose_type must be one of {POSE_TYPES}, got {self.pose_type!r}')
-        if self.input_qos_reliability not in RELIABILITIES:
-            raise ValueError(
-                f'input_qos_reliability must be one of {RELIABILITIES}, '
-                f'got {self.input_qos_reliability!r}'
-            )
-        positive = (
-            'voxel_size_m',
-            'truncation_voxels',
-            'max_depth_m',
-            'max_weight',
-            'max_memory_mb',
-            'integrate_stride_px',
-            'queue_size',
-            'input_qos_depth',
-            'max_keyframes',
-            'keyframe_width_px',
-            'keyframe_height_px',
-            'max_views',
-            'diagnostics_rate_hz',
-        )
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f'{name} must be positive, got {getattr(self, name)!r}')
-        non_negative = (
-            'min_depth_m',
-            'sync_slop_s',
-            'keyframe_min_translation_m',
-            'keyframe_min_rotation_deg',
-            'complete_rate_hz',
-            'mesh_rate_hz',
-            'warn_throttle_s',
-            'mesh_max_triangles',
-            'torch_threads',
-        )
-        for name in non_negative:
-            if getattr(self, name) < 0:
-                raise ValueError(f'{name} must be >= 0, got {getattr(self, name)!r}')
-        if self.min_depth_m >= self.max_depth_m:
-            raise ValueError(
-                f'min_depth_m ({self.min_depth_m}) must be below max_depth_m ({self.max_depth_m})'
-            )
-        if self.augmentations not in (1, 2, 4, 8):
-            raise ValueError(f'augmentations must be 1, 2, 4 or 8, got {self.augmentations!r}')
+        validate(self)
         if not self.world_frame:
             raise ValueError('world_frame must not be empty')
 
     @classmethod
     def from_values(cls, values: dict) -> 'NodeConfig':
-        """
-        Config from ``{name: value}`` (the declared parameters); unknown names are an error.
+        """Config from ``{dotted parameter name: value}``; unknown names are an error."""
+        return config_from_flat(cls, values)
 
-        Integers given for float fields are accepted (YAML ``1`` for ``1.0``).
-        """
-        unknown = set(values) - set(PARAMETER_NAMES)
-        if unknown:
-            raise ValueError(f'unknown parameters: {sorted(unknown)}')
-        types = {f.name: f.type for f in fields(cls)}
-        converted = {}
-        for name, value in values.items():
-            if (
-                types[name] in (float, 'float')
-                and isinstance(value, int)
-                and not isinstance(value, bool)
-            ):
-                value = float(value)
-            converted[name] = value
-        return cls(**converted)
+    def values(self) -> dict:
+        """``{dotted parameter name: value}`` of every parameter."""
+        return flat_values(self)
+
+
+def parameter_table() -> list[FlatSetting]:
+    """Every node parameter: dotted name, default, type and its ``Setting``, in order."""
+    return flat_settings(NodeConfig)
+
+
+def parameter_descriptor(param: FlatSetting):
+    """The ``rcl_interfaces/ParameterDescriptor`` of one parameter (range, read-only)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    meta = param.setting
+    descriptor = ParameterDescriptor(
+        name=param.name, description=meta.description, read_only=not meta.live
+    )
+    if meta.choices is not None:
+        descriptor.additional_constraints = f'one of: {", ".join(map(str, meta.choices))}'
+    elif param.type is float and meta.low is not None and meta.high is not None:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=float(meta.low), to_value=float(meta.high), step=0.0)
+        ]
+    elif param.type is int and meta.low is not None and meta.high is not None:
+        descriptor.integer_range = [
+            IntegerRange(from_value=int(meta.low), to_value=int(meta.high), step=1)
+        ]
+    return descriptor
+
+
+def help_text() -> str:
+    """The parameter part of ``revealnet_node --help``."""
+    lines = []
+    for p in parameter_table():
+        meta = p.setting
+        extra = 'live' if meta.live else 'read-only'
+        if meta.choices is not None or meta.low is not None or meta.high is not None:
+            extra = f'{meta.range_text()}, {extra}'
+        lines.append(f'  {p.name} (default {p.default!r}; {extra}): {meta.description}')
+    return '\n'.join(lines)
 
 
 def parameters_yaml(node_name: str = '/**') -> str:
-    """The text of ``config/revealnet.yaml``: every parameter with its default and description."""
+    """The text of ``config/revealnet.yaml``: every parameter, nested by group, commented."""
     lines = [f'{node_name}:', '  ros__parameters:']
-    for name, default, description in PARAMETERS:
+    open_groups: list[str] = []
+    for p in parameter_table():
+        *groups, leaf = p.name.split('.')
+        common = 0
+        while (
+            common < min(len(groups), len(open_groups)) and groups[common] == open_groups[common]
+        ):
+            common += 1
+        for depth in range(common, len(groups)):
+            lines.append(' ' * (4 + 2 * depth) + f'{groups[depth]}:')
+        open_groups = groups
+        indent = ' ' * (4 + 2 * len(groups))
+        text = p.setting.description
+        if p.setting.choices is None and (p.setting.low is not None or p.setting.high is not None):
+            text += f' Range {p.setting.range_text()}.'
+        if p.setting.live:
+            text += ' Live (ros2 param set applies it).'
         lines.extend(
-            textwrap.wrap(description, 95, initial_indent='    # ', subsequent_indent='    # ')
+            textwrap.wrap(
+                text,
+                99 - len(indent) - 2,
+                initial_indent=indent + '# ',
+                subsequent_indent=indent + '# ',
+            )
         )
-        lines.append(f'    {name}: {_yaml_scalar(default)}')
+        lines.append(f'{indent}{leaf}: {_yaml_scalar(p.default)}')
     return '\n'.join(lines) + '\n'
 
 

@@ -1,30 +1,31 @@
-"""
+r"""
 Offline replay of a recorded bag: fuse, complete, export (``revealnet replay``; no ROS needed).
 
 Messages are deserialised with the rosbags ROS 2 Jazzy typestore, paired by header stamp with the
-node's :class:`FrameSynchronizer`, fused into a ``TSDFVolume`` (colour keyframes kept in a
-``KeyframeStore``) and completed with a ``RevealNetPredictor`` at the end (and every
-``complete_every`` fused frames). Results go to files through :mod:`revealnet_core.io.results` and,
-optionally, to an MCAP bag of the node's output topics.
+node's :class:`FrameSynchronizer`, converted into :class:`~revealnet_core.pipeline.Frame`\ s and
+handed to the same :class:`~revealnet_core.pipeline.ScanSession` the node uses (validation,
+fusion, keyframes, drop counters, completion), completed at the end (and every
+``complete_every`` fused frames). Results go to files through :mod:`revealnet_core.io.results`
+and, optionally, to an MCAP bag of the node's output topics.
 
 A bag damaged part way is not fatal: the frames read before the damage are fused and exported and
 the result carries an ``error`` naming the file and how much was read.
 """
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import logging
 import os
-import time
 
-from msg_adapters.camera_info import intrinsics_from_camera_info, undistort_image
+from msg_adapters.camera_info import intrinsics_from_camera_info
 from msg_adapters.image import depth_m_from_image, rgb_from_image
 from msg_adapters.mesh import mesh_marker_from_trimesh
 from msg_adapters.objects import marker_array_from_objects, point_cloud_from_objects
 from msg_adapters.pose import POSE_READERS
 from msg_adapters.types import header_stamp_ns
+from revealnet_core.pipeline import Frame, ScanSession, SessionConfig
 from revealnet_ros.bag_io import BagReadError, open_bag
-from revealnet_ros.frame_sync import FrameSynchronizer, SyncConfig
+from revealnet_ros.frame_sync import FrameSynchronizer, SYNC_DROP_CAUSES, SyncConfig
 
 log = logging.getLogger('revealnet.replay')
 
@@ -46,14 +47,11 @@ class ReplayConfig:
     depth_topic: str | None = None
     camera_info_topic: str | None = None
     pose_topic: str | None = None
-    voxel_size_m: float | None = None  # None: the predictor's voxel size
-    min_depth_m: float = 0.1
-    max_depth_m: float = 4.0
-    max_memory_mb: float = 4096.0
-    slop_s: float = 0.02
+    session: SessionConfig = field(default_factory=SessionConfig)  # fusion, keyframes
+    sync: SyncConfig = field(default_factory=SyncConfig)
+    voxel_size_m: float | None = None  # None: the predictor's voxel size (else session's tsdf)
     complete_every: int = 0  # also complete every N fused frames (0: only at the end)
     max_frames: int | None = None  # stop after this many fused frames
-    undistort: bool = True
     world_frame: str | None = None  # None: the pose messages' frame id
     out_bag: str | None = None  # MCAP bag of the output topics
     progress: bool = True
@@ -192,121 +190,109 @@ class _OutputBag:
 
 
 class Replayer:
-    """Fuses synced frames of one bag; :func:`run_replay` drives it."""
+    """Feeds the messages of one bag into a :class:`ScanSession`; :func:`run_replay` drives it."""
 
     def __init__(self, config: ReplayConfig, predictor, expect_color: bool = True):
-        import torch
-
-        from revealnet_core.fusion import KeyframeStore, TSDFConfig, TSDFVolume
-
         self.config = config
-        self.predictor = predictor
+        session = config.session
         voxel = config.voxel_size_m or float(predictor.model.config.voxel_size_m)
-        device = getattr(predictor, 'device', 'cpu')
-        self.volume = TSDFVolume(
-            TSDFConfig(
-                voxel_size_m=voxel,
-                min_depth_m=config.min_depth_m,
-                max_depth_m=config.max_depth_m,
-                max_memory_mb=config.max_memory_mb,
-            ),
-            device=torch.device(device),
+        device = str(getattr(predictor, 'device', session.fusion.device))
+        session = replace(
+            session,
+            tsdf=replace(session.tsdf, voxel_size_m=voxel),
+            fusion=replace(session.fusion, device=device),
         )
-        self.keyframes = KeyframeStore()
-        self.sync = FrameSynchronizer(SyncConfig(slop_s=config.slop_s, expect_color=expect_color))
-        self.counts = Counter()
+        self.session = ScanSession(session, predictor=predictor, warn=log.warning)
+        self.sync = FrameSynchronizer(replace(config.sync, expect_color=expect_color))
+        self.counts = Counter()  # messages per role, undecodable messages, messages read
         self.camera = None
+        self.pose_type = None
         self.world_frame = config.world_frame
-        self.last_stamp_ns = 0
         self.completions = []
-        self.objects = []
 
-    def _drop(self, reason: str) -> None:
-        self.counts[f'dropped: {reason}'] += 1
+    @property
+    def objects(self) -> list:
+        return self.session.objects
 
     def add(self, role: str, msg) -> list:
         """Feed one deserialised message; returns the synced frames it completed."""
         self.counts[f'{role} messages'] += 1
+        if role in ('depth', 'color', 'pose'):
+            self.session.received(role)
         stamp = header_stamp_ns(msg)
         if role == 'camera_info':
             try:
                 self.camera = intrinsics_from_camera_info(msg)
             except ValueError as err:
-                self._drop(f'bad camera info ({err})')
+                self.session.drop('bad_camera_info', f'camera info: {err}')
             return []
         if role == 'pose':
             try:
-                T = POSE_READERS[self.pose_type](msg)
-            except ValueError:
-                self._drop('bad pose')
+                T = self.session.valid_pose(POSE_READERS[self.pose_type](msg))
+            except ValueError as err:
+                self.session.drop('bad_pose', f'pose: {err}')
+                return []
+            if T is None:
                 return []
             if self.world_frame is None and msg.header.frame_id:
                 self.world_frame = str(msg.header.frame_id)
-            return self.sync.add_pose(stamp, T)
+            return self._synced(self.sync.add_pose(stamp, T))
         if role == 'color':
-            return self.sync.add_color(stamp, msg)
-        return self.sync.add_depth(stamp, msg)
+            return self._synced(self.sync.add_color(stamp, msg))
+        return self._synced(self.sync.add_depth(stamp, msg))
 
-    def fuse(self, frame) -> bool:
-        """Integrate one synced frame; False (and counted) when it had to be dropped."""
-        from revealnet_core.fusion import VolumeMemoryError
+    def _synced(self, frames: list) -> list:
+        """Count the synchroniser's new drops under the session's causes; pass ``frames`` on."""
+        for reason, n in self.sync.take_drops().items():
+            self.session.drop(SYNC_DROP_CAUSES[reason], f'{reason} (synchroniser)', n)
+        return frames
 
-        camera = self.camera
-        if camera is None:
-            self._drop('camera info missing')
-            return False
+    def flush(self) -> list:
+        """The frames still waiting in the synchroniser, resolved with what arrived (bag end)."""
+        return self._synced(self.sync.flush())
+
+    def fuse(self, synced) -> bool:
+        """Decode and fuse one synced frame; False (and counted) when it had to be dropped."""
         try:
-            depth_m = depth_m_from_image(frame.depth)
+            depth_m = depth_m_from_image(synced.depth)
         except ValueError as err:
-            self._drop(f'bad depth image ({err})')
-            return False
-        if depth_m.shape != (camera.height, camera.width):
-            self._drop('depth size differs from camera info')
+            self.session.drop('bad_encoding', f'depth image: {err}')
             return False
         rgb = None
-        if frame.color is not None:
+        if synced.color is not None:
             try:
-                rgb = rgb_from_image(frame.color)
+                rgb = rgb_from_image(synced.color)
             except ValueError as err:
-                self.counts[f'color ignored: {err}'] += 1
-            if rgb is not None and rgb.shape[:2] != depth_m.shape:
-                self.counts['color ignored: size differs from depth'] += 1
-                rgb = None
-        if self.config.undistort and camera.is_distorted:
-            depth_m = undistort_image(depth_m, camera, 'nearest')
-            rgb = None if rgb is None else undistort_image(rgb, camera, 'linear')
-        if not (depth_m > 0).any():
-            self._drop('no valid depth')
-            return False
-        try:
-            self.volume.integrate(depth_m, camera.K, frame.T_world_cam, color=rgb)
-        except VolumeMemoryError:
-            self._drop('volume memory limit')
-            return False
-        except ValueError as err:
-            self._drop(f'fusion rejected the frame ({err})')
-            return False
-        if rgb is not None:
-            self.keyframes.add(rgb, depth_m, camera.K, frame.T_world_cam)
-        self.counts['frames fused'] += 1
-        self.counts['frames fused without color'] += rgb is None
-        self.last_stamp_ns = max(self.last_stamp_ns, frame.stamp_ns)
-        return True
+                self.session.drop('bad_encoding', f'colour image: {err}; fusing depth only')
+        frame = Frame(synced.stamp_ns, depth_m, synced.T_world_cam, self.camera, color_rgb=rgb)
+        return self.session.fuse(frame)
 
     def complete(self) -> list:
-        start = time.perf_counter()
-        objects = self.predictor.predict_volume(self.volume, self.keyframes.keyframes())
-        seconds = time.perf_counter() - start
+        completion = self.session.complete()
         self.completions.append(
             {
-                'frames_fused': self.counts['frames fused'],
-                'stamp_ns': self.last_stamp_ns,
-                'objects': len(objects),
-                'seconds': round(seconds, 3),
+                'frames_fused': completion.frames_fused,
+                'stamp_ns': completion.stamp_ns or 0,
+                'objects': len(completion.objects),
+                'seconds': round(completion.seconds, 3),
             }
         )
-        self.objects = objects
-        return objects
+        return completion.objects
+
+    @property
+    def last_stamp_ns(self) -> int:
+        return self.session.newest_stamp_ns or 0
+
+    def frame_counts(self) -> Counter:
+        """Messages read per role, frames fused (with / without colour) and drops by cause."""
+        snapshot = self.session.snapshot()
+        counts = Counter(self.counts)
+        counts['frames fused'] = snapshot.frames_fused
+        counts['frames fused without color'] = snapshot.frames_fused_without_color
+        for cause, n in snapshot.dropped.items():
+            if n:
+                counts[f'dropped: {cause}'] = n
+        return counts
 
 
 def _write_outputs(out_bag: _OutputBag, replayer: Replayer, objects) -> None:
@@ -365,7 +351,7 @@ def run_replay(
                     error = (
                         f'{bag_path}: {err if isinstance(err, BagReadError) else repr(err)}'
                         f'; read {read} messages and fused '
-                        f'{replayer.counts["frames fused"]} frames before the damage'
+                        f'{replayer.session.frames_fused} frames before the damage'
                     )
                     log.error('%s', error)
                     break
@@ -382,27 +368,26 @@ def run_replay(
                     if stop:
                         break
             if not stop:
-                for frame in replayer.sync.flush():
+                for frame in replayer.flush():
                     if _fuse_one(replayer, frame, out_bag):
                         break
         replayer.counts['messages read'] = read
-        for reason, n in replayer.sync.drops.items():
-            replayer.counts[f'dropped: {reason}'] += n
-        if replayer.counts['frames fused'] == 0:
+        counts = replayer.frame_counts()
+        if replayer.session.frames_fused == 0:
             if out_bag is not None:
                 out_bag.close()
             raise BagReadError(
                 f'{bag_path}: no frame could be fused (read {read} messages; '
-                f'{dict(replayer.counts)})' + (f'; {error}' if error else '')
+                f'{dict(counts)})' + (f'; {error}' if error else '')
             )
         done = bool(replayer.completions) and (
-            replayer.completions[-1]['frames_fused'] == replayer.counts['frames fused']
+            replayer.completions[-1]['frames_fused'] == replayer.session.frames_fused
         )
         objects = replayer.objects if done else replayer.complete()
         if out_bag is not None:
             if not done:
                 _write_outputs(out_bag, replayer, objects)
-            mesh = replayer.volume.extract_mesh()
+            mesh = replayer.session.mesh()
             out_bag.write(
                 'mesh',
                 replayer.last_stamp_ns,
@@ -423,16 +408,16 @@ def run_replay(
             'error': error,
             'out_bag': config.out_bag,
         }
-        frame_counts = {k: int(v) for k, v in sorted(replayer.counts.items())}
+        counts = replayer.frame_counts()
         summary = write_results(
             out_dir,
             objects,
-            replayer.volume,
-            replayer.keyframes.keyframes(),
-            frame_counts=frame_counts,
+            replayer.session.volume,
+            replayer.session.keyframe_store.keyframes(),
+            frame_counts={k: int(v) for k, v in sorted(counts.items())},
             extra=run,
         )
-        return ReplayResult(objects, summary, replayer.counts, error)
+        return ReplayResult(objects, summary, counts, error)
     finally:
         source.close()
 
@@ -442,7 +427,7 @@ def _fuse_one(replayer: Replayer, frame, out_bag) -> bool:
     config = replayer.config
     if not replayer.fuse(frame):
         return False
-    fused = replayer.counts['frames fused']
+    fused = replayer.session.frames_fused
     if config.complete_every and fused % config.complete_every == 0:
         objects = replayer.complete()
         if out_bag is not None:

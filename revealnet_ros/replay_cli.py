@@ -3,10 +3,17 @@
 
 Needs no ROS install (rosbags reads MCAP and sqlite3 bags). Exit status 0 on success, 1 when the
 bag is damaged part way (outputs written from the frames read before the damage), 2 on errors
-that leave no output.
+that leave no output. Options that mirror a setting default to None = the config's default.
 """
 
 import sys
+
+from revealnet_core.fusion.tsdf import TSDFConfig
+from revealnet_core.geometry.augmentation import AUGMENTATION_COUNTS
+from revealnet_core.inference.predictor import InferenceConfig
+from revealnet_core.model.detection_config import DetectionConfig
+from revealnet_core.settings import option_help, with_values
+from revealnet_ros.frame_sync import SyncConfig
 
 
 def add_arguments(parser) -> None:
@@ -17,21 +24,8 @@ def add_arguments(parser) -> None:
     topics = parser.add_argument_group('topics (default: found by type and name)')
     for role in ('color', 'depth', 'camera-info', 'pose'):
         topics.add_argument(f'--{role}-topic', default=None, metavar='TOPIC')
-    model = parser.add_argument_group('completion')
-    model.add_argument(
-        '--weights', default=None, metavar='PATH', help='checkpoint (default: the shipped weights)'
-    )
-    model.add_argument('--device', default='cpu', help="torch device, e.g. 'cpu', 'cuda'")
-    model.add_argument('--score-threshold', type=float, default=0.5)
-    model.add_argument(
-        '--augmentations',
-        type=int,
-        default=8,
-        choices=(1, 2, 4, 8),
-        help='network passes on flipped / rotated copies of the scene, fused '
-        '(default 8; 1 is ~8x faster)',
-    )
-    model.add_argument(
+    add_completion_arguments(parser)
+    parser.add_argument(
         '--complete-every',
         type=int,
         default=0,
@@ -42,15 +36,11 @@ def add_arguments(parser) -> None:
     fusion.add_argument(
         '--voxel-size-m', type=float, default=None, help="TSDF voxel size (default: the model's)"
     )
-    fusion.add_argument('--min-depth-m', type=float, default=0.1)
-    fusion.add_argument('--max-depth-m', type=float, default=4.0)
-    fusion.add_argument('--max-memory-mb', type=float, default=4096.0)
-    fusion.add_argument(
-        '--slop-s',
-        type=float,
-        default=0.02,
-        help='max timestamp difference of depth, colour and pose',
-    )
+    for name in ('min_depth_m', 'max_depth_m', 'max_memory_mb'):
+        fusion.add_argument(
+            '--' + name.replace('_', '-'), type=float, help=option_help(TSDFConfig, name)
+        )
+    fusion.add_argument('--slop-s', type=float, help=option_help(SyncConfig, 'slop_s'))
     fusion.add_argument('--max-frames', type=int, default=None)
     fusion.add_argument(
         '--no-undistort', action='store_true', help='fuse distorted images as they are'
@@ -69,22 +59,60 @@ def add_arguments(parser) -> None:
     parser.add_argument('--no-progress', action='store_true')
 
 
+def add_completion_arguments(parser) -> None:
+    """``--weights``, ``--device``, ``--score-threshold``, ``--augmentations`` (replay, demo)."""
+    model = parser.add_argument_group('completion')
+    model.add_argument(
+        '--weights', default=None, metavar='PATH', help='checkpoint (default: the shipped weights)'
+    )
+    model.add_argument('--device', help=option_help(InferenceConfig, 'device'))
+    model.add_argument(
+        '--score-threshold', type=float, help=option_help(DetectionConfig, 'score_threshold')
+    )
+    model.add_argument(
+        '--augmentations',
+        type=int,
+        choices=AUGMENTATION_COUNTS,
+        help=option_help(InferenceConfig, 'augmentations'),
+    )
+
+
+def inference_config(args) -> InferenceConfig:
+    """The ``InferenceConfig`` of the completion options (None = the config's default)."""
+    config = InferenceConfig()
+    detection = with_values(config.detection, score_threshold=args.score_threshold)
+    return with_values(
+        config,
+        weights_path=args.weights,
+        device=args.device,
+        augmentations=args.augmentations,
+        detection=detection,
+    )
+
+
 def config_from_args(args):
     from revealnet_ros.replay import ReplayConfig
 
-    return ReplayConfig(
+    base = ReplayConfig()
+    session = base.session
+    tsdf = with_values(
+        session.tsdf,
+        min_depth_m=args.min_depth_m,
+        max_depth_m=args.max_depth_m,
+        max_memory_mb=args.max_memory_mb,
+    )
+    fusion = with_values(session.fusion, undistort=False if args.no_undistort else None)
+    return with_values(
+        base,
         color_topic=args.color_topic,
         depth_topic=args.depth_topic,
         camera_info_topic=args.camera_info_topic,
         pose_topic=args.pose_topic,
+        session=with_values(session, tsdf=tsdf, fusion=fusion),
+        sync=with_values(base.sync, slop_s=args.slop_s),
         voxel_size_m=args.voxel_size_m,
-        min_depth_m=args.min_depth_m,
-        max_depth_m=args.max_depth_m,
-        max_memory_mb=args.max_memory_mb,
-        slop_s=args.slop_s,
         complete_every=args.complete_every,
         max_frames=args.max_frames,
-        undistort=not args.no_undistort,
         world_frame=args.world_frame,
         out_bag=args.out_bag,
         progress=not args.no_progress,
@@ -94,20 +122,13 @@ def config_from_args(args):
 def run(args) -> int:
     import logging
 
-    from revealnet_core.inference import InferenceConfig, RevealNetPredictor
+    from revealnet_core.inference import RevealNetPredictor
     from revealnet_ros.replay import frame_stats, run_replay
 
     logging.basicConfig(level=logging.INFO, format='%(levelname)s %(name)s: %(message)s')
     try:
         config = config_from_args(args)
-        predictor = RevealNetPredictor(
-            InferenceConfig(
-                weights_path=args.weights,
-                device=args.device,
-                score_threshold=args.score_threshold,
-                augmentations=args.augmentations,
-            )
-        )
+        predictor = RevealNetPredictor(inference_config(args))
         result = run_replay(args.bag, args.out, predictor, config)
     except (ValueError, FileNotFoundError) as err:
         print(f'revealnet replay: error: {err}', file=sys.stderr)

@@ -10,14 +10,28 @@ import os
 
 
 def add_arguments(parser) -> None:
+    from revealnet_core.data.synthetic.scene import SceneConfig
+
+    scene = SceneConfig()
     parser.add_argument('--split', required=True, choices=('train', 'val', 'test'))
     parser.add_argument('--scenes', type=int, required=True, help='number of scenes')
     parser.add_argument('--out', required=True, help='output directory (split subfolder added)')
     parser.add_argument(
         '--workers', type=int, default=os.cpu_count() or 1, help='processes (default: all cores)'
     )
-    parser.add_argument('--frames', type=int, default=None, help='frames per scene')
-    parser.add_argument('--filled', action='store_true', help='complete masks with interiors')
+    parser.add_argument(
+        '--frames',
+        type=int,
+        default=None,
+        help=f'frames rendered and fused per scene (default: {scene.num_frames})',
+    )
+    parser.add_argument(
+        '--filled',
+        action='store_true',
+        default=None,
+        help='complete masks with solid interiors '
+        f'(default: {"on" if scene.filled_gt else "off"})',
+    )
 
 
 def _init_worker() -> None:
@@ -92,18 +106,17 @@ def generate_split(
 
 
 def run(args) -> int:
-    import dataclasses
-
     from revealnet_core.data.synthetic.scene import SceneConfig
+    from revealnet_core.settings import with_values
 
     if args.scenes < 0:
         print(f'--scenes must be >= 0, got {args.scenes}')
         return 2
-    config = SceneConfig()
-    if args.frames is not None:
-        config = dataclasses.replace(config, num_frames=args.frames)
-    if args.filled:
-        config = dataclasses.replace(config, filled_gt=True)
+    try:
+        config = with_values(SceneConfig(), num_frames=args.frames, filled_gt=args.filled)
+    except ValueError as e:
+        print(e)
+        return 2
     stats = generate_split(args.split, args.scenes, args.out, args.workers, config)
     print(
         f'wrote {stats["written"]} scenes, skipped {stats["skipped"]} existing, '

@@ -1,15 +1,20 @@
 """``revealnet show SCENE.npz --out PNG``: a colour keyframe, the partial scan, the complete GT."""
 
+MAX_POINTS = 20000  # points drawn per 3D panel
+
 
 def add_arguments(parser) -> None:
     parser.add_argument('scene', help='scene sample (.npz) written by revealnet generate')
     parser.add_argument('--out', required=True, help='PNG file to write')
     parser.add_argument(
-        '--max-points', type=int, default=20000, help='points drawn per 3D panel (subsampled)'
+        '--max-points',
+        type=int,
+        default=None,
+        help=f'points drawn per 3D panel, subsampled (default: {MAX_POINTS})',
     )
 
 
-def render_overview(sample, out_path: str, max_points: int = 20000) -> None:
+def render_overview(sample, out_path: str, max_points: int = MAX_POINTS) -> None:
     """Write a three-panel PNG of ``sample`` (``SceneSample``) to ``out_path``."""
     import matplotlib
 
@@ -95,6 +100,7 @@ def run(args) -> int:
     except ValueError as exc:
         print(f'error: {exc}')
         return 1
-    render_overview(sample, args.out, args.max_points)
+    max_points = MAX_POINTS if args.max_points is None else args.max_points
+    render_overview(sample, args.out, max_points)
     print(f'wrote {args.out}')
     return 0

@@ -11,6 +11,7 @@ subfolders when several checkpoints are compared). The last printed line is
 """
 
 import argparse
+from dataclasses import replace
 import json
 import math
 import os
@@ -21,8 +22,19 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 SHIPPED_LABEL = 'RevealNet (shipped)'
 
+# The predictor's minimum score when evaluating: mAP integrates the whole precision-recall curve,
+# so low-scoring detections are kept (the node, the replay tool and the demo report at
+# DetectionConfig.score_threshold).
+EVALUATION_SCORE_THRESHOLD = 0.05
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from revealnet_core.evaluation.accumulator import EvaluationConfig
+    from revealnet_core.geometry.augmentation import AUGMENTATION_COUNTS
+    from revealnet_core.inference import InferenceConfig
+    from revealnet_core.model.detection_config import DetectionConfig
+    from revealnet_core.settings import option_help
+
     parser.add_argument(
         '--data',
         default=None,
@@ -55,7 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar='NAME',
         help='table row names, one per checkpoint (default: file names)',
     )
-    parser.add_argument('--device', default='cpu', help='torch device (default: cpu)')
+    parser.add_argument('--device', help=option_help(InferenceConfig, 'device'))
     parser.add_argument(
         '--out',
         default=None,
@@ -72,27 +84,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--score-threshold',
         type=float,
-        default=0.05,
-        help="predictor's minimum score (default 0.05: mAP needs the full "
-        'precision-recall curve; the node and replay report at 0.5)',
+        help=option_help(DetectionConfig, 'score_threshold', EVALUATION_SCORE_THRESHOLD)
+        + ': low, since mAP needs the whole precision-recall curve (the node reports at '
+        f'{DetectionConfig().score_threshold:g})',
     )
     parser.add_argument(
         '--augmentations',
         type=int,
-        default=None,
-        choices=(1, 2, 4, 8),
-        help='network passes on flipped / rotated copies of each scene, fused '
-        "(default: InferenceConfig's, 8; 1 is ~8x faster)",
+        choices=AUGMENTATION_COUNTS,
+        help=option_help(InferenceConfig, 'augmentations'),
     )
     parser.add_argument(
         '--max-objects',
         type=int,
-        default=None,
         metavar='N',
-        help="predictor's maximum objects per scene (default: InferenceConfig's)",
+        help=option_help(DetectionConfig, 'max_objects'),
     )
     parser.add_argument(
-        '--iou-threshold', type=float, default=0.5, help='IoU needed for a match (default: 0.5)'
+        '--iou-threshold',
+        type=float,
+        help=f'IoU needed for a match (default: {EvaluationConfig().iou_threshold:g})',
     )
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
 
@@ -340,22 +351,26 @@ def run(args: argparse.Namespace) -> int:
     from revealnet_core.data.sample import load_sample
     from revealnet_core.evaluation.accumulator import EvaluationConfig
     from revealnet_core.inference import InferenceConfig, RevealNetPredictor
+    from revealnet_core.settings import with_values
 
+    score_threshold = args.score_threshold
+    if score_threshold is None:
+        score_threshold = EVALUATION_SCORE_THRESHOLD
     try:
-        config = EvaluationConfig(iou_threshold=args.iou_threshold)
+        config = with_values(EvaluationConfig(), iou_threshold=args.iou_threshold)
+        inference = InferenceConfig()
+        detection = with_values(
+            inference.detection, score_threshold=score_threshold, max_objects=args.max_objects
+        )
+        inference = with_values(
+            inference, device=args.device, augmentations=args.augmentations, detection=detection
+        )
     except ValueError as e:
         return fail(str(e))
     predictors = {}
     for label, path in zip(labels, weights):
-        options = {'weights_path': path, 'device': args.device}
-        if args.score_threshold is not None:
-            options['score_threshold'] = args.score_threshold
-        if args.max_objects is not None:
-            options['max_objects'] = args.max_objects
-        if args.augmentations is not None:
-            options['augmentations'] = args.augmentations
         try:
-            predictors[label] = RevealNetPredictor(InferenceConfig(**options))
+            predictors[label] = RevealNetPredictor(replace(inference, weights_path=path))
         except (OSError, ValueError, RuntimeError, KeyError) as e:
             return fail(f'cannot load weights {path or "(shipped default)"}: {e}')
     try:

@@ -1,7 +1,7 @@
 """
 Pure metric functions for semantic instance completion, 3D detection and instance segmentation.
 
-The paper's metric (section 6; DESIGN.md "Evaluation"): mAP at IoU 0.5, per class and averaged
+The paper's metric (section 6; docs/DESIGN.md "Evaluation"): mAP at IoU 0.5, per class and averaged
 over the classes that have ground truth, for three tasks that differ only in the IoU used:
 
 - ``completion``: 3D IoU of the predicted complete mask vs the ground-truth complete mask;
@@ -21,8 +21,9 @@ is left out of the mean.
 
 Masks are compared on the global voxel lattice: a mask is a :class:`LatticeMask`, a local boolean
 grid plus the global lattice index of its voxel ``(0, 0, 0)``, i.e. ``round(origin_m /
-voxel_size_m)`` (every grid is lattice aligned, DESIGN.md). IoU counts overlap with dense slices of
-the two masks' common bounding region, never a Python loop over voxels.
+voxel_size_m)`` (every grid is lattice aligned: docs/DESIGN.md "Frames, grids and units"). IoU
+counts overlap with dense slices of the two masks' common bounding region, never a Python loop
+over voxels.
 
 Functions return plain numbers and numpy arrays; metric dictionaries are ``dict[str, float]``
 with values in [0, 1] (tables print percent).

@@ -13,30 +13,37 @@ import torch
 
 from revealnet_core.geometry import check_intrinsics, check_rigid
 from revealnet_core.objects import Keyframes
+from revealnet_core.settings import setting, validate
 
 
 @dataclass(frozen=True)
 class KeyframeConfig:
     """Keyframe store parameters."""
 
-    max_keyframes: int = 60
-    image_width: int = 160  # stored resolution; K is scaled to it
-    image_height: int = 120
-    min_translation_m: float = 0.25  # a new frame is kept if it is at least this far ...
-    min_rotation_deg: float = 15.0  # ... or this rotated from every kept frame
+    max_keyframes: int = setting(
+        60, 'Colour keyframes kept for the network colour stream.', low=1, high=10000
+    )
+    image_width: int = setting(
+        160, 'Keyframes are stored resized to this width (pixels; K is scaled).', low=8, high=8192
+    )
+    image_height: int = setting(
+        120, 'Keyframes are stored resized to this height (pixels).', low=8, high=8192
+    )
+    min_translation_m: float = setting(
+        0.25,
+        'A frame becomes a keyframe when the camera moved at least this far (metres) ...',
+        low=0.0,
+        high=100.0,
+    )
+    min_rotation_deg: float = setting(
+        15.0,
+        '... or turned at least this much (degrees) from every kept keyframe.',
+        low=0.0,
+        high=180.0,
+    )
 
     def __post_init__(self):
-        if self.max_keyframes < 1:
-            raise ValueError(f'max_keyframes must be >= 1, got {self.max_keyframes}')
-        if self.image_width < 1 or self.image_height < 1:
-            raise ValueError(
-                f'image size must be positive, got {self.image_width} x {self.image_height}'
-            )
-        if self.min_translation_m < 0 or self.min_rotation_deg < 0:
-            raise ValueError(
-                f'min_translation_m and min_rotation_deg must be >= 0, got '
-                f'{self.min_translation_m}, {self.min_rotation_deg}'
-            )
+        validate(self)
 
 
 def _to_numpy(x, name: str) -> np.ndarray:
@@ -129,7 +136,7 @@ class KeyframeStore:
         )
         if T.shape != (4, 4):
             raise ValueError(f'T_world_cam must have shape (4, 4), got {T.shape}')
-        check_rigid(torch.from_numpy(T))
+        check_rigid(T)
 
         if self._T:
             dt, angle = pose_distances(T[None], np.stack(self._T))

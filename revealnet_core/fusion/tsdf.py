@@ -30,6 +30,7 @@ from revealnet_core.fusion import cpu_kernels
 from revealnet_core.fusion.culling import frustum_box, select_blocks, tile_max_pyramid, TILE_PX
 from revealnet_core.geometry import check_intrinsics, check_rigid, Grid
 from revealnet_core.objects import Keyframes
+from revealnet_core.settings import setting, validate
 
 CHUNK_VOXELS = 16  # the allocated block grows in lattice-aligned chunks of this size
 _TILE_PX = TILE_PX  # image tiles used to bound the frustum region of a frame
@@ -43,28 +44,36 @@ _FILE_VERSION = 1
 class TSDFConfig:
     """Fusion parameters (metres; truncation in voxels)."""
 
-    voxel_size_m: float = 0.0469
-    truncation_voxels: float = 3.0
-    min_depth_m: float = 0.1
-    max_depth_m: float = 4.0
-    max_weight: float = 64.0
+    voxel_size_m: float = setting(
+        0.0469, 'TSDF voxel edge length in metres (the paper uses 4.69 cm).', low=0.001, high=1.0
+    )
+    truncation_voxels: float = setting(
+        3.0, 'TSDF truncation distance in voxels.', low=0.5, high=32.0
+    )
+    min_depth_m: float = setting(
+        0.1, 'Depth readings closer than this (metres) are ignored.', low=0.0, high=100.0
+    )
+    max_depth_m: float = setting(
+        4.0, 'Depth readings farther than this (metres) are ignored.', low=0.01, high=100.0
+    )
+    max_weight: float = setting(
+        64.0, 'Cap of the per-voxel fusion weight (running average window).', low=1.0, high=1e6
+    )
     bounds_min_m: tuple[float, float, float] | None = None  # optional fixed region (world)
     bounds_max_m: tuple[float, float, float] | None = None
-    max_memory_mb: float = 4096.0  # cap on the volume's storage
+    max_memory_mb: float = setting(
+        4096.0,
+        'Volume memory cap in MiB; frames that would grow the volume past it are dropped.',
+        low=0.01,
+        high=1e7,
+    )
 
     def __post_init__(self):
-        if not self.voxel_size_m > 0:
-            raise ValueError(f'voxel_size_m must be positive, got {self.voxel_size_m}')
-        if not self.truncation_voxels > 0:
-            raise ValueError(f'truncation_voxels must be positive, got {self.truncation_voxels}')
+        validate(self)
         if not 0 < self.min_depth_m < self.max_depth_m:
             raise ValueError(
                 f'need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}'
             )
-        if not self.max_weight >= 1:
-            raise ValueError(f'max_weight must be >= 1, got {self.max_weight}')
-        if not self.max_memory_mb > 0:
-            raise ValueError(f'max_memory_mb must be positive, got {self.max_memory_mb}')
         if (self.bounds_min_m is None) != (self.bounds_max_m is None):
             raise ValueError('bounds_min_m and bounds_max_m must be given together')
         if self.bounds_min_m is not None:
@@ -126,23 +135,6 @@ def _to_float64(x, name: str) -> np.ndarray:
         return np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as e:
         raise ValueError(f'{name} must be a numeric array, got {type(x).__name__}') from e
-
-
-_BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
-_EYE3 = np.eye(3)
-
-
-def _is_rigid(T: np.ndarray, atol: float = 1e-4) -> bool:
-    """Same test as ``geometry.check_rigid`` (``np.allclose`` tolerances), without its overhead."""
-    if not np.isfinite(T).all():
-        return False
-    R = T[:3, :3]
-    # np.allclose(a, b, atol) is all(|a - b| <= atol + 1e-5 |b|).
-    return bool(
-        (np.abs(T[3] - _BOTTOM_ROW) <= atol + 1e-5 * _BOTTOM_ROW).all()
-        and (np.abs(R @ R.T - _EYE3) <= atol * 10 + 1e-5 * _EYE3).all()
-        and np.linalg.det(R) > 0
-    )
 
 
 @functools.cache
@@ -320,8 +312,7 @@ class TSDFVolume:
         T_np = _to_float64(T_world_cam, 'T_world_cam')
         if T_np.shape != (4, 4):
             raise ValueError(f'T_world_cam must have shape (4, 4), got {T_np.shape}')
-        if not _is_rigid(T_np):
-            check_rigid(torch.from_numpy(T_np))  # raises with the reason
+        check_rigid(T_np)
         col = None
         if color is not None:
             col = _as_tensor(color, 'color', self.device)

@@ -6,6 +6,7 @@ from revealnet_core.geometry.grid import Grid, voxel_centers, voxel_to_world, wo
 from revealnet_core.geometry.transforms import (
     check_rigid,
     invert_rigid,
+    is_rigid,
     matrix_from_quaternion,
     pose_matrix,
     transform_points,
@@ -18,6 +19,7 @@ __all__ = [
     'check_intrinsics',
     'check_rigid',
     'invert_rigid',
+    'is_rigid',
     'matrix_from_quaternion',
     'nms_3d',
     'pose_matrix',

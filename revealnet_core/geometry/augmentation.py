@@ -28,6 +28,10 @@ AUGMENTATIONS = (
     (True, 3),
 )
 
+# The valid numbers of test-time augmentation passes: a pass count n runs the first n of
+# AUGMENTATIONS, each rotation it uses both plain and flipped (n > 1).
+AUGMENTATION_COUNTS = (1, 2, 4, 8)
+
 
 def augmentation_matrix_vox(dims, flip_x: bool, quarter_turns: int) -> tuple[np.ndarray, tuple]:
     """

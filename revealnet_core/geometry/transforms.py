@@ -1,30 +1,54 @@
 """Rigid transforms as 4 x 4 matrices ``T_a_b`` mapping frame-b points into frame a."""
 
+import numpy as np
 import torch
 
+# The one tolerance of every rigid-transform check (fusion, keyframes, the node's poses):
+# element-wise |R R^T - I| and |last row - (0, 0, 0, 1)|. 1e-3 admits poses stored in float32 or
+# built from float32 quaternions (errors ~1e-7) and rejects a scale error of 0.05 % or more.
+RIGID_ATOL = 1e-3
 
-def check_rigid(T: torch.Tensor, atol: float = 1e-4) -> torch.Tensor:
-    """
-    Validate a rigid transform of shape ``(*, 4, 4)``.
+_BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
 
-    Raises ValueError on a wrong shape, non-finite entries, a last row other than ``0 0 0 1``
-    or a rotation block that is not orthonormal with determinant +1.
+
+def rigid_error(T) -> str | None:
     """
-    T = torch.as_tensor(T)
-    if T.ndim < 2 or tuple(T.shape[-2:]) != (4, 4):
-        raise ValueError(f'T must have shape (*, 4, 4), got {tuple(T.shape)}')
-    T = T if T.is_floating_point() else T.double()
-    if not torch.isfinite(T).all():
-        raise ValueError('T contains NaN or inf')
-    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=T.dtype, device=T.device)
-    if not torch.allclose(T[..., 3, :], bottom.expand_as(T[..., 3, :]), atol=atol):
-        raise ValueError(f'T last row must be [0, 0, 0, 1], got {T[..., 3, :].tolist()}')
-    R = T[..., :3, :3].double()
-    eye = torch.eye(3, dtype=R.dtype, device=R.device)
-    if not torch.allclose(R @ R.transpose(-1, -2), eye.expand_as(R), atol=atol * 10):
-        raise ValueError('T rotation block is not orthonormal (T is not rigid)')
-    if (torch.linalg.det(R) <= 0).any():
-        raise ValueError('T rotation block has determinant <= 0 (a reflection, not rigid)')
+    Why ``T`` (``(*, 4, 4)``, numpy or torch) is not a rigid transform, or None when it is.
+
+    Checks the shape, finiteness, the last row ``0 0 0 1`` and an orthonormal rotation block with
+    determinant +1, all within :data:`RIGID_ATOL`.
+    """
+    if isinstance(T, torch.Tensor):
+        T = T.detach().cpu().double().numpy()
+    try:
+        T = np.asarray(T, dtype=np.float64)
+    except (TypeError, ValueError):
+        return f'T must be a numeric array, got {type(T).__name__}'
+    if T.ndim < 2 or T.shape[-2:] != (4, 4):
+        return f'T must have shape (*, 4, 4), got {T.shape}'
+    if not np.isfinite(T).all():
+        return 'T contains NaN or inf'
+    if (np.abs(T[..., 3, :] - _BOTTOM_ROW) > RIGID_ATOL).any():
+        return f'T last row must be [0, 0, 0, 1], got {T[..., 3, :].tolist()}'
+    R = T[..., :3, :3]
+    if (np.abs(R @ np.swapaxes(R, -1, -2) - _EYE3) > RIGID_ATOL).any():
+        return 'T rotation block is not orthonormal (T is not rigid)'
+    if (np.linalg.det(R) <= 0).any():
+        return 'T rotation block has determinant <= 0 (a reflection, not rigid)'
+    return None
+
+
+def is_rigid(T) -> bool:
+    """True when ``T`` is a finite rigid transform (see :func:`rigid_error`)."""
+    return rigid_error(T) is None
+
+
+def check_rigid(T):
+    """Raise ValueError with the reason when ``T`` is not rigid (:func:`rigid_error`); return T."""
+    reason = rigid_error(T)
+    if reason is not None:
+        raise ValueError(reason)
     return T
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from revealnet_core.fusion.surface import observed_surface
-from revealnet_core.geometry.augmentation import AUGMENTATIONS
+from revealnet_core.geometry.augmentation import AUGMENTATION_COUNTS, AUGMENTATIONS
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.inference.tta import (
     augment_scene,
@@ -26,8 +26,10 @@ from revealnet_core.inference.tta import (
     pass_to_scene,
     PassDetections,
 )
+from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.network_input import network_input
 from revealnet_core.objects import CompletedObject, Keyframes
+from revealnet_core.settings import group, setting, validate
 
 DEFAULT_WEIGHTS = os.path.join(
     os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'weights', 'lite.pt'
@@ -36,23 +38,50 @@ DEFAULT_WEIGHTS = os.path.join(
 
 @dataclass(frozen=True)
 class InferenceConfig:
-    weights_path: str | None = None  # None = the shipped revealnet_core/weights/lite.pt
-    device: str = 'cpu'
-    score_threshold: float = 0.5  # minimum score of a detection (see mask_scoring)
-    max_views: int = 20  # keyframes back-projected per call (greedy coverage)
-    nms_iou: float = 0.3  # class-wise NMS of the final boxes
-    mask_box_weight: float = 0.75  # final box = (1 - w) regressed + w completed mask's box
-    mask_scoring: bool = True  # score = class probability x mean mask probability
-    recomplete: bool = True  # complete again on the mask-blended box (needs w > 0)
-    max_objects: int = 64
-    augmentations: int = 8  # passes on flipped / rotated copies, fused (1, 2, 4, 8)
-    cluster_iou: float = 0.4  # box IoU that fuses detections of different passes
+    """
+    How the predictor runs the network on a scene; ``detection`` post-processes each pass.
+
+    ``weights_path`` and ``device`` are read when the predictor is built; the other settings at
+    each :meth:`RevealNetPredictor.predict`, so they are live (a new config applies from the
+    next completion on). The detection settings sit at this config's level in flat names
+    (``inference.score_threshold``, not ``inference.detection.score_threshold``).
+    """
+
+    weights_path: str | None = setting(
+        None,
+        "Network checkpoint (.pt) to load; unset ('' or None) = the shipped weights "
+        '(revealnet_core/weights/lite.pt).',
+    )
+    device: str = setting('cpu', "Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...")
+    max_views: int = setting(
+        20,
+        'Most colour keyframes whose image features are back-projected into the scene per '
+        'completion (chosen to cover the observed surface); more views cost time and memory.',
+        low=1,
+        high=1000,
+        live=True,
+    )
+    augmentations: int = setting(
+        8,
+        'Network passes on flipped / rotated copies of the scene, whose detections are fused: '
+        '8 is the most accurate, 1 about 8x faster.',
+        choices=AUGMENTATION_COUNTS,
+        live=True,
+    )
+    cluster_iou: float = setting(
+        0.4,
+        'Detections of the same class from different passes whose boxes overlap by at least '
+        'this IoU are fused into one object (used with augmentations > 1).',
+        low=0.01,
+        high=1.0,
+        live=True,
+    )
+    detection: DetectionConfig = group(DetectionConfig, prefix='')
 
     def __post_init__(self):
-        if self.augmentations not in (1, 2, 4, 8):
-            raise ValueError(f'augmentations must be 1, 2, 4 or 8, got {self.augmentations}')
-        if not 0.0 < self.cluster_iou <= 1.0:
-            raise ValueError(f'cluster_iou must be in (0, 1], got {self.cluster_iou}')
+        if not isinstance(self.detection, DetectionConfig):
+            raise TypeError(f'detection must be a DetectionConfig, got {self.detection!r}')
+        validate(self)
 
 
 class RevealNetPredictor:
@@ -147,8 +176,9 @@ class RevealNetPredictor:
         ]
         if len(passes) > 1:
             det = fuse_passes(passes, self.config.cluster_iou)
-            keep = np.nonzero(det.scores >= self.config.score_threshold)[0]
-            keep = keep[: self.config.max_objects]
+            detection = self.config.detection
+            keep = np.nonzero(det.scores >= detection.score_threshold)[0]
+            keep = keep[: detection.max_objects]
         else:
             det = passes[0]
             keep = np.arange(len(det))
@@ -172,17 +202,7 @@ class RevealNetPredictor:
                 scene.keyframes, scene.grid.origin_m, scene.grid.voxel_size_m, self.device
             )
         x = torch.from_numpy(scene.input)[None].to(self.device)
-        c = self.config
-        det = self.model.detect(
-            x,
-            views,
-            c.score_threshold,
-            c.nms_iou,
-            c.max_objects,
-            c.mask_box_weight,
-            c.mask_scoring,
-            c.recomplete,
-        )
+        det = self.model.detect(x, views, self.config.detection)
         # The 'no completion' ablation has no probabilities: its masks are certain.
         probs = det.mask_probs or [m.float() for m in det.masks]
         return pass_to_scene(
@@ -250,7 +270,6 @@ def untrained_predictor(
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         model = build_model(LITE, DEFAULT_ANCHORS_VOX)
-    config = InferenceConfig(
-        device=str(device), score_threshold=score_threshold, max_objects=max_objects
-    )
+    detection = DetectionConfig(score_threshold=score_threshold, max_objects=max_objects)
+    config = InferenceConfig(device=str(device), detection=detection)
     return RevealNetPredictor.from_model(model, DEFAULT_ANCHORS_VOX, config)

@@ -1,11 +1,32 @@
 """``revealnet anchors``: k-means anchor sizes (voxels) of the boxes of a training split."""
 
+import inspect
+
+
+def _kmeans_defaults() -> dict:
+    """The defaults of :func:`kmeans_anchors`' options (the one source of ``--k``, ``--seed``)."""
+    from revealnet_core.model.anchors import kmeans_anchors
+
+    parameters = inspect.signature(kmeans_anchors).parameters
+    return {name: parameters[name].default for name in ('k', 'seed')}
+
 
 def add_arguments(parser) -> None:
+    defaults = _kmeans_defaults()
     parser.add_argument('--data', required=True, help='directory of training scenes (*.npz)')
     parser.add_argument('--out', required=True, help='anchors JSON to write')
-    parser.add_argument('--k', type=int, default=9, help='number of anchors (paper: 9)')
-    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument(
+        '--k',
+        type=int,
+        default=None,
+        help=f'number of anchors (default: {defaults["k"]}; paper: 9)',
+    )
+    parser.add_argument(
+        '--seed',
+        type=int,
+        default=None,
+        help=f'seed of the k-means++ initialisation (default: {defaults["seed"]})',
+    )
 
 
 def run(args) -> int:
@@ -19,7 +40,8 @@ def run(args) -> int:
     from revealnet_core.train import scene_paths
 
     sizes = box_sizes_from_samples(scene_paths(args.data))
-    anchors = kmeans_anchors(sizes, args.k, seed=args.seed)
+    given = {'k': args.k, 'seed': args.seed}
+    anchors = kmeans_anchors(sizes, **{n: v for n, v in given.items() if v is not None})
     save_anchors(args.out, anchors, LITE.voxel_size_m)
     small, _ = split_anchors(anchors, LITE.voxel_size_m, LITE.large_anchor_m)
     for a, is_small in zip(anchors, small):

@@ -21,6 +21,7 @@ from revealnet_core.model.anchors import split_anchors
 from revealnet_core.model.backbone import Backbone
 from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, surface_candidates
 from revealnet_core.model.config import ModelConfig
+from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.heads import box_crop_bounds, ClassificationHead, CompletionHead
 from revealnet_core.model.roi import roi_pool_3d
 from revealnet_core.model.rpn import (
@@ -233,29 +234,25 @@ class RevealNet(nn.Module):
         self,
         x: torch.Tensor,
         views: ColorViews | None = None,
-        score_threshold: float = 0.5,
-        nms_iou: float = 0.3,
-        max_detections: int = 64,
-        mask_box_weight: float = 0.0,
-        mask_scoring: bool = False,
-        recomplete: bool = False,
+        config: DetectionConfig = DetectionConfig(),
     ) -> Detections:
         """
         Detect and complete the objects of one scene (class-wise NMS on refined boxes).
 
-        With the completion head, each final box is ``(1 - mask_box_weight) * regressed box +
-        mask_box_weight * box of its completed mask`` (:func:`mask_box`; the mask is left as
-        predicted; an empty mask keeps the regressed box). With ``mask_scoring`` a detection's
-        score is its class probability times the mean occupancy probability of its mask's
-        voxels (0 for an empty mask), and detections below ``score_threshold`` after that are
-        dropped: a confident, well-localised object gets a confident mask. With ``recomplete``
-        (and ``mask_box_weight > 0``) the completion head runs a second time, on the boxes
-        moved towards their first masks, and those second masks are the output (the final box
-        is blended with the second mask's box; the scores stay those of the first pass): the
-        first crop, from a regressed box, can cut off part of the object.
+        ``config`` sets the post-processing; its defaults are the predictor's. Detections
+        scoring below ``score_threshold`` are dropped and class-wise NMS at ``nms_iou`` keeps at
+        most ``max_objects``. With the completion head, each final box is
+        ``(1 - mask_box_weight) * regressed box + mask_box_weight * box of its completed mask``
+        (:func:`mask_box`; the mask is left as predicted; an empty mask keeps the regressed
+        box). With ``mask_scoring`` a detection's score is its class probability times the mean
+        occupancy probability of its mask's voxels (0 for an empty mask), and detections below
+        ``score_threshold`` after that are dropped: a confident, well-localised object gets a
+        confident mask. With ``recomplete`` (and ``mask_box_weight > 0``) the completion head
+        runs a second time, on the boxes moved towards their first masks, and those second
+        masks are the output (the final box is blended with the second mask's box; the scores
+        stay those of the first pass): the first crop, from a regressed box, can cut off part of
+        the object.
         """
-        if not 0.0 <= mask_box_weight <= 1.0:
-            raise ValueError(f'mask_box_weight must be in [0, 1], got {mask_box_weight}')
         cfg = self.config
         dims = tuple(x.shape[2:])
         feats = self.features(x, views)
@@ -275,7 +272,8 @@ class RevealNet(nn.Module):
         refined = decode_deltas(cls_deltas[torch.arange(classes.numel()), classes], proposals)
         hi = torch.as_tensor([float(d) for d in dims], device=x.device).repeat(2)
         refined = torch.minimum(refined.clamp(min=0), hi)
-        ok = (scores >= score_threshold) & ((refined[:, 3:] - refined[:, :3]) >= 1).all(dim=1)
+        big_enough = ((refined[:, 3:] - refined[:, :3]) >= 1).all(dim=1)
+        ok = (scores >= config.score_threshold) & big_enough
         refined, scores, classes = refined[ok], scores[ok], classes[ok]
         # Class-wise NMS: shift each class far apart along x so boxes of different classes
         # never overlap.
@@ -283,28 +281,28 @@ class RevealNet(nn.Module):
         keep = nms_3d(
             refined + torch.cat([shift, shift.new_zeros(shift.shape[0], 2)] * 2, 1),
             scores,
-            nms_iou,
-            max_keep=max_detections,
+            config.nms_iou,
+            max_keep=config.max_objects,
         )
         refined, scores, classes = refined[keep], scores[keep], classes[keep]
         masks, offsets, probs = [], [], []
         if self.completion_head is not None and cfg.use_completion:
             masks, offsets, probs, maskness = self._complete(
-                feats['f5'], refined, classes, dims, mask_scoring
+                feats['f5'], refined, classes, dims, config.mask_scoring
             )
-            if mask_scoring and masks:
+            if config.mask_scoring and masks:
                 scores = scores * torch.stack(maskness).to(scores.dtype)
-                keep = torch.nonzero(scores >= score_threshold, as_tuple=False)[:, 0]
+                keep = torch.nonzero(scores >= config.score_threshold, as_tuple=False)[:, 0]
                 keep = keep[torch.argsort(scores[keep], descending=True)].tolist()
                 refined, scores, classes = refined[keep], scores[keep], classes[keep]
                 masks = [masks[k] for k in keep]
                 offsets = [offsets[k] for k in keep]
                 probs = [probs[k] for k in keep]
-            if mask_box_weight > 0 and masks:
-                refined = _blend_mask_boxes(refined, masks, offsets, mask_box_weight)
-                if recomplete:
+            if config.mask_box_weight > 0 and masks:
+                refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
+                if config.recomplete:
                     masks, offsets, probs, _ = self._complete(feats['f5'], refined, classes, dims)
-                    refined = _blend_mask_boxes(refined, masks, offsets, mask_box_weight)
+                    refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
             surface = torch.from_numpy(

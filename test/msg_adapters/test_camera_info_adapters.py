@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from msg_adapters.camera_info import (
-    _cached_maps,
     camera_info_from_intrinsics,
     intrinsics_from_camera_info,
     undistort_image,
 )
 from msg_adapters.types import rclpy_types, rosbags_types
+from revealnet_core.geometry.camera_model import _cached_maps
 
 K = np.array([[80.0, 0.0, 39.5], [0.0, 82.0, 29.5], [0.0, 0.0, 1.0]])
 W, H = 80, 60

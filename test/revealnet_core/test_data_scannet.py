@@ -1,6 +1,7 @@
 """ScanNet .sens and Scan2CAD readers on tiny files written in their layouts."""
 
 import json
+import os
 import struct
 import zlib
 
@@ -23,7 +24,9 @@ from revealnet_core.data.scannet import (
 from revealnet_core.data.synthetic.sensor import FrameRenderer
 from revealnet_core.data.synthetic.trajectory import look_at
 
-EXAMPLE = '/work/shared/data/scan2cad_example_annotation.json'
+EXAMPLE = os.path.join(
+    os.path.dirname(os.path.abspath(__file__)), '..', 'data', 'scan2cad_example_annotation.json'
+)
 K = np.array([[50.0, 0, 15.5], [0, 50.0, 11.5], [0, 0, 1]])
 
 

@@ -197,3 +197,28 @@ def test_cli_errors_name_the_path(tmp_path, capsys):
 
 def test_registered_as_revealnet_evaluate():
     assert SUBCOMMANDS['evaluate'][0] == 'revealnet_core.evaluation.evaluate_cli'
+
+
+def test_options_default_to_the_configs(tmp_path, capsys):
+    from revealnet_core.evaluation.accumulator import EvaluationConfig
+    from revealnet_core.inference import InferenceConfig
+
+    parser = argparse.ArgumentParser(prog='revealnet evaluate')
+    evaluate_cli.add_arguments(parser)
+    args = parser.parse_args([])
+    for name in ('device', 'augmentations', 'max_objects', 'score_threshold', 'iou_threshold'):
+        assert getattr(args, name) is None, name  # None = the config's default
+    text = ' '.join(parser.format_help().split())
+    inference = InferenceConfig()
+    assert f'(default: {inference.device})' in text
+    assert f'(default: {inference.augmentations})' in text
+    assert f'(default: {inference.detection.max_objects})' in text
+    assert f'(default: {EvaluationConfig().iou_threshold:g})' in text
+    assert f'(default: {evaluate_cli.EVALUATION_SCORE_THRESHOLD:g})' in text
+    # A value out of a setting's range is an error naming the option's field.
+    (tmp_path / 'test').mkdir()
+    (tmp_path / 'test' / 'scene_0.npz').write_bytes(b'')
+    assert evaluate(['--data-root', str(tmp_path), '--max-objects', '0']) == 2
+    assert 'max_objects must be in [1, 1000], got 0' in capsys.readouterr().err
+    assert evaluate(['--data-root', str(tmp_path), '--score-threshold', '2']) == 2
+    assert 'score_threshold must be in [0, 1]' in capsys.readouterr().err

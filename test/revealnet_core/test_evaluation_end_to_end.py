@@ -13,7 +13,10 @@ from revealnet_core.evaluation import evaluate_cli
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.inference import InferenceConfig, RevealNetPredictor, untrained_predictor
 from revealnet_core.model.checkpoint import save_checkpoint
+from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.objects import Keyframes
+
+pytestmark = pytest.mark.slow
 
 VOXEL_M = 0.0469
 
@@ -64,7 +67,10 @@ def setup(tmp_path_factory):
     # The predictor the CLI builds from the checkpoint; each scene's ground truth is its
     # top-scoring object, so every metric of that class must be 100 and the others '-'.
     predictor = RevealNetPredictor(
-        InferenceConfig(weights_path=str(weights), score_threshold=0.0, max_objects=4)
+        InferenceConfig(
+            weights_path=str(weights),
+            detection=DetectionConfig(score_threshold=0.0, max_objects=4),
+        )
     )
     scenes, first_classes = [], []
     for i in range(2):

@@ -1,5 +1,7 @@
 """Checkpoints and the inference API (untrained network: plumbing, not quality)."""
 
+import inspect
+import math
 import os
 
 import numpy as np
@@ -21,9 +23,11 @@ from revealnet_core.model.checkpoint import (
     save_checkpoint,
 )
 from revealnet_core.model.config import get_config
+from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.network_input import network_input
-from revealnet_core.model.revealnet import build_model
+from revealnet_core.model.revealnet import build_model, RevealNet
 from revealnet_core.objects import Keyframes
+from revealnet_core.settings import settings_of
 
 
 class _Evil:
@@ -83,12 +87,15 @@ def test_bad_weights_files_name_the_path(tmp_path):
         load_checkpoint(str(truncated))
 
 
+@pytest.mark.slow
 def test_predictor_from_checkpoint_equals_in_memory(tmp_path):
     pred = untrained_predictor(max_objects=4)
     path = str(tmp_path / 'w.pt')
     save_checkpoint(path, pred.model, pred.anchors_vox)
     loaded = RevealNetPredictor(
-        InferenceConfig(weights_path=path, score_threshold=0.0, max_objects=4)
+        InferenceConfig(
+            weights_path=path, detection=DetectionConfig(score_threshold=0.0, max_objects=4)
+        )
     )
     tsdf, known = _room()
     grid = Grid((0.0469 * 3, -0.0469 * 2, 0.0), 0.0469, tsdf.shape)
@@ -97,6 +104,7 @@ def test_predictor_from_checkpoint_equals_in_memory(tmp_path):
     assert [o.summary() for o in a] == [o.summary() for o in b]
 
 
+@pytest.mark.slow
 def test_untrained_predictor_objects_are_consistent():
     pred = untrained_predictor(max_objects=5)
     again = untrained_predictor(max_objects=5)
@@ -134,3 +142,53 @@ def test_predict_validates_inputs():
         network_input(tsdf, known[:-1])
     x = network_input(np.array([[[5.0, -0.5]]]), np.array([[[True, False]]]))
     np.testing.assert_array_equal(x, [[[[3.0, -3.0]]], [[[1.0, 0.0]]]])
+
+
+def test_detect_defaults_are_the_predictors():
+    # bench/model.py and every direct caller of detect time and test the predictor's path.
+    default = inspect.signature(RevealNet.detect).parameters['config'].default
+    assert default == InferenceConfig().detection == DetectionConfig()
+    assert untrained_predictor(score_threshold=0.25, max_objects=3).config.detection == (
+        DetectionConfig(score_threshold=0.25, max_objects=3)
+    )
+
+
+@pytest.mark.parametrize(
+    'config_type, name, value',
+    [
+        (DetectionConfig, 'score_threshold', 1.5),
+        (DetectionConfig, 'score_threshold', -0.1),
+        (DetectionConfig, 'score_threshold', math.nan),
+        (DetectionConfig, 'nms_iou', 1.01),
+        (DetectionConfig, 'max_objects', 0),
+        (DetectionConfig, 'max_objects', 1001),
+        (DetectionConfig, 'mask_box_weight', 1.5),
+        (DetectionConfig, 'mask_box_weight', -0.25),
+        (InferenceConfig, 'max_views', 0),
+        (InferenceConfig, 'augmentations', 3),
+        (InferenceConfig, 'cluster_iou', 0.0),
+        (InferenceConfig, 'cluster_iou', 1.5),
+    ],
+)
+def test_out_of_range_settings_name_the_field(config_type, name, value):
+    with pytest.raises(ValueError, match=f'^{name} must '):
+        config_type(**{name: value})
+
+
+def test_inference_settings_are_described():
+    # The node exposes them as ROS parameters: each has a description, its default is valid.
+    for config_type in (DetectionConfig, InferenceConfig):
+        described = settings_of(config_type)
+        assert described and all(meta.description.strip() for _, meta in described)
+    names = {f.name for f, _ in settings_of(InferenceConfig)}
+    assert names == {'weights_path', 'device', 'max_views', 'augmentations', 'cluster_iou'}
+    assert {f.name for f, _ in settings_of(DetectionConfig)} == {
+        'score_threshold',
+        'nms_iou',
+        'max_objects',
+        'mask_box_weight',
+        'mask_scoring',
+        'recomplete',
+    }
+    with pytest.raises(TypeError, match='detection must be a DetectionConfig'):
+        InferenceConfig(detection={'score_threshold': 0.1})

@@ -1,5 +1,6 @@
 """Unit tests of the RevealNet parts against naive references and hand-computed values."""
 
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -18,6 +19,7 @@ from revealnet_core.model.anchors import (
 )
 from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, surface_candidates
 from revealnet_core.model.config import get_config, LITE, ModelConfig, PAPER
+from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.heads import box_crop_bounds, CompletionHead
 from revealnet_core.model.revealnet import _blend_mask_box, build_model, mask_box, Targets
 from revealnet_core.model.roi import roi_pool_3d
@@ -28,6 +30,15 @@ from revealnet_core.model.rpn import (
     match_anchors,
     sample_labels,
 )
+
+# Every score kept, regressed boxes, class scores, one completion: the parts tested one by one.
+PLAIN = DetectionConfig(
+    score_threshold=0.0, mask_box_weight=0.0, mask_scoring=False, recomplete=False
+)
+
+
+def _plain(**changes) -> DetectionConfig:
+    return replace(PLAIN, **changes)
 
 
 def _tiny_views(V=3, H=12, W=16, seed=0):
@@ -304,6 +315,7 @@ def _views_for(dims, origin=(0.0, 0.0, 0.0), vs=0.0469, V=3):
     )
 
 
+@pytest.mark.slow
 def test_gradients_reach_every_parameter():
     torch.manual_seed(0)
     cfg = get_config('lite', surface_band_vox=4.0, depth_tolerance_vox=40.0)
@@ -331,7 +343,7 @@ def test_detect_any_size(dims):
     x = torch.full((1, 2, *dims), 3.0)
     x[0, 1] = 1
     x[0, 0, :, :, 1] = 0
-    det = model.detect(x, _views_for(dims), score_threshold=0.0, max_detections=5)
+    det = model.detect(x, _views_for(dims), _plain(max_objects=5))
     assert 0 < det.boxes_vox.shape[0] <= 5
     assert (det.boxes_vox[:, :3] >= 0).all()
     assert (det.boxes_vox[:, 3:] <= torch.tensor(dims, dtype=torch.float32)).all()
@@ -352,13 +364,14 @@ def test_mask_box_spans_the_centres_of_the_extreme_voxels():
     assert mask_box(torch.zeros(2, 2, 2, dtype=torch.bool), [0, 0, 0]) is None
 
 
+@pytest.mark.slow
 def test_detect_moves_boxes_towards_the_completed_masks():
     torch.manual_seed(0)
     model = build_model(LITE, DEFAULT_ANCHORS_VOX).eval()
     x, _ = _scene()
-    base = model.detect(x, None, score_threshold=0.0, max_detections=5)
-    full = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=1.0)
-    half = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.5)
+    base = model.detect(x, None, _plain(max_objects=5))
+    full = model.detect(x, None, _plain(max_objects=5, mask_box_weight=1.0))
+    half = model.detect(x, None, _plain(max_objects=5, mask_box_weight=0.5))
     assert base.boxes_vox.shape[0] > 0 and any(bool(m.any()) for m in base.masks)
     for k, (mask, lo) in enumerate(zip(full.masks, full.offsets)):
         assert torch.equal(mask, base.masks[k])
@@ -372,18 +385,17 @@ def test_detect_moves_boxes_towards_the_completed_masks():
         assert torch.allclose(full.boxes_vox[k], expect)
         assert torch.allclose(half.boxes_vox[k], 0.5 * (expect + base.boxes_vox[k]))
     with pytest.raises(ValueError, match='mask_box_weight'):
-        model.detect(x, None, mask_box_weight=1.5)
+        model.detect(x, None, DetectionConfig(mask_box_weight=1.5))
 
 
+@pytest.mark.slow
 def test_recomplete_completes_again_on_the_blended_boxes():
     torch.manual_seed(0)
     model = build_model(LITE, DEFAULT_ANCHORS_VOX).eval()
     x, _ = _scene()
     dims = tuple(x.shape[2:])
-    once = model.detect(x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.75)
-    twice = model.detect(
-        x, None, score_threshold=0.0, max_detections=5, mask_box_weight=0.75, recomplete=True
-    )
+    once = model.detect(x, None, _plain(max_objects=5, mask_box_weight=0.75))
+    twice = model.detect(x, None, _plain(max_objects=5, mask_box_weight=0.75, recomplete=True))
     assert torch.equal(once.scores, twice.scores) and torch.equal(once.classes, twice.classes)
     with torch.no_grad():
         f5 = model.features(x, None)['f5']
@@ -400,17 +412,18 @@ def test_recomplete_completes_again_on_the_blended_boxes():
         moved += int(twice.offsets[k] != once.offsets[k])
     assert moved > 0
     # Without the mask box there is nothing to complete again on.
-    plain = model.detect(x, None, score_threshold=0.0, max_detections=5, recomplete=True)
-    base = model.detect(x, None, score_threshold=0.0, max_detections=5)
+    plain = model.detect(x, None, _plain(max_objects=5, recomplete=True))
+    base = model.detect(x, None, _plain(max_objects=5))
     assert all(torch.equal(a, b) for a, b in zip(plain.masks, base.masks))
 
 
+@pytest.mark.slow
 def test_mask_scoring_multiplies_by_the_mask_confidence():
     torch.manual_seed(0)
     model = build_model(LITE, DEFAULT_ANCHORS_VOX).eval()
     x, _ = _scene()
-    base = model.detect(x, None, score_threshold=0.0, max_detections=6)
-    scored = model.detect(x, None, score_threshold=0.0, max_detections=6, mask_scoring=True)
+    base = model.detect(x, None, _plain(max_objects=6))
+    scored = model.detect(x, None, _plain(max_objects=6, mask_scoring=True))
     with torch.no_grad():
         f5 = model.features(x, None)['f5']
         heads = model.completion_head(f5, base.boxes_vox, base.classes, tuple(x.shape[2:]))
@@ -425,7 +438,9 @@ def test_mask_scoring_multiplies_by_the_mask_confidence():
         assert torch.equal(scored.boxes_vox[k], base.boxes_vox[j])
         assert torch.equal(scored.masks[k], base.masks[j])
     threshold = float(np.median(expect))
-    high = model.detect(x, None, score_threshold=threshold, max_detections=6, mask_scoring=True)
+    high = model.detect(
+        x, None, _plain(score_threshold=threshold, max_objects=6, mask_scoring=True)
+    )
     assert (high.scores >= threshold).all() and len(high.masks) == high.scores.shape[0]
 
 
@@ -450,7 +465,7 @@ def test_ablation_switches_change_the_model():
         get_config('lite', use_completion=False, use_color=False), DEFAULT_ANCHORS_VOX
     ).eval()
     assert no_comp.completion_head is None
-    det = no_comp.detect(x, None, score_threshold=0.0, max_detections=3)
+    det = no_comp.detect(x, None, _plain(max_objects=3))
     surface = torch.from_numpy(observed_surface(x[0, 0].numpy(), x[0, 1].numpy() > 0.5))
     for mask, lo in zip(det.masks, det.offsets):
         sx, sy, sz = mask.shape

@@ -3,6 +3,8 @@
 import csv
 import json
 import os
+import signal
+import warnings
 
 import numpy as np
 import pytest
@@ -11,9 +13,16 @@ import torch
 from revealnet_core.data.crops import CropConfig
 from revealnet_core.data.sample import save_sample
 from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
-from revealnet_core.model.checkpoint import load_checkpoint
+from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
 from revealnet_core.model.config import get_config
-from revealnet_core.train import train, TrainConfig
+from revealnet_core.train import (
+    build_optimizer,
+    build_scheduler,
+    LOG_FIELDS,
+    train,
+    TrainConfig,
+)
+from revealnet_core.training.callbacks import Callback, CheckpointCallback, TrainState
 from revealnet_ros.cli import main as cli_main
 
 CROPS = CropConfig(size_vox=(32, 32, 24), max_views=2)
@@ -42,6 +51,7 @@ def _train(data_dir, out, steps, resume=False):
     )
 
 
+@pytest.mark.slow
 def test_resume_continues_exactly(data_dir, tmp_path):
     straight = _train(data_dir, tmp_path / 'a', 4)
     assert straight['step'] == 4 and np.isfinite(straight['last_losses']['total'])
@@ -67,6 +77,7 @@ def test_resume_continues_exactly(data_dir, tmp_path):
     assert 'optimizer' in b and b['train_config']['optimizer'] == 'adam'
 
 
+@pytest.mark.slow
 def test_resume_restarts_the_rate_and_sets_the_iou_loss(data_dir, tmp_path):
     first = _train(data_dir, tmp_path, 2)
     assert load_checkpoint(first['checkpoint'])['config']['completion_iou_loss_weight'] == 0.0
@@ -98,6 +109,7 @@ def test_resume_restarts_the_rate_and_sets_the_iou_loss(data_dir, tmp_path):
     assert state['optimizer']['param_groups'][0]['lr'] == pytest.approx(2e-5)
 
 
+@pytest.mark.slow
 def test_train_and_anchors_commands(data_dir, tmp_path):
     anchors = tmp_path / 'anchors.json'
     assert cli_main(['anchors', '--data', data_dir, '--out', str(anchors), '--k', '3']) == 0
@@ -133,3 +145,175 @@ def test_train_and_anchors_commands(data_dir, tmp_path):
     assert state['step'] == 1 and state['config']['use_color'] is False
     assert state['train_config']['optimizer'] == 'sgd' and state['train_config']['lr'] == 0.005
     np.testing.assert_allclose(state['anchors_vox'].numpy(), np.asarray(values), atol=1e-3)
+
+
+# ----------------------------------------------------------------------------- learning rate
+def _lr_after(scheduler) -> float:
+    """The rate of the next step, by the public API; the optimizer must agree with it."""
+    (lr,) = scheduler.get_last_lr()
+    assert scheduler.optimizer.param_groups[0]['lr'] == lr
+    return lr
+
+
+def _steps(optimizer, scheduler, n: int) -> list[float]:
+    """``n`` optimizer + scheduler steps (no gradients: only the rates move); rates after each."""
+    rates = []
+    for _ in range(n):
+        optimizer.step()
+        scheduler.step()
+        rates.append(_lr_after(scheduler))
+    return rates
+
+
+@pytest.mark.parametrize('stop', [4, 6])  # 6: resumed right after a decay (6 % 3 == 0)
+def test_scheduler_resume_continues_the_rate_sequence(stop):
+    config = TrainConfig(lr_decay_steps=3)
+    lite = get_config('lite')
+
+    def build(saved=None, restart_lr=None):
+        model = torch.nn.Linear(2, 2)
+        optimizer = build_optimizer(model, config, lite, saved and saved['optimizer'])
+        scheduler = build_scheduler(optimizer, config, saved and saved['scheduler'], restart_lr)
+        return optimizer, scheduler
+
+    optimizer, scheduler = build()
+    assert _lr_after(scheduler) == 1e-3  # Adam's rate for 'lite'
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # e.g. "lr_scheduler.step() before optimizer.step()"
+        straight = _steps(optimizer, scheduler, 10)
+        # The rate after step s (1-based) is 1e-3 * 0.1 ** (s // 3).
+        assert straight == pytest.approx([1e-3 * 0.1 ** (s // 3) for s in range(1, 11)])
+        optimizer, scheduler = build()
+        _steps(optimizer, scheduler, stop)
+        saved = {'optimizer': optimizer.state_dict(), 'scheduler': scheduler.state_dict()}
+
+        # Resume: the saved rate and step count go on, the same sequence as without a break.
+        optimizer, scheduler = build(saved)
+        assert _lr_after(scheduler) == straight[stop - 1] and scheduler.last_epoch == stop
+        assert _steps(optimizer, scheduler, 10 - stop) == straight[stop:]
+
+        # Warm restart at 2e-4: that rate from now on, decays at the same steps (multiples of 3).
+        optimizer, scheduler = build(saved, restart_lr=2e-4)
+        assert _lr_after(scheduler) == 2e-4 and scheduler.last_epoch == stop
+        expected = [2e-4 * 0.1 ** (s // 3 - stop // 3) for s in range(stop + 1, 11)]
+        assert _steps(optimizer, scheduler, 10 - stop) == pytest.approx(expected)
+        assert scheduler.base_lrs == [2e-4]
+        # Its state resumes like any other (a second resume, no lr given).
+        saved = {'optimizer': optimizer.state_dict(), 'scheduler': scheduler.state_dict()}
+        optimizer, scheduler = build(saved)
+        assert _lr_after(scheduler) == pytest.approx(expected[-1])
+        # Steps 11 and 12: a decay at 12 only.
+        assert _steps(optimizer, scheduler, 2) == pytest.approx([expected[-1], 0.1 * expected[-1]])
+
+
+def test_the_shipped_checkpoint_resumes_its_rate():
+    path = os.path.join(os.path.dirname(__file__), '..', '..', 'training', 'lite_last.pt')
+    if not os.path.exists(path):
+        pytest.skip('no shipped training checkpoint')
+    state = load_checkpoint(path)
+    model, _ = model_from_checkpoint(state)
+    for lr, decay, rates in ((None, 100_000, [1e-5, 1e-5]), (3e-5, 17020, [3e-6, 3e-6])):
+        config = TrainConfig(lr=lr, lr_decay_steps=decay)
+        optimizer = build_optimizer(model, config, model.config, state['optimizer'])
+        scheduler = build_scheduler(optimizer, config, state['scheduler'], restart_lr=lr)
+        assert scheduler.last_epoch == state['step'] == 17019
+        assert _lr_after(scheduler) == (lr or 1e-5)
+        assert _steps(optimizer, scheduler, 2) == pytest.approx(rates)  # steps 17020, 17021
+
+
+# ----------------------------------------------------------------------------- callbacks
+class _Recorder(Callback):
+    """Records the steps it sees; optionally raises ``signum`` in this process at ``at_step``."""
+
+    def __init__(self, signum=None, at_step=None):
+        self.steps, self.ends, self.signum, self.at_step = [], [], signum, at_step
+
+    def on_step(self, state):
+        self.steps.append((state.step, state.lr, state.val_total))
+        if state.step == self.at_step:
+            assert signal.getsignal(self.signum) is not signal.default_int_handler
+            signal.raise_signal(self.signum)
+
+    def on_end(self, state):
+        self.ends.append(state.step)
+
+
+def test_checkpoint_callback_saves_every_interval_and_at_the_end():
+    now = [0.0]
+    saves = []
+    callback = CheckpointCallback(lambda s: saves.append(s.step), 10.0, clock=lambda: now[0])
+    for step, t in enumerate((4.0, 10.0, 10.5, 15.0, 21.0), start=1):
+        now[0] = t
+        callback.on_step(TrainState(step=step))
+    callback.on_end(TrainState(step=5))
+    assert saves == [3, 5, 5]  # > 10 s after the start at 10.5 s, > 10 s after that at 21 s
+
+
+def test_callbacks_fire(data_dir, tmp_path):
+    recorder = _Recorder()
+    config = TrainConfig(
+        steps=3, num_workers=0, log_every=2, val_every=2, val_crops=1, checkpoint_every_s=1e9
+    )
+    result = train(
+        get_config('lite'),
+        config,
+        data_dir,
+        str(tmp_path),
+        val_dir=data_dir,
+        crop_config=CROPS,
+        progress=False,
+        threads=1,
+        callbacks=[recorder],
+    )
+    assert result['step'] == 3 and not result['interrupted']
+    assert [s for s, _, _ in recorder.steps] == [1, 2, 3] and recorder.ends == [3]
+    assert all(lr == 1e-3 for _, lr, _ in recorder.steps)
+    val = [v for _, _, v in recorder.steps]
+    assert val[0] is None and np.isfinite(val[1:]).all()  # validation at step 2 and the last
+    with open(tmp_path / 'log.csv') as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == list(LOG_FIELDS)
+    assert [int(r['step']) for r in rows] == [2, 3]
+    assert [float(r['val_total']) for r in rows] == pytest.approx(val[1:], abs=1e-5)
+    last = load_checkpoint(str(tmp_path / 'last.pt'))
+    best = load_checkpoint(str(tmp_path / 'best.pt'))
+    assert last['step'] == 3 and 'optimizer' in last and 'scheduler' in last
+    assert last['extra']['best_val'] == best['extra']['best_val'] == min(val[1:])
+    assert best['step'] == 2 + int(val[2] < val[1]) and 'optimizer' not in best
+
+
+def test_a_stop_request_saves_last_pt(data_dir, tmp_path):
+    handler = signal.getsignal(signal.SIGINT)
+    recorder = _Recorder(signal.SIGINT, at_step=2)
+    config = TrainConfig(steps=50, num_workers=0, log_every=1, checkpoint_every_s=1e9)
+    result = train(
+        get_config('lite'),
+        config,
+        data_dir,
+        str(tmp_path),
+        crop_config=CROPS,
+        progress=False,
+        threads=1,
+        callbacks=[recorder],
+    )
+    assert result['interrupted'] and result['step'] == 2 and recorder.ends == [2]
+    assert load_checkpoint(str(tmp_path / 'last.pt'))['step'] == 2
+    with open(tmp_path / 'log.csv') as f:
+        assert [int(r['step']) for r in csv.DictReader(f)] == [1, 2]
+    assert signal.getsignal(signal.SIGINT) is handler  # the previous handler is back
+
+
+def test_train_options_default_to_the_config():
+    from revealnet_core.train_cli import train_config_from_args
+    from revealnet_ros.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(['train', '--data', 'd', '--out', 'o'])
+    assert train_config_from_args(args) == TrainConfig()
+    args = parser.parse_args(
+        ['train', '--data', 'd', '--out', 'o', '--workers', '0', '--lr', '0.01', '--steps', '7']
+        + ['--completion-iou-loss', '0.5', '--seed', '3']
+    )
+    assert train_config_from_args(args) == TrainConfig(
+        steps=7, lr=0.01, num_workers=0, seed=3, completion_iou_loss_weight=0.5
+    )

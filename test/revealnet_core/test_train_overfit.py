@@ -9,8 +9,11 @@ from revealnet_core.data.sample import save_sample
 from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
 from revealnet_core.evaluation.metrics import average_precision, greedy_match
 from revealnet_core.model.config import get_config
+from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.revealnet import build_model
 from revealnet_core.train import batch_inputs, crop_to_tensors
+
+pytestmark = pytest.mark.slow
 
 
 def _crops(tmp_path):
@@ -33,10 +36,17 @@ def _crops(tmp_path):
 def completion_map(model, crops, batches) -> float:
     """Mean over classes of the VOC AP of complete masks at mask IoU 0.5 (class must match)."""
     scores, tps, num_gt = {}, {}, {}
+    detection = DetectionConfig(
+        score_threshold=0.05,
+        max_objects=10,
+        mask_box_weight=0.0,
+        mask_scoring=False,
+        recomplete=False,
+    )
     model.eval()
     for crop, batch in zip(crops, batches):
         x, views, _ = batch_inputs(batch, 'cpu')
-        det = model.detect(x, views, score_threshold=0.05, max_detections=10)
+        det = model.detect(x, views, detection)
         dims = crop.complete.shape[1:]
         iou = np.zeros((len(det.masks), len(crop.classes)))
         for p, (mask, lo) in enumerate(zip(det.masks, det.offsets)):

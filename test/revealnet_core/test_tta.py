@@ -125,13 +125,13 @@ def test_fuse_passes_needs_a_pass():
 
 
 def test_inference_config_checks_augmentations():
-    with pytest.raises(ValueError, match='augmentations must be 1, 2, 4 or 8'):
+    with pytest.raises(ValueError, match=r'augmentations must be one of \[1, 2, 4, 8\]'):
         InferenceConfig(augmentations=3)
     with pytest.raises(ValueError, match='cluster_iou'):
         InferenceConfig(cluster_iou=0.0)
 
 
-@pytest.mark.parametrize('augmentations', [2, 8])
+@pytest.mark.parametrize('augmentations', [2, pytest.param(8, marks=pytest.mark.slow)])
 def test_predictor_with_augmentations_returns_objects_inside_the_scene(augmentations):
     from dataclasses import replace
 

@@ -1,9 +1,11 @@
 """
 Fixtures of the ROS tests: an isolated loopback ROS environment and node subprocesses.
 
-Per ROS_NOTES.md every test run gets LOCALHOST discovery, its own ROS_DOMAIN_ID, a temporary
-ROS_LOG_DIR and the package's shared-memory Fast DDS profile; the same environment is used by
-this process (set before any ``rclpy.init``) and by the node processes it starts.
+Every test run gets LOCALHOST discovery (no traffic leaves the machine), its own ROS_DOMAIN_ID
+(runs side by side do not see each other), a temporary ROS_LOG_DIR (rcl logs to ~/.ros/log
+otherwise) and the package's Fast DDS profile (Fast DDS needs a larger shared-memory segment
+for large images, which otherwise fall back to UDP and get lost); the same environment is used
+by this process (set before any ``rclpy.init``) and by the node processes it starts.
 """
 
 import json
@@ -28,7 +30,7 @@ READY_LINE = 'revealnet ready'
 
 
 def ros_environment(log_dir: str, domain_id: int | None = None) -> dict[str, str]:
-    """The ROS variables of ROS_NOTES.md for one isolated run on loopback."""
+    """The ROS variables for one isolated run on loopback (see the module docstring)."""
     if domain_id is None:
         domain_id = random.Random(os.getpid() ^ time.time_ns()).randint(20, 99)
     python_path = os.environ.get('PYTHONPATH', '')
@@ -122,16 +124,17 @@ def node_command(params: dict, executable: list[str] | None = None) -> list[str]
 # two fused network passes (the default 8 only cost time here).
 TEST_NODE_PARAMS = {
     'untrained_model': True,
-    'augmentations': 2,
+    'inference.augmentations': 2,
+    'inference.score_threshold': 0.0,
+    'inference.max_objects': 8,
     'input_qos_reliability': 'reliable',
     'input_qos_depth': 50,
     'queue_size': 50,
-    'voxel_size_m': 0.0469,
-    'max_depth_m': 5.0,
+    'tsdf.voxel_size_m': 0.0469,
+    'tsdf.max_depth_m': 5.0,
     'mesh_rate_hz': 0.0,
     'diagnostics_rate_hz': 4.0,
-    'score_threshold': 0.0,
-    'keyframe_min_translation_m': 0.1,
+    'keyframes.min_translation_m': 0.1,
     'warn_throttle_s': 0.5,
 }
 

@@ -68,6 +68,7 @@ def installed_env(install, ros_env) -> dict:
     return dict(ros_env, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(install))
 
 
+@pytest.mark.slow
 def test_install_space_layout(install_space):
     share = install_space / 'share' / 'revealnet'
     for path in (
@@ -81,6 +82,7 @@ def test_install_space_layout(install_space):
     assert os.access(install_space / 'lib' / 'revealnet' / 'revealnet_node', os.X_OK)
 
 
+@pytest.mark.slow
 def test_built_executable_help_runs_from_install(install_space, ros_env):
     env = installed_env(install_space, ros_env)
     exe = str(install_space / 'lib' / 'revealnet' / 'revealnet_node')
@@ -98,6 +100,7 @@ def test_built_executable_help_runs_from_install(install_space, ros_env):
     assert where.stdout.strip().startswith(str(install_space)), where.stdout + where.stderr
 
 
+@pytest.mark.slow
 def test_built_executable_starts(install_space, ros_env, start_node, node_params):
     env = installed_env(install_space, ros_env)
     exe = str(install_space / 'lib' / 'revealnet' / 'revealnet_node')

@@ -4,6 +4,7 @@ import json
 import os
 
 import numpy as np
+import pytest
 
 from revealnet_core.data.synthetic.rooms import RoomConfig
 from revealnet_core.data.synthetic.scene import SceneConfig
@@ -29,6 +30,7 @@ SMALL = DemoConfig(
 )
 
 
+@pytest.mark.slow
 def test_demo_pipeline_writes_every_output(tmp_path):
     out = str(tmp_path / 'demo')
     result = run_demo(out, untrained_predictor(), SMALL, progress=False)

@@ -22,6 +22,8 @@ from msg_adapters.objects import (
     TRIANGLE_LIST,
 )
 
+pytestmark = pytest.mark.slow
+
 STAMP0_NS = 1_000_000_000_000
 
 

@@ -17,6 +17,8 @@ from msg_adapters import (
     pose_stamped_from_matrix,
 )
 
+pytestmark = pytest.mark.slow
+
 STAMP0_NS = 2_000_000_000_000
 STEP_NS = 100_000_000
 MISSING_WEIGHTS = '/nonexistent/revealnet/lite.pt'
@@ -27,8 +29,7 @@ def node(start_node, node_params):
     params = dict(
         node_params,
         untrained_model=False,
-        weights_path=MISSING_WEIGHTS,
-        max_memory_mb=12.0,
+        **{'inference.weights_path': MISSING_WEIGHTS, 'tsdf.max_memory_mb': 12.0},
         warn_throttle_s=60.0,
         mesh_rate_hz=0.0,
     )

@@ -7,13 +7,13 @@ from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 import pytest
 
-from revealnet_ros.diagnostics import (
-    diagnostic_array_from_snapshot,
+from revealnet_core.pipeline.stats import (
     DROP_CAUSES,
     LatencyWindow,
-    NodeStats,
+    PipelineStats,
     WarnThrottle,
 )
+from revealnet_ros.diagnostics import diagnostic_array_from_snapshot
 
 
 def test_latency_window_percentiles_against_numpy():
@@ -28,7 +28,7 @@ def test_latency_window_percentiles_against_numpy():
 
 
 def test_stats_count_by_cause():
-    stats = NodeStats()
+    stats = PipelineStats()
     for _ in range(3):
         stats.received('depth')
     stats.received('color')
@@ -61,7 +61,7 @@ def test_throttle_first_then_once_per_period():
 
 
 def test_diagnostic_array_levels_and_values():
-    stats = NodeStats()
+    stats = PipelineStats()
     stats.fused(0.01, 0.005)
     first = stats.snapshot()
     array = diagnostic_array_from_snapshot(first, Time(sec=5), name='revealnet')

@@ -14,6 +14,8 @@ from msg_adapters.objects import points_from_point_cloud
 from msg_adapters.pose import pose_stamped_from_matrix, transform_stamped_from_matrix
 from msg_adapters.types import rosbags_types
 from revealnet_core.data.synthetic.trajectory import look_at
+from revealnet_core.fusion import TSDFConfig
+from revealnet_core.pipeline import SessionConfig
 from revealnet_ros.bag_io import BagReadError, BagTopic, open_bag
 from revealnet_ros.replay import OUTPUT_TOPICS, ReplayConfig, run_replay, select_topics
 
@@ -124,6 +126,7 @@ def _read_output_bag(path):
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+@pytest.mark.slow
 def test_replay_writes_everything(storage, bags, predictor, tmp_path):
     out_dir = str(tmp_path / 'out')
     out_bag = str(tmp_path / 'out_bag') if storage == 'mcap' else None
@@ -131,7 +134,11 @@ def test_replay_writes_everything(storage, bags, predictor, tmp_path):
         bags[storage],
         out_dir,
         predictor,
-        ReplayConfig(progress=False, max_depth_m=3.0, out_bag=out_bag),
+        ReplayConfig(
+            progress=False,
+            session=SessionConfig(tsdf=TSDFConfig(max_depth_m=3.0)),
+            out_bag=out_bag,
+        ),
     )
     assert result.error is None
     counts = result.counts
@@ -180,6 +187,7 @@ def test_replay_writes_everything(storage, bags, predictor, tmp_path):
         assert mesh_marker.type == 11 and len(mesh_marker.points) == 3 * len(scene.faces)
 
 
+@pytest.mark.slow
 def test_depth_only_bag_and_periodic_completion(predictor, tmp_path):
     bag = write_bag(str(tmp_path / 'bag'), 'mcap', color=None, frames=4)
     out_bag = str(tmp_path / 'out_bag')
@@ -209,6 +217,7 @@ def _truncate_copy(bag, dst, fraction):
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+@pytest.mark.slow
 def test_truncated_bag_uses_the_frames_before_the_damage(storage, bags, predictor, tmp_path):
     bag, storage_file = _truncate_copy(bags[storage], str(tmp_path / 'bag'), 0.6)
     result = run_replay(bag, str(tmp_path / 'out'), predictor, ReplayConfig(progress=False))
@@ -221,6 +230,7 @@ def test_truncated_bag_uses_the_frames_before_the_damage(storage, bags, predicto
     assert os.path.exists(tmp_path / 'out' / 'objects.json')
 
 
+@pytest.mark.slow
 def test_cli_replay_truncated_and_garbage(bags, predictor, tmp_path, capsys):
     from revealnet_core.model.checkpoint import save_checkpoint
     from revealnet_ros.cli import main

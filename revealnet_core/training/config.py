@@ -1,0 +1,55 @@
+"""
+:class:`TrainConfig`: every training setting and its default, in one frozen dataclass.
+
+No torch import here, so that ``revealnet train --help`` can show the defaults without loading
+the network. Re-exported by :mod:`revealnet_core.train`.
+"""
+
+from dataclasses import dataclass
+
+from revealnet_core.model.config import ModelConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """
+    Settings of one training run (the model's own settings are in :class:`ModelConfig`).
+
+    Stored as a dict in every checkpoint (``train_config``, with the resolved optimizer name and
+    learning rate). Steps count optimizer updates (one crop per process and step).
+    """
+
+    steps: int = 20000  # total steps of the run, a resumed one included
+    # 'sgd' (the paper: lr 0.005, momentum 0.9) or 'adam'. None picks adam for 'lite': with one
+    # small crop per step on a CPU, SGD at the paper's rate needs ~10x more steps to get the
+    # completion head off the ground, Adam (lr 1e-3) converges within a CPU-hour budget.
+    optimizer: str | None = None
+    lr: float | None = None  # None: 0.005 for sgd, 0.001 for adam
+    # On resume, an explicit ``lr`` restarts at that rate (else the saved rate goes on).
+    momentum: float = 0.9  # SGD only
+    weight_decay: float = 0.0  # L2 factor of the optimizer
+    lr_decay_steps: int = 100_000  # step decay (paper: x0.1 every 100k of 200k steps)
+    lr_decay_gamma: float = 0.1  # factor of each decay
+    grad_clip: float = 10.0  # max global gradient L2 norm; <= 0: no clipping
+    checkpoint_every_s: float = 300.0  # wall-clock seconds between two saves of last.pt
+    log_every: int = 10  # a log.csv row every this many steps (and at every validation)
+    val_every: int = 500  # validation every this many steps (and at the last one)
+    val_crops: int = 8  # fixed validation crops
+    seed: int = 0  # model init, anchors k-means, crops, per-step torch seeds
+    num_workers: int = 1  # DataLoader worker processes sampling crops (0: in the main one)
+    # Replaces the model configuration's completion_iou_loss_weight (new or resumed run); None
+    # keeps it. Stored in the checkpoint's configuration like every model field.
+    completion_iou_loss_weight: float | None = None
+
+    def optimizer_name(self, model_config: ModelConfig) -> str:
+        """``'sgd'`` or ``'adam'``: :attr:`optimizer`, else adam for ``lite``, sgd otherwise."""
+        name = self.optimizer or ('adam' if model_config.name == 'lite' else 'sgd')
+        if name not in ('sgd', 'adam'):
+            raise ValueError(f"optimizer must be 'sgd' or 'adam', got {name!r}")
+        return name
+
+    def learning_rate(self, model_config: ModelConfig) -> float:
+        """The initial learning rate: :attr:`lr`, else 0.005 for sgd and 0.001 for adam."""
+        if self.lr is not None:
+            return self.lr
+        return 0.005 if self.optimizer_name(model_config) == 'sgd' else 0.001
