@@ -31,7 +31,11 @@ SUBCOMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(commands=None) -> argparse.ArgumentParser:
+    """
+    The parser; the options of ``commands`` (names, None = all) are added, which imports their
+    modules (the others are listed with their help line only, so ``revealnet --help`` is fast).
+    """
     parser = argparse.ArgumentParser(
         prog='revealnet', description='RevealNet: seeing behind objects in RGB-D scans.'
     )
@@ -39,12 +43,15 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         sub_parser = sub.add_parser(name, help=help_text, description=help_text)
         sub_parser.set_defaults(_module=module_name)
-        importlib.import_module(module_name).add_arguments(sub_parser)
+        if commands is None or name in commands:
+            importlib.import_module(module_name).add_arguments(sub_parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    chosen = next((a for a in argv if not a.startswith('-')), None)
+    parser = build_parser([chosen] if chosen in SUBCOMMANDS else [])
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()

@@ -33,6 +33,8 @@ import zlib
 import numpy as np
 
 from revealnet_core.classes import SYNSET_TO_CLASS
+from revealnet_core.fusion.keyframes import KeyframeConfig
+from revealnet_core.fusion.tsdf import TSDFConfig
 
 SENS_VERSION = 4
 COLOR_COMPRESSION = {-1: 'unknown', 0: 'raw', 1: 'png', 2: 'jpeg'}
@@ -447,14 +449,10 @@ def load_cad_mesh(path) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class ScanNetConfig:
-    voxel_size_m: float = 0.0469
-    truncation_voxels: float = 3.0
-    max_depth_m: float = 4.0
+    tsdf: TSDFConfig = field(default_factory=TSDFConfig)  # voxel, truncation, depth range
     frame_stride: int = 10  # ScanNet runs at 30 Hz: fuse every 10th frame
     max_frames: int | None = None
-    max_keyframes: int = 40
-    keyframe_width: int = 160
-    keyframe_height: int = 120
+    keyframes: KeyframeConfig = field(default_factory=lambda: KeyframeConfig(max_keyframes=40))
     margin_voxels: int = 2
 
 
@@ -470,24 +468,11 @@ def scene_from_scannet(
 
     from revealnet_core.data.sample import ObjectAnnotation, SceneSample
     from revealnet_core.data.voxelize import lattice_offset, voxelize_mesh
-    from revealnet_core.fusion import KeyframeConfig, KeyframeStore, TSDFConfig, TSDFVolume
+    from revealnet_core.fusion import KeyframeStore, TSDFVolume
     from revealnet_core.fusion.surface import observed_surface
 
-    volume = TSDFVolume(
-        TSDFConfig(
-            voxel_size_m=config.voxel_size_m,
-            truncation_voxels=config.truncation_voxels,
-            max_depth_m=config.max_depth_m,
-        ),
-        device=device,
-    )
-    store = KeyframeStore(
-        KeyframeConfig(
-            max_keyframes=config.max_keyframes,
-            image_width=config.keyframe_width,
-            image_height=config.keyframe_height,
-        )
-    )
+    volume = TSDFVolume(config.tsdf, device=device)
+    store = KeyframeStore(config.keyframes)
     for header, frame in iter_sens_frames(sens_path, config.frame_stride, config.max_frames):
         if frame.T_world_cam is None:
             continue
@@ -506,7 +491,7 @@ def scene_from_scannet(
         raise ValueError(f'{os.fspath(sens_path)}: no frame with a valid pose and depth')
     crop = volume.extract(grid)
     surface = observed_surface(crop.tsdf_vox, crop.known)
-    v = config.voxel_size_m
+    v = config.tsdf.voxel_size_m
     grid_lattice = lattice_offset(grid.origin_m, v)
     dims = np.asarray(grid.dims)
     objects = []

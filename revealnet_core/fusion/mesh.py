@@ -75,3 +75,31 @@ def mesh_from_tsdf(
         rgb = color[nearest[:, 0], nearest[:, 1], nearest[:, 2]]
         vertex_colors = np.concatenate([rgb, np.full((len(rgb), 1), 255, np.uint8)], axis=1)
     return trimesh.Trimesh(verts_m, faces, vertex_colors=vertex_colors, process=False)
+
+
+# Crossings between voxels whose TSDF differs by more than this many voxels are dropped.
+MESH_MAX_STEP_VOXELS = 2.5
+
+
+def mesh_from_crop(crop) -> trimesh.Trimesh:
+    """
+    The fused surface of a ``VolumeCrop`` (world frame, metres; vertex colours when fused).
+
+    The one mesher of the project (``TSDFVolume.extract_mesh``, the node's ``~/scene/mesh``, the
+    replay's output bag): faces only between observed voxels, none across TSDF steps larger than
+    ``MESH_MAX_STEP_VOXELS`` (false crossings behind occluding edges and in narrow gaps).
+    """
+    color = crop.color if crop.color.any() else None
+    return mesh_from_tsdf(
+        crop.tsdf_vox,
+        crop.known,
+        color,
+        crop.grid.origin_m,
+        crop.grid.voxel_size_m,
+        max_step=MESH_MAX_STEP_VOXELS,
+    )
+
+
+def empty_mesh() -> trimesh.Trimesh:
+    """A mesh without vertices or faces (an empty volume)."""
+    return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), process=False)

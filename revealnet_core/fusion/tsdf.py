@@ -34,7 +34,6 @@ from revealnet_core.settings import setting, validate
 
 CHUNK_VOXELS = 16  # the allocated block grows in lattice-aligned chunks of this size
 _TILE_PX = TILE_PX  # image tiles used to bound the frustum region of a frame
-MESH_MAX_STEP_VOXELS = 2.5  # extract_mesh drops crossings between voxels differing by more
 BLOCK_VOXELS = 4  # frames are culled and processed in blocks of BLOCK_VOXELS^3 voxels
 _FILE_MAGIC = 'revealnet-tsdf-volume'  # also checked by volume_io.read_volume_file
 _FILE_VERSION = 1
@@ -698,35 +697,18 @@ class TSDFVolume:
 
     def extract_mesh(self, grid: Grid | None = None):
         """
-        Surface mesh (world frame, metres) at the TSDF zero crossing, vertex colours if fused.
-
-        Marching cubes runs only between observed voxels: a face is kept only if every voxel pair
-        its vertices interpolate between has weight > 0 and TSDF values that differ by at most
-        ``MESH_MAX_STEP_VOXELS`` voxels (larger steps are false crossings behind occluding edges
-        and in narrow gaps). Vertex ``p`` in array index space maps to
-        ``origin_m + (p + 0.5) * voxel_size_m``.
+        Surface mesh (world frame, metres) at the TSDF zero crossing, vertex colours if fused
+        (``fusion.mesh.mesh_from_crop`` of ``extract(grid)``; default grid: the observed region
+        plus one voxel). Marching cubes runs only between observed voxels and drops crossings
+        between voxels whose TSDF differs by more than ``MESH_MAX_STEP_VOXELS``.
         """
-        from revealnet_core.fusion.mesh import mesh_from_tsdf
+        from revealnet_core.fusion.mesh import empty_mesh, mesh_from_crop
 
         if grid is None:
             grid = self.observed_grid(margin_voxels=1)
             if grid is None:
-                return mesh_from_tsdf(
-                    np.zeros((0, 0, 0), np.float32),
-                    np.zeros((0, 0, 0), bool),
-                    None,
-                    (0.0, 0.0, 0.0),
-                    1.0,
-                )
-        tsdf, weight, color = self._extract_tensors(grid)
-        return mesh_from_tsdf(
-            tsdf.cpu().numpy(),
-            (weight > 0).cpu().numpy(),
-            None if color is None else color.cpu().numpy(),
-            grid.origin_m,
-            grid.voxel_size_m,
-            max_step=MESH_MAX_STEP_VOXELS * grid.voxel_size_m,
-        )
+                return empty_mesh()
+        return mesh_from_crop(self.extract(grid))
 
     # ------------------------------------------------------------------ files
     def save(self, path, keyframes: Keyframes | None = None) -> None:

@@ -22,13 +22,8 @@ import time
 import numpy as np
 
 from revealnet_core.fusion.keyframes import KeyframeConfig, KeyframeStore
-from revealnet_core.fusion.mesh import mesh_from_tsdf
-from revealnet_core.fusion.tsdf import (
-    MESH_MAX_STEP_VOXELS,
-    TSDFConfig,
-    TSDFVolume,
-    VolumeMemoryError,
-)
+from revealnet_core.fusion.mesh import mesh_from_crop
+from revealnet_core.fusion.tsdf import TSDFConfig, TSDFVolume, VolumeMemoryError
 from revealnet_core.geometry.camera_model import CameraModel, undistort_image
 from revealnet_core.geometry.transforms import rigid_error
 from revealnet_core.objects import CompletedObject
@@ -309,21 +304,11 @@ class ScanSession:
 
     # ------------------------------------------------------------ state
     def mesh(self, margin_voxels: int = 1):
-        """The fused surface as a ``trimesh.Trimesh`` (copied under the lock); None if empty."""
+        """The fused surface (``mesh_from_crop`` of a copy taken under the lock); None: empty."""
         with self.lock:
             grid = self.volume.observed_grid(margin_voxels=margin_voxels)
             crop = self.volume.extract(grid) if grid is not None else None
-        if crop is None:
-            return None
-        color = crop.color if crop.color.any() else None
-        return mesh_from_tsdf(
-            crop.tsdf_vox,
-            crop.known,
-            color,
-            grid.origin_m,
-            grid.voxel_size_m,
-            max_step=MESH_MAX_STEP_VOXELS,
-        )
+        return None if crop is None else mesh_from_crop(crop)
 
     def snapshot(self) -> StatsSnapshot:
         """The counters, with the volume's memory, extent and keyframe count of now."""

@@ -1,19 +1,20 @@
 """revealnet generate (resumable, deterministic across workers) and revealnet show."""
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
 from revealnet_core.data import generate_cli, show_cli
 from revealnet_core.data.sample import load_sample
 from revealnet_core.data.synthetic.rooms import RoomConfig
-from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
+from revealnet_core.data.synthetic.scene import generate_scene, SCAN_KEYFRAMES, SceneConfig
 
 TINY = SceneConfig(
     render_width=64,
     render_height=48,
     num_frames=6,
-    max_keyframes=4,
+    keyframes=replace(SCAN_KEYFRAMES, max_keyframes=4),
     room=RoomConfig(min_size_m=3.0, max_size_m=3.3, max_objects=5, max_clutter=0),
 )
 

@@ -1,5 +1,7 @@
 """Training crops: object selection, view selection and augmentation consistency."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -12,7 +14,7 @@ from revealnet_core.data.crops import (
 )
 from revealnet_core.data.sample import ObjectAnnotation, save_sample, SceneSample
 from revealnet_core.data.synthetic.rooms import RoomConfig
-from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
+from revealnet_core.data.synthetic.scene import generate_scene, SCAN_KEYFRAMES, SceneConfig
 from revealnet_core.geometry.augmentation import augment_array, augmentation_matrix_vox
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.objects import Keyframes
@@ -21,7 +23,7 @@ SMALL = SceneConfig(
     render_width=96,
     render_height=72,
     num_frames=16,
-    max_keyframes=10,
+    keyframes=replace(SCAN_KEYFRAMES, max_keyframes=10),
     room=RoomConfig(min_size_m=3.0, max_size_m=3.6, max_objects=6, max_clutter=1),
 )
 CROP = CropConfig(size_vox=(64, 56, 48))

@@ -1,6 +1,7 @@
 """Synthetic scenes: furniture, rooms, trajectories, sensor model, and generated samples."""
 
 import dataclasses
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,14 +16,19 @@ from revealnet_core.data.synthetic.rooms import (
     make_room,
     RoomConfig,
 )
-from revealnet_core.data.synthetic.scene import build_scene_mesh, generate_scene, SceneConfig
+from revealnet_core.data.synthetic.scene import (
+    build_scene_mesh,
+    generate_scene,
+    SCAN_KEYFRAMES,
+    SceneConfig,
+)
 from revealnet_core.data.synthetic.trajectory import free_mask, look_at, make_trajectory
 
 SMALL = SceneConfig(
     render_width=96,
     render_height=72,
     num_frames=12,
-    max_keyframes=8,
+    keyframes=replace(SCAN_KEYFRAMES, max_keyframes=8),
     room=RoomConfig(min_size_m=3.0, max_size_m=3.6, max_objects=6, max_clutter=1),
 )
 
@@ -172,7 +178,7 @@ def test_generated_scene_is_valid_and_deterministic(tmp_path):
     v = g.voxel_size_m
     assert np.allclose(np.asarray(g.origin_m) / v, np.round(np.asarray(g.origin_m) / v))
     assert g.dims[2] == 48 and sample.tsdf_vox.shape == g.dims
-    assert sample.known.any() and 0 < len(sample.keyframes) <= SMALL.max_keyframes
+    assert sample.known.any() and 0 < len(sample.keyframes) <= SMALL.keyframes.max_keyframes
     assert sample.keyframes.images.shape[1:] == (120, 160, 3)
     assert len(sample.objects) >= 1
     near = []

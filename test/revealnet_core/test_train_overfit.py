@@ -1,12 +1,14 @@
 """End-to-end learning check: the whole network overfits two generated crops on the CPU."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
 from revealnet_core.data.crops import CropConfig, CropSampler
 from revealnet_core.data.sample import save_sample
-from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
+from revealnet_core.data.synthetic.scene import generate_scene, SCAN_KEYFRAMES, SceneConfig
 from revealnet_core.evaluation.metrics import average_precision, greedy_match
 from revealnet_core.model.config import get_config
 from revealnet_core.model.detection_config import DetectionConfig
@@ -17,7 +19,12 @@ pytestmark = pytest.mark.slow
 
 
 def _crops(tmp_path):
-    config = SceneConfig(render_width=160, render_height=120, num_frames=24, max_keyframes=12)
+    config = SceneConfig(
+        render_width=160,
+        render_height=120,
+        num_frames=24,
+        keyframes=replace(SCAN_KEYFRAMES, max_keyframes=12),
+    )
     path = str(tmp_path / 'scene_1.npz')
     save_sample(path, generate_scene(1, config))
     sampler = CropSampler([path], CropConfig(size_vox=(32, 32, 24), max_views=3, augment=False))

@@ -88,7 +88,7 @@ def test_built_executable_help_runs_from_install(install_space, ros_env):
     exe = str(install_space / 'lib' / 'revealnet' / 'revealnet_node')
     result = subprocess.run([exe, '--help'], env=env, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
-    assert 'voxel_size_m (default 0.0469)' in result.stdout
+    assert 'tsdf.voxel_size_m (default 0.0469' in result.stdout
     where = subprocess.run(
         [sys.executable, '-c', 'import revealnet_ros.node as n; print(n.__file__)'],
         env=env,

@@ -120,6 +120,39 @@ def test_complete_summary_matches_markers_and_points(fused, graph):
     assert np.allclose([float(v) for _, v in labels], [v for _, v in expected], atol=0.006)
 
 
+def _set_parameter(graph, name: str, value):
+    """Set one node parameter through its set_parameters service; the SetParametersResult."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = graph.node.create_client(SetParameters, '/revealnet/set_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=10)
+        request = SetParameters.Request(
+            parameters=[Parameter(name, value=value).to_parameter_msg()]
+        )
+        future = client.call_async(request)
+        graph.wait_for(future.done, 10, f'set_parameters {name}')
+        return future.result().results[0]
+    finally:
+        graph.node.destroy_client(client)
+
+
+def test_parameters_read_only_ranges_and_live(fused, graph):
+    refused = _set_parameter(graph, 'tsdf.voxel_size_m', 0.05)
+    assert not refused.successful and 'read-only' in refused.reason.lower()
+    out_of_range = _set_parameter(graph, 'inference.score_threshold', 1.5)
+    assert not out_of_range.successful
+    live = _set_parameter(graph, 'inference.max_objects', 1)
+    assert live.successful, live.reason
+    try:
+        response, _ = graph.call('complete', timeout_s=60)
+        assert response.success, response.message
+        assert len(json.loads(response.message)['objects']) == 1  # applied at this completion
+    finally:
+        assert _set_parameter(graph, 'inference.max_objects', 8).successful
+
+
 def test_mesh_is_published(fused, graph):
     mesh = graph.wait_for(
         lambda: [m for m in graph.messages('mesh') if m.points], 10, 'a non-empty mesh'

@@ -18,7 +18,7 @@ Ground truth per object of the eight classes that the scan saw (at least
 - ``box_m``: tight world box of the object's mesh.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 
 import numpy as np
@@ -31,25 +31,28 @@ from revealnet_core.data.synthetic.rooms import make_room, Room, RoomConfig
 from revealnet_core.data.synthetic.sensor import SensorConfig
 from revealnet_core.data.synthetic.trajectory import make_trajectory, TrajectoryConfig
 from revealnet_core.data.voxelize import voxelize_mesh
+from revealnet_core.fusion.keyframes import KeyframeConfig
+from revealnet_core.fusion.tsdf import TSDFConfig
 from revealnet_core.geometry.grid import Grid
+
+# Keyframes kept in a sample: denser than the node's store (a scan is short and every sample
+# carries its keyframes to the network).
+SCAN_KEYFRAMES = KeyframeConfig(max_keyframes=40, min_translation_m=0.15, min_rotation_deg=8.0)
 
 
 @dataclass(frozen=True)
 class SceneConfig:
     """Synthetic scan parameters (defaults: about 6 s per scene on one core)."""
 
-    voxel_size_m: float = 0.0469
-    truncation_voxels: float = 3.0
+    # Voxel size and truncation of the scan (its depth range is the sensor's, its bounds the
+    # room's grid).
+    tsdf: TSDFConfig = field(default_factory=TSDFConfig)
     render_width: int = 320  # ray-cast resolution
     render_height: int = 240
     focal_scale: float = 0.9  # fx = fy = focal_scale * render_width (ScanNet-like)
     num_frames: int = 60
-    max_keyframes: int = 40  # keyframes kept (at 160 x 120) in the sample
-    keyframe_min_translation_m: float = 0.15
-    keyframe_min_rotation_deg: float = 8.0
+    keyframes: KeyframeConfig = field(default_factory=lambda: SCAN_KEYFRAMES)
     min_observed_fraction: float = 0.05  # objects seen less than this are not annotated
-    keyframe_width: int = 160
-    keyframe_height: int = 120
     floor_voxels: int = 3  # scene grid starts this many voxels below the floor
     height_voxels: int = 48  # scene grid Z (48 * 4.69 cm = 2.25 m)
     margin_voxels: int = 2  # around the walls in x and y
@@ -64,10 +67,10 @@ class SceneConfig:
                 f'render size must be at least 8 x 8, got {self.render_width} x '
                 f'{self.render_height}'
             )
-        if self.num_frames < 1 or self.max_keyframes < 1:
+        if self.num_frames < 1 or self.keyframes.max_keyframes < 1:
             raise ValueError(
                 f'num_frames and max_keyframes must be >= 1, got {self.num_frames}, '
-                f'{self.max_keyframes}'
+                f'{self.keyframes.max_keyframes}'
             )
 
     def intrinsics(self) -> np.ndarray:
@@ -89,7 +92,7 @@ class SceneMesh:
 
 def scene_grid(room: Room, config: SceneConfig) -> Grid:
     """Lattice-aligned grid around the room's walls, ``height_voxels`` tall from the floor."""
-    v = config.voxel_size_m
+    v = config.tsdf.voxel_size_m
     lo, hi = room.bounds_m
     i0 = np.floor(lo[:2] / v).astype(np.int64) - config.margin_voxels
     i1 = np.ceil(hi[:2] / v).astype(np.int64) + config.margin_voxels
@@ -141,7 +144,7 @@ def generate_scene(
     depth_m, K, T_world_cam)`` receives every rendered frame (noisy depth, render resolution),
     e.g. to record the scan as a bag.
     """
-    from revealnet_core.fusion import KeyframeConfig, KeyframeStore, TSDFConfig, TSDFVolume
+    from revealnet_core.fusion import KeyframeStore, TSDFVolume
 
     if seed < 0:
         raise ValueError(f'seed must be >= 0, got {seed}')
@@ -157,25 +160,16 @@ def generate_scene(
     H, W = config.render_height, config.render_width
 
     volume = TSDFVolume(
-        TSDFConfig(
-            voxel_size_m=config.voxel_size_m,
-            truncation_voxels=config.truncation_voxels,
+        replace(
+            config.tsdf,
             max_depth_m=config.sensor.max_depth_m,
             bounds_min_m=tuple(grid.origin_m),
             bounds_max_m=tuple(float(x) for x in grid.max_m),
         ),
         device=device,
     )
-    store = KeyframeStore(
-        KeyframeConfig(
-            max_keyframes=config.max_keyframes,
-            image_width=config.keyframe_width,
-            image_height=config.keyframe_height,
-            min_translation_m=config.keyframe_min_translation_m,
-            min_rotation_deg=config.keyframe_min_rotation_deg,
-        )
-    )
-    v = config.voxel_size_m
+    store = KeyframeStore(config.keyframes)
+    v = config.tsdf.voxel_size_m
     renderer = sensor.FrameRenderer(scene.mesh, K, H, W)
     face_normals = renderer.face_normals
     face_lambert = sensor.face_light(face_normals, light)
