@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from revealnet_core.data.synthetic.trajectory import look_at
+from revealnet_core.fusion.tsdf import TSDFConfig
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if REPO not in sys.path:
@@ -108,7 +109,7 @@ def main(argv=None) -> int:
     parser.add_argument('--width', type=int, default=640)
     parser.add_argument('--height', type=int, default=480)
     parser.add_argument('--views', type=int, default=150, help='views in one camera turn')
-    parser.add_argument('--voxel-size-m', type=float, default=0.0469)
+    parser.add_argument('--voxel-size-m', type=float, default=TSDFConfig().voxel_size_m)
     parser.add_argument('--integrate-stride-px', type=int, default=1)
     parser.add_argument(
         '--weights',

@@ -227,7 +227,10 @@ def main() -> int:
         % (*os.getloadavg(), os.cpu_count())
     )
     ratio = float('nan')
-    for voxel_m, n in ((0.0469, args.frames), (0.01, min(args.frames_1cm, args.frames))):
+    for voxel_m, n in (
+        (TSDFConfig().voxel_size_m, args.frames),
+        (0.01, min(args.frames_1cm, args.frames)),
+    ):
         if n == 0:
             continue
         tag = f'{voxel_m * 100:g}cm'

@@ -305,27 +305,29 @@ class RevealNetNode(Node):
         with self._input_lock:
             self._camera_info[which] = camera
 
+    def _decoded(self, stream: str, decode, msg):
+        """Count a ``stream`` image and decode it; None (dropped as bad_encoding) on failure."""
+        self.session.received(stream)
+        try:
+            return decode(msg)
+        except ValueError as e:
+            self._drop('bad_encoding', f'{stream}/image: {e}')
+            return None
+
     def _on_depth(self, msg) -> None:
         arrival_s = time.monotonic()
-        self.session.received('depth')
-        try:
-            depth_m = depth_m_from_image(msg)
-        except ValueError as e:
-            self._drop('bad_encoding', f'depth/image: {e}')
+        depth_m = self._decoded('depth', depth_m_from_image, msg)
+        if depth_m is None:
             return
         image = DepthImage(header_stamp_ns(msg), depth_m, msg.header.frame_id, arrival_s)
         with self._input_lock:
             self._queue_synced(self._sync.add_depth(image.stamp_ns, image))
 
     def _on_color(self, msg) -> None:
-        self.session.received('color')
-        try:
-            rgb = rgb_from_image(msg)
-        except ValueError as e:
-            self._drop('bad_encoding', f'color/image: {e}')
-            return
-        with self._input_lock:
-            self._queue_synced(self._sync.add_color(header_stamp_ns(msg), rgb))
+        rgb = self._decoded('color', rgb_from_image, msg)
+        if rgb is not None:
+            with self._input_lock:
+                self._queue_synced(self._sync.add_color(header_stamp_ns(msg), rgb))
 
     def _on_pose(self, msg) -> None:
         self.session.received('pose')

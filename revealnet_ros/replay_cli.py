@@ -28,9 +28,8 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         '--complete-every',
         type=int,
-        default=0,
         metavar='N',
-        help='also complete every N fused frames (written to --out-bag)',
+        help='also complete every N fused frames (written to --out-bag; default: only at the end)',
     )
     fusion = parser.add_argument_group('fusion')
     fusion.add_argument(

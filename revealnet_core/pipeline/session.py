@@ -117,22 +117,19 @@ def depth_camera(
     when its size is the depth image's; raises :class:`FrameRejected` naming the problem.
     """
     height, width = shape
-    if camera is not None:
-        if (camera.height, camera.width) != (height, width):
+    for candidate, cause, which in (
+        (camera, 'size_mismatch', 'its camera info'),
+        (color_camera, 'missing_camera_info', 'no depth camera info, and the colour camera info'),
+    ):
+        if candidate is None:
+            continue
+        if (candidate.height, candidate.width) != (height, width):
             raise FrameRejected(
-                'size_mismatch',
-                f'depth image {width}x{height} but its camera info is '
-                f'{camera.width}x{camera.height}',
+                cause,
+                f'{which} is {candidate.width}x{candidate.height} but the depth image '
+                f'{width}x{height}',
             )
-        return camera
-    if color_camera is not None:
-        if (color_camera.height, color_camera.width) != (height, width):
-            raise FrameRejected(
-                'missing_camera_info',
-                f'no depth camera info, and the colour camera info is '
-                f'{color_camera.width}x{color_camera.height} but depth {width}x{height}',
-            )
-        return color_camera
+        return candidate
     raise FrameRejected('missing_camera_info', 'no camera_info received yet')
 
 
