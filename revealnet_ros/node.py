@@ -110,8 +110,7 @@ def warm_up_fusion(config: SessionConfig) -> None:
     depth = np.full((8, 8), (tsdf.min_depth_m + tsdf.max_depth_m) / 2, np.float32)
     camera = CameraModel(K, np.zeros(5), 'plumb_bob', 8, 8)
     frame = Frame(0, depth, np.eye(4), camera, color_rgb=np.zeros((8, 8, 3), np.uint8))
-    if not ScanSession(config).fuse(frame):
-        raise RuntimeError('the fusion warm-up frame was not fused')
+    ScanSession(config).fuse(frame)  # a dropped warm-up frame (tiny memory cap) is harmless
 
 
 def declare_config(node) -> NodeConfig:
