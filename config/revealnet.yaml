@@ -62,6 +62,10 @@
       interpolate_poses: true
       # Wait for colour even before the first colour image arrived.
       expect_color: false
+      # A stamp this far (s) behind the newest one seen is a clock jump (bag looped, clock
+      # reset, or an earlier stamp far in the future): pending frames are dropped and
+      # pairing starts over. Must exceed the colour and pose timeouts. Range [0.01, 3600].
+      time_jump_s: 1.0
     # Synchronised frames waiting for fusion; when full the oldest frame is dropped. Range
     # [1, 1000].
     queue_size: 15

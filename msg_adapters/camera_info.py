@@ -11,6 +11,7 @@ from msg_adapters.types import make_header, rclpy_types
 from revealnet_core.geometry.camera_model import (
     CameraModel,
     DISTORTION_MODELS,
+    MAX_IMAGE_SIDE_PX,
     undistort_image,
     undistortion_maps,
 )
@@ -40,8 +41,11 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
             f'CameraInfo k must be finite with positive focal lengths, got {K.tolist()}'
         )
     width, height = int(msg.width), int(msg.height)
-    if width <= 0 or height <= 0:
-        raise ValueError(f'CameraInfo size must be positive, got {width} x {height}')
+    if not (0 < width <= MAX_IMAGE_SIDE_PX and 0 < height <= MAX_IMAGE_SIDE_PX):
+        raise ValueError(
+            f'CameraInfo size must be positive and at most {MAX_IMAGE_SIDE_PX} px per side, '
+            f'got {width} x {height}'
+        )
     distortion = np.array(msg.d, np.float64).reshape(-1)
     if not np.isfinite(distortion).all():
         raise ValueError(f'CameraInfo d must be finite, got {distortion.tolist()}')

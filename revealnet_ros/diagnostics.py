@@ -26,6 +26,8 @@ def diagnostic_values(snapshot: StatsSnapshot) -> dict[str, str]:
         'frames_dropped': str(snapshot.dropped_total),
     }
     values.update({f'dropped_{cause}': str(n) for cause, n in snapshot.dropped.items()})
+    values['requests_refused'] = str(sum(snapshot.refused.values()))
+    values.update({f'refused_{cause}': str(n) for cause, n in snapshot.refused.items()})
     values.update(
         {
             'fusion_latency_p50_ms': fmt(snapshot.fusion_latency_p50_ms),

@@ -20,6 +20,11 @@ Rules, with ``slop = SyncConfig.slop_s`` and ``now`` = the newest stamp seen on 
   within the slop).
 - bounded queues keep the newest: pending depth over ``max_pending`` drops the oldest
   (``queue overflow``); colour and pose buffers forget their oldest entries.
+- clock jumps: a stamp more than ``time_jump_s`` behind ``now`` (a bag looped back, a clock
+  reset, or the return to normal stamps after an outlier stamped in the future) means time
+  jumped. As tf2's buffer does, the synchroniser then forgets everything it holds (pending depth
+  frames are dropped as ``time jump``) and starts over from that stamp; ``time_jumps`` counts the
+  events. Without this, one future stamp would make every later frame wait "too long".
 """
 
 from bisect import bisect_left, bisect_right, insort
@@ -33,12 +38,13 @@ import numpy as np
 from msg_adapters.pose import matrix_from_translation_quaternion, quaternion_from_matrix
 from revealnet_core.settings import setting, validate
 
-# The scan session's drop cause of each synchroniser drop reason.
+# The scan session's drop cause of each synchroniser drop reason, and what it means.
 SYNC_DROP_CAUSES = {
-    'queue overflow': 'queue_full',
-    'pose missing': 'no_pose',
-    'pose too old': 'no_pose',
-    'pose gap': 'no_pose',
+    'queue overflow': ('queue_full', 'too many depth frames waiting for their pose / colour'),
+    'pose missing': ('no_pose', 'no pose at or before the depth stamp within the slop'),
+    'pose too old': ('no_pose', 'the newest pose is older than the depth stamp minus the slop'),
+    'pose gap': ('no_pose', 'poses on both sides of the depth stamp, none within the slop'),
+    'time jump': ('time_jump', 'stamps jumped back; the synchroniser started over'),
 }
 
 
@@ -74,9 +80,22 @@ class SyncConfig:
     expect_color: bool = setting(
         False, 'Wait for colour even before the first colour image arrived.'
     )
+    time_jump_s: float = setting(
+        1.0,
+        'A stamp this far (s) behind the newest one seen is a clock jump (bag looped, clock '
+        'reset, or an earlier stamp far in the future): pending frames are dropped and pairing '
+        'starts over. Must exceed the colour and pose timeouts.',
+        low=0.01,
+        high=3600.0,
+    )
 
     def __post_init__(self):
         validate(self)
+        if self.time_jump_s <= max(self.color_timeout_s, self.pose_timeout_s):
+            raise ValueError(
+                f'time_jump_s ({self.time_jump_s}) must exceed color_timeout_s '
+                f'({self.color_timeout_s}) and pose_timeout_s ({self.pose_timeout_s})'
+            )
 
 
 @dataclass
@@ -116,6 +135,8 @@ class FrameSynchronizer:
         self._slop_ns = int(round(config.slop_s * 1e9))
         self._color_timeout_ns = int(round(config.color_timeout_s * 1e9))
         self._pose_timeout_ns = int(round(config.pose_timeout_s * 1e9))
+        self._jump_ns = int(round(config.time_jump_s * 1e9))
+        self.time_jumps = 0  # clock jumps detected (each reset the synchroniser)
         self._lock = threading.Lock()
         self.drops = Counter()  # depth frames not emitted, by reason
         self._drops_taken = Counter()
@@ -179,11 +200,21 @@ class FrameSynchronizer:
 
     def _push(self, queue: list, stamp_ns: int, payload, bound: int | None) -> None:
         stamp_ns = int(stamp_ns)
+        if self._now_ns is not None and stamp_ns < self._now_ns - self._jump_ns:
+            self._time_jump()
         self._seq += 1
         insort(queue, (stamp_ns, self._seq, payload), key=lambda item: (item[0], item[1]))
         if bound is not None and len(queue) > bound:
             del queue[: len(queue) - bound]
         self._now_ns = stamp_ns if self._now_ns is None else max(self._now_ns, stamp_ns)
+
+    def _time_jump(self) -> None:
+        """Forget every queued message (in place: ``_push`` holds one of the lists)."""
+        self.drops['time jump'] += len(self._depth)
+        self.time_jumps += 1
+        for queue in (self._depth, self._colors, self._poses):
+            queue.clear()
+        self._now_ns = None
 
     def _resolve(self, final: bool) -> list[SyncedFrame]:
         out, waiting = [], []

@@ -43,6 +43,7 @@ import queue
 import sys
 import threading
 import time
+import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped
@@ -172,11 +173,13 @@ class RevealNetNode(Node):
         self._stopping = False
         self._camera_info: dict[str, CameraModel] = {}  # 'color' / 'depth'
         self._last_snapshot = None
+        self._tracebacks_logged: set[tuple[str, str]] = set()
 
         warm_up_fusion(cfg.session)
         self.session = ScanSession(cfg.session, warn=self.get_logger().warning)
         self._resume()
         self._sync = FrameSynchronizer(cfg.sync)
+        self._time_jumps_seen = 0
         try:
             self.session.predictor = build_predictor(cfg)
         except Exception as e:  # noqa: BLE001 - any load failure keeps the node fusing
@@ -208,22 +211,16 @@ class RevealNetNode(Node):
         pose_msg_type, self._pose_reader = pose_reader(cfg.pose_type)
         # Creation order is the executor's order within one wait: poses and camera infos are
         # taken before the images of the same instant when callbacks lag behind.
-        sub = self.create_subscription
-        sub(pose_msg_type, 'pose', self._on_pose, input_qos)
-        sub(
-            CameraInfo,
-            'color/camera_info',
-            lambda m: self._on_camera_info(m, 'color'),
-            input_qos,
-        )
-        sub(
-            CameraInfo,
-            'depth/camera_info',
-            lambda m: self._on_camera_info(m, 'depth'),
-            input_qos,
-        )
-        sub(Image, 'color/image', self._on_color, input_qos)
-        sub(Image, 'depth/image', self._on_depth, input_qos)
+        guard = self._guarded
+
+        def sub(msg_type, topic, callback):
+            self.create_subscription(msg_type, topic, guard(callback, topic), input_qos)
+
+        sub(pose_msg_type, 'pose', self._on_pose)
+        sub(CameraInfo, 'color/camera_info', lambda m: self._on_camera_info(m, 'color'))
+        sub(CameraInfo, 'depth/camera_info', lambda m: self._on_camera_info(m, 'depth'))
+        sub(Image, 'color/image', self._on_color)
+        sub(Image, 'depth/image', self._on_depth)
 
         self._markers_pub = self.create_publisher(MarkerArray, '~/objects/markers', latched)
         self._points_pub = self.create_publisher(PointCloud2, '~/objects/points', latched)
@@ -231,19 +228,24 @@ class RevealNetNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
         self.create_service(Trigger, '~/complete', self._on_complete)
-        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/reset', guard(self._on_reset, '~/reset'))
         self.create_service(Trigger, '~/save', self._on_save)
 
         if cfg.complete_rate_hz > 0:
             self.create_timer(
                 1.0 / cfg.complete_rate_hz,
-                lambda: self._submit(self._complete_if_ready, 'periodic completion'),
+                guard(
+                    lambda: self._submit(self._complete_if_ready, 'periodic completion'), 'timer'
+                ),
             )
         if cfg.mesh_rate_hz > 0:
             self.create_timer(
-                1.0 / cfg.mesh_rate_hz, lambda: self._submit(self.publish_mesh, 'mesh')
+                1.0 / cfg.mesh_rate_hz,
+                guard(lambda: self._submit(self.publish_mesh, 'mesh'), 'mesh timer'),
             )
-        self.create_timer(1.0 / cfg.diagnostics_rate_hz, self.publish_diagnostics)
+        self.create_timer(
+            1.0 / cfg.diagnostics_rate_hz, guard(self.publish_diagnostics, 'diagnostics timer')
+        )
 
         self._threads = [
             threading.Thread(target=self._fusion_loop, name='revealnet-fusion', daemon=True),
@@ -262,6 +264,30 @@ class RevealNetNode(Node):
     def _drop(self, cause: str, text: str, n: int = 1) -> None:
         """Count a dropped input by cause and log it, throttled per cause."""
         self.session.drop(cause, text, n)
+
+    def _guarded(self, callback, where: str):
+        """
+        ``callback`` behind a last-resort handler: an exception that escaped it is counted as
+        ``internal_error`` (its traceback logged once per place and type), the input is dropped,
+        and the executor, the volume and the node go on. A service callback answers
+        success=False.
+        """
+
+        def guarded(*args):
+            try:
+                return callback(*args)
+            except Exception as e:  # noqa: BLE001 - nothing may reach the executor
+                key = (where, type(e).__name__)
+                if key not in self._tracebacks_logged:
+                    self._tracebacks_logged.add(key)
+                    self.get_logger().error(f'{where}: {traceback.format_exc()}')
+                self._drop('internal_error', f'{where}: {type(e).__name__}: {e}')
+                if len(args) == 2 and hasattr(args[1], 'success'):  # (request, response)
+                    args[1].success, args[1].message = False, f'{type(e).__name__}: {e}'
+                    return args[1]
+                return None
+
+        return guarded
 
     def _now_msg(self):
         return self.get_clock().now().to_msg()
@@ -351,10 +377,13 @@ class RevealNetNode(Node):
     def _queue_synced(self, frames: list[SyncedFrame]) -> None:
         """Count new synchroniser drops and queue its frames for fusion (``_input_lock`` held)."""
         for reason, n in self._sync.take_drops().items():
-            self._drop(
-                SYNC_DROP_CAUSES[reason],
-                f'{reason}: depth frame without a pose within {self.config.sync.slop_s} s',
-                n,
+            cause, why = SYNC_DROP_CAUSES[reason]
+            self._drop(cause, f'{reason}: {why} (slop {self.config.sync.slop_s} s)', n)
+        if self._sync.time_jumps > self._time_jumps_seen:
+            self._time_jumps_seen = self._sync.time_jumps
+            self.get_logger().warning(
+                f'time jump: a stamp more than {self.config.sync.time_jump_s} s behind the '
+                'newest one; pairing starts over (the volume is kept)'
             )
         for synced in frames:
             depth: DepthImage = synced.depth

@@ -244,7 +244,8 @@ class Replayer:
     def _synced(self, frames: list) -> list:
         """Count the synchroniser's new drops under the session's causes; pass ``frames`` on."""
         for reason, n in self.sync.take_drops().items():
-            self.session.drop(SYNC_DROP_CAUSES[reason], f'{reason} (synchroniser)', n)
+            cause, why = SYNC_DROP_CAUSES[reason]
+            self.session.drop(cause, f'{reason}: {why}', n)
         return frames
 
     def flush(self) -> list:

@@ -273,7 +273,8 @@ class TSDFVolume:
         cap = self.config.max_memory_mb * 2**20
         if need_bytes > cap:
             raise VolumeMemoryError(
-                f'TSDF volume would need {need_bytes / 2**20:.1f} MB for {tuple(new_dims)} '
+                f'TSDF volume would need {need_bytes / 2**20:.1f} MB for '
+                f'{tuple(int(n) for n in new_dims)} '
                 f'voxels, above max_memory_mb={self.config.max_memory_mb}; fused data kept'
             )
         shape = tuple(int(n) for n in new_dims)

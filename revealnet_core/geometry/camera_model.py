@@ -14,6 +14,9 @@ import functools
 import numpy as np
 
 DISTORTION_MODELS = {'plumb_bob': (4, 5), 'rational_polynomial': (8,), 'equidistant': (4,)}
+# Largest image side accepted (pixels): above today's largest depth and colour sensors (8K), small
+# enough that an undistortion map (2 x 4 bytes per pixel) stays below 2.2 GB.
+MAX_IMAGE_SIDE_PX = 16384
 
 
 @dataclass(frozen=True)

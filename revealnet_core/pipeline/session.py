@@ -172,6 +172,14 @@ class ScanSession:
     def drop(self, cause: str, text: str, n: int = 1) -> None:
         """Count ``n`` dropped inputs under ``cause`` and warn, throttled per cause."""
         self.stats.dropped(cause, n)
+        self._warn_throttled(cause, text)
+
+    def refuse(self, cause: str, text: str) -> None:
+        """Count a refused request under ``cause`` (not a dropped input) and warn, throttled."""
+        self.stats.refused(cause)
+        self._warn_throttled(cause, text)
+
+    def _warn_throttled(self, cause: str, text: str) -> None:
         log_it, suppressed = self._throttle.should_log(cause, time.monotonic())
         if log_it:
             more = f' ({suppressed} more since the last warning)' if suppressed else ''
@@ -264,11 +272,12 @@ class ScanSession:
         Run the network on the fused volume and keep its objects.
 
         Raises :class:`CompletionError` (cause ``model_unavailable``, ``empty_volume`` or
-        ``completion_failed``); the first two are also counted as refused requests.
+        ``completion_failed``); the first two are counted as refused requests (``refuse``),
+        apart from the dropped inputs.
         """
         if self.predictor is None:
             reason = self.stats.snapshot().model_error or 'no network loaded'
-            self.drop('model_unavailable', reason)
+            self.refuse('model_unavailable', reason)
             raise CompletionError('model_unavailable', f'model unavailable: {reason}')
         with self._completion_lock:
             t0 = time.monotonic()
@@ -285,7 +294,7 @@ class ScanSession:
                 frames = self.volume.frames_integrated
                 stamp_ns = self.newest_stamp_ns
             if grid is None:
-                self.drop('empty_volume', 'completion requested on an empty volume')
+                self.refuse('empty_volume', 'completion requested on an empty volume')
                 raise CompletionError('empty_volume', 'volume is empty: no frame fused yet')
             try:
                 objects = self.predictor.predict(tsdf_vox, known, grid, keyframes)

@@ -25,8 +25,14 @@ DROP_CAUSES = (
     'bad_pose',  # pose with NaN/inf or not a rigid transform
     'pose_frame_mismatch',  # pose not in world_frame
     'queue_full',  # fusion fell behind; the oldest queued frame was dropped
+    'time_jump',  # pending when the stamps jumped back (bag looped, clock reset)
     'memory_cap',  # the frame would grow the volume beyond max_memory_mb
     'fusion_error',  # any other error while fusing a frame
+    'internal_error',  # an unexpected exception in a callback (its traceback is logged once)
+)
+
+# Why a request (a completion) was refused: not dropped inputs, so counted apart.
+REFUSAL_CAUSES = (
     'empty_volume',  # completion requested before anything was fused
     'model_unavailable',  # completion requested but the network could not be loaded
 )
@@ -79,6 +85,7 @@ class StatsSnapshot:
     model_error: str = ''
     extra: dict = field(default_factory=dict)
     frames_fused_without_color: int = 0
+    refused: dict[str, int] = field(default_factory=dict)  # requests refused, by cause
 
     @property
     def dropped_total(self) -> int:
@@ -99,6 +106,7 @@ class PipelineStats:
             'completions': 0,
         }
         self._dropped = dict.fromkeys(DROP_CAUSES, 0)
+        self._refused = dict.fromkeys(REFUSAL_CAUSES, 0)
         self._latency = LatencyWindow(latency_window)
         self._integrate = LatencyWindow(latency_window)
         self._completion_last_s = float('nan')
@@ -118,6 +126,13 @@ class PipelineStats:
             raise ValueError(f'unknown drop cause {cause!r}; known: {DROP_CAUSES}')
         with self._lock:
             self._dropped[cause] += n
+
+    def refused(self, cause: str) -> None:
+        """Count a refused request (e.g. a completion on an empty volume)."""
+        if cause not in self._refused:
+            raise ValueError(f'unknown refusal cause {cause!r}; known: {REFUSAL_CAUSES}')
+        with self._lock:
+            self._refused[cause] += 1
 
     def fused(self, latency_s: float, integrate_s: float, with_color: bool = True) -> None:
         """Count a fused frame: arrival -> fused latency and time inside integrate (s)."""
@@ -169,6 +184,7 @@ class PipelineStats:
                 keyframes=keyframes,
                 model_error=self._model_error,
                 frames_fused_without_color=self._counts['fused_without_color'],
+                refused=dict(self._refused),
             )
 
 

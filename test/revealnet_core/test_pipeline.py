@@ -134,6 +134,9 @@ def test_complete_refuses_without_model_or_data_and_keeps_objects():
     with pytest.raises(CompletionError, match='volume is empty') as info:
         session.complete()
     assert info.value.cause == 'empty_volume'
+    # refused requests are counted apart from dropped inputs
+    assert session.snapshot().refused == {'empty_volume': 1, 'model_unavailable': 1}
+    assert not _dropped(session)
     for i in range(3):
         assert session.fuse(_frame(i))
     completion = session.complete()

@@ -167,3 +167,42 @@ def test_config_and_input_validation():
     T[0, 0] = np.nan
     with pytest.raises(ValueError, match='finite'):
         FrameSynchronizer().add_pose(0, T)
+
+
+def _stream(sync, t0_ns, n):
+    """``n`` frames at 30 Hz from ``t0_ns``, their poses (5 ms either side) after the image."""
+    out = []
+    for i in range(n):
+        t = t0_ns + i * 33 * MS
+        out += sync.add_depth(t, f'd{t}')
+        out += sync.add_pose(t + 5 * MS, _pose(i))
+        out += sync.add_pose(t - 5 * MS, _pose(i))
+    return out
+
+
+def test_one_future_stamp_does_not_stop_pairing():
+    sync = _sync(pose_timeout_s=0.1)
+    out = _stream(sync, 1000 * MS, 5)
+    out += sync.add_depth(10**6 * 10**9, 'rogue')  # one image stamped 11 days ahead
+    out += _stream(sync, 1200 * MS, 10)  # back to the real clock: a jump back, pairing resumes
+    out += sync.flush()
+    fused = [f.depth for f in out]
+    assert 'rogue' not in fused and len(fused) >= 13, (fused, sync.drops)
+    assert sync.time_jumps == 1 and sync.drops['time jump'] >= 1
+    assert sync.drops['pose missing'] == 0 and sync.drops['pose gap'] == 0
+
+
+def test_a_bag_looped_back_keeps_pairing():
+    sync = _sync(pose_timeout_s=0.1)
+    out = _stream(sync, 300 * 10**9, 10)
+    n_first = len(out)
+    out += _stream(sync, 100 * 10**9, 10)  # looped back by 200 s
+    out += sync.flush()
+    assert n_first >= 8 and len(out) >= n_first + 9
+    assert sync.time_jumps == 1
+    assert not {k: v for k, v in sync.drops.items() if k != 'time jump'}
+
+
+def test_time_jump_must_exceed_the_timeouts():
+    with pytest.raises(ValueError, match='time_jump_s'):
+        SyncConfig(time_jump_s=0.3, pose_timeout_s=0.5)

@@ -57,14 +57,15 @@ def fused(node, graph, scene_frames):
 
 def test_empty_volume_is_refused_and_counted(fused):
     _, values = fused
-    assert int(values['dropped_empty_volume']) == 1
+    assert int(values['refused_empty_volume']) == 1  # a refused request, not a dropped input
+    assert int(values['requests_refused']) == 1
 
 
 def test_all_frames_fused_without_drops(fused, scene_frames):
     frames, values = fused
     assert frames == len(scene_frames)
     assert int(values['depth_received']) == len(scene_frames)
-    assert int(values['frames_dropped']) == 1  # only the empty-volume completion
+    assert int(values['frames_dropped']) == 0
     assert float(values['fusion_latency_p95_ms']) > 0
     assert float(values['volume_memory_mb']) > 0
     vmin = np.array(values['volume_min_m'].split(), float)

@@ -54,9 +54,9 @@ def stamps():
     return Stamps()
 
 
-def wait_cause(graph, cause: str, n: int = 1):
+def wait_cause(graph, cause: str, n: int = 1, kind: str = 'dropped'):
     return graph.wait_for_diagnostics(
-        lambda v: int(v[f'dropped_{cause}']) >= n, 20, f'{n} x {cause} in /diagnostics'
+        lambda v: int(v[f'{kind}_{cause}']) >= n, 20, f'{n} x {cause} in /diagnostics'
     )
 
 
@@ -80,7 +80,7 @@ def test_model_unavailable_complete_answers_with_reason(node, graph):
     response, _ = graph.call('complete')
     assert not response.success
     assert 'model unavailable' in response.message and MISSING_WEIGHTS in response.message
-    values = wait_cause(graph, 'model_unavailable')
+    values = wait_cause(graph, 'model_unavailable', kind='refused')
     assert MISSING_WEIGHTS in values['model_error']
 
 
@@ -136,6 +136,17 @@ def test_bad_camera_info(node, graph, scene_frames, stamps):
     info = camera_info_from_intrinsics(np.zeros((3, 3)), 160, 120, stamp_ns=stamps.next())
     graph.publish('color_info', info)
     wait_cause(graph, 'bad_camera_info')
+    # a hostile size with distortion: refused before any undistortion map is allocated
+    huge = camera_info_from_intrinsics(
+        scene_frames[0]['K'],
+        100_000,
+        100_000,
+        distortion=np.array([0.1, 0, 0, 0, 0]),
+        stamp_ns=stamps.next(),
+    )
+    graph.publish('depth_info', huge)
+    wait_cause(graph, 'bad_camera_info', 2)
+    assert node.alive()
 
 
 def test_nan_pose_and_wrong_frame(node, graph, scene_frames, stamps):
@@ -187,8 +198,8 @@ def test_node_survived_everything(node, graph, scene_frames, stamps):
         'pose_frame_mismatch',
         'no_pose',
         'memory_cap',
-        'model_unavailable',
     ):
         assert int(values[f'dropped_{cause}']) >= 1, cause
+    assert int(values['refused_model_unavailable']) >= 1
     assert node.alive()
     assert 'Traceback' not in node.log()

@@ -71,6 +71,7 @@ def test_diagnostic_array_levels_and_values():
     values = {kv.key: kv.value for kv in status.values}
     assert values['frames_fused'] == '1'
     assert all(f'dropped_{cause}' in values for cause in DROP_CAUSES)
+    assert values['refused_empty_volume'] == '0' and values['requests_refused'] == '0'
     stats.dropped('memory_cap', 4)
     second = stats.snapshot()
     status = diagnostic_array_from_snapshot(second, Time(), previous=first).status[0]
