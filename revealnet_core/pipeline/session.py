@@ -242,6 +242,16 @@ class ScanSession:
         if reason is not None:
             raise FrameRejected('bad_pose', f'T_world_cam: {reason}')
         camera = depth_camera(depth_m.shape, frame.camera, frame.color_camera)
+        undistort = self.config.fusion.undistort and camera.is_distorted
+        if undistort:
+            depth_m = undistort_image(depth_m, camera, interpolation='nearest')
+        tsdf = self.config.tsdf
+        in_range = (depth_m >= tsdf.min_depth_m) & (depth_m <= tsdf.max_depth_m)
+        if not np.any(in_range):
+            raise FrameRejected(
+                'invalid_depth', f'no depth pixel in [{tsdf.min_depth_m}, {tsdf.max_depth_m}] m'
+            )
+        # The depth is usable: only now can a bad colour image be the frame's one dropped input.
         color = frame.color_rgb
         if color is not None and color.shape[:2] != depth_m.shape:
             self.drop(
@@ -250,16 +260,8 @@ class ScanSession:
                 f'depth {depth_m.shape[1]}x{depth_m.shape[0]}; fusing depth only',
             )
             color = None
-        if self.config.fusion.undistort and camera.is_distorted:
-            depth_m = undistort_image(depth_m, camera, interpolation='nearest')
-            if color is not None:
-                color = undistort_image(color, camera)
-        tsdf = self.config.tsdf
-        in_range = (depth_m >= tsdf.min_depth_m) & (depth_m <= tsdf.max_depth_m)
-        if not np.any(in_range):
-            raise FrameRejected(
-                'invalid_depth', f'no depth pixel in [{tsdf.min_depth_m}, {tsdf.max_depth_m}] m'
-            )
+        if undistort and color is not None:
+            color = undistort_image(color, camera)
         return depth_m, camera.K, color, camera
 
     # ------------------------------------------------------------ completion

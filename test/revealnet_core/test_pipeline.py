@@ -93,6 +93,13 @@ def test_colour_camera_fallback_and_unregistered_colour():
     assert session.snapshot().frames_fused_without_color == 1
 
 
+def test_a_bad_frame_with_bad_colour_counts_once():
+    session = ScanSession()
+    small = np.zeros((H // 2, W // 2, 3), np.uint8)
+    assert not session.fuse(_frame(0, depth_m=np.zeros((H, W), np.float32), color_rgb=small))
+    assert _dropped(session) == {'invalid_depth': 1}
+
+
 def test_depth_camera_choice():
     assert depth_camera((H, W), CAMERA, None) is CAMERA
     assert depth_camera((H, W), None, CAMERA) is CAMERA
