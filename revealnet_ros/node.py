@@ -174,6 +174,7 @@ class RevealNetNode(Node):
         self._camera_info: dict[str, CameraModel] = {}  # 'color' / 'depth'
         self._last_snapshot = None
         self._tracebacks_logged: set[tuple[str, str]] = set()
+        self._unreadable_volume: str | None = None  # why volume_path failed to load
 
         warm_up_fusion(cfg.session)
         self.session = ScanSession(cfg.session, warn=self.get_logger().warning)
@@ -302,7 +303,11 @@ class RevealNetNode(Node):
         try:
             frames, keyframes = self.session.resume(path)
         except Exception as e:  # noqa: BLE001 - a bad file must not kill the node
-            self.get_logger().error(f'could not resume from {path}: {e}; starting empty')
+            self._unreadable_volume = f'{type(e).__name__}: {e}'
+            self.get_logger().error(
+                f'could not resume from {path}: {e}; starting empty, and ~/save will not '
+                'overwrite that file (move it away or set another volume_path)'
+            )
             return
         self.get_logger().info(f'resumed from {path}: {frames} frames, {keyframes} keyframes')
 
@@ -532,6 +537,11 @@ class RevealNetNode(Node):
         path = self.config.volume_path
         if not path:
             return False, 'volume_path is empty; set it to save the volume'
+        if self._unreadable_volume is not None and os.path.exists(path):
+            return False, (
+                f'not overwriting {path}: it could not be read at start-up '
+                f'({self._unreadable_volume}); move it away or set another volume_path'
+            )
         try:
             frames = self.session.save(path)
         except (OSError, ValueError) as e:

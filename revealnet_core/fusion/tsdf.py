@@ -739,7 +739,9 @@ class TSDFVolume:
                     'kf_T_world_cam': keyframes.T_world_cam,
                 }
             )
-        with open(os.fspath(path), 'wb') as f:
+        from revealnet_core.io.atomic import atomic_write
+
+        with atomic_write(path) as f:  # whole or not at all: a kill never truncates the map
             np.savez_compressed(f, **arrays)
 
     @classmethod

@@ -22,6 +22,7 @@ import re
 import numpy as np
 
 from revealnet_core.classes import CLASS_COLORS, CLASS_NAMES
+from revealnet_core.io.atomic import atomic_write
 from revealnet_core.objects import CompletedObject
 
 OBJECT_FILE_RE = re.compile(r'^\d+_[a-z]+\.(ply|npz)$')
@@ -99,8 +100,13 @@ def occupancy_mesh(obj: CompletedObject, style: str = 'marching_cubes'):
 
 def save_object_grid(path: str, obj: CompletedObject) -> None:
     """Write an object's dense occupancy grid (see the module docstring) as ``.npz``."""
+    with atomic_write(path) as f:
+        _save_grid(f, obj)
+
+
+def _save_grid(f, obj: CompletedObject) -> None:
     np.savez_compressed(
-        path,
+        f,
         origin_m=np.asarray(obj.origin_m, np.float64),
         voxel_size_m=np.float64(obj.voxel_size_m),
         occupancy=np.asarray(obj.occupancy, bool),
@@ -142,14 +148,15 @@ def load_object_grid(path: str) -> dict[str, np.ndarray]:
 
 def _export_mesh(mesh, path: str) -> None:
     if len(mesh.faces) == 0:  # trimesh cannot write an empty PLY; write a valid empty one
-        with open(path, 'wb') as f:
-            f.write(
-                b'ply\nformat binary_little_endian 1.0\nelement vertex 0\n'
-                b'property float x\nproperty float y\nproperty float z\n'
-                b'element face 0\nproperty list uchar int vertex_indices\nend_header\n'
-            )
-        return
-    mesh.export(path, file_type='ply')
+        data = (
+            b'ply\nformat binary_little_endian 1.0\nelement vertex 0\n'
+            b'property float x\nproperty float y\nproperty float z\n'
+            b'element face 0\nproperty list uchar int vertex_indices\nend_header\n'
+        )
+    else:
+        data = mesh.export(file_type='ply')
+    with atomic_write(path) as f:
+        f.write(data)
 
 
 def write_results(
@@ -170,14 +177,13 @@ def write_results(
         extra: more JSON-able run information stored under ``"run"``.
 
     Returns:
-        The dict written to ``objects.json``. Old ``objects/<id>_<class>.*`` files of an
-        earlier run in the same folder are removed first.
+        The dict written to ``objects.json``. Every file is written whole or not at all
+        (:func:`revealnet_core.io.atomic.atomic_write`); ``objects.json`` is replaced after the
+        new object files are written, and the ``objects/<id>_<class>.*`` files of an earlier
+        run that it no longer names are removed only then.
     """
     objects_dir = os.path.join(out_dir, 'objects')
     os.makedirs(objects_dir, exist_ok=True)
-    for name in os.listdir(objects_dir):
-        if OBJECT_FILE_RE.match(name):
-            os.remove(os.path.join(objects_dir, name))
 
     entries = []
     for obj in objects:
@@ -212,8 +218,12 @@ def write_results(
         },
         'run': dict(extra or {}),
     }
-    with open(os.path.join(out_dir, 'objects.json'), 'w') as f:
+    with atomic_write(os.path.join(out_dir, 'objects.json'), 'w') as f:
         json.dump(summary, f, indent=2)
+    written = {os.path.basename(e[key]) for e in entries for key in ('mesh', 'grid')}
+    for name in os.listdir(objects_dir):
+        if OBJECT_FILE_RE.match(name) and name not in written:
+            os.remove(os.path.join(objects_dir, name))
     if config.preview:
         write_preview(os.path.join(out_dir, 'preview.png'), objects, scene_mesh, config)
     return summary
@@ -336,4 +346,5 @@ def write_preview(
     figure.suptitle(
         'RevealNet: dark voxels were observed, light voxels are predicted (hidden parts)'
     )
-    figure.savefig(path)
+    with atomic_write(path) as f:
+        figure.savefig(f, format='png')

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from revealnet_core.classes import CLASS_NAMES
+from revealnet_core.io.atomic import atomic_write
 from revealnet_core.model.config import ModelConfig
 from revealnet_core.model.revealnet import build_model, RevealNet
 
@@ -54,9 +55,8 @@ def save_checkpoint(
     if extra:
         state['extra'] = dict(extra)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f'{path}.tmp{os.getpid()}'
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with atomic_write(path) as f:
+        torch.save(state, f)
 
 
 def load_checkpoint(path: str, map_location='cpu') -> dict:
