@@ -319,6 +319,7 @@ def run_replay(
 
     from revealnet_core.io.results import write_results
 
+    check_output_dir(out_dir)
     source = open_bag(bag_path)
     if getattr(source, 'fallback_reason', None):
         log.warning(
@@ -421,6 +422,23 @@ def run_replay(
         return ReplayResult(objects, summary, counts, error)
     finally:
         source.close()
+
+
+def check_output_dir(out_dir: str) -> None:
+    """
+    Raise ValueError naming the problem when ``out_dir`` cannot take the outputs (a file, under
+    a file, not writable); checked before the bag is read, so a long replay never fails at the
+    end. A missing folder is created.
+    """
+    path = os.path.abspath(out_dir)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f'--out {out_dir} is a file, not a folder')
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f'--out {out_dir}: cannot create the folder ({err})') from err
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ValueError(f'--out {out_dir}: the folder is not writable')
 
 
 def _fuse_one(replayer: Replayer, frame, out_bag) -> bool:

@@ -16,7 +16,7 @@ is *known* once updated (weight > 0); observed free space therefore reads ``+tru
 """
 
 import contextlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 import functools
 import json
 import math
@@ -746,17 +746,34 @@ class TSDFVolume:
 
     @classmethod
     def load(
-        cls, path, device: torch.device | str = 'cpu'
+        cls, path, device: torch.device | str = 'cpu', config: TSDFConfig | None = None
     ) -> tuple['TSDFVolume', Keyframes | None]:
-        """Read a file written by ``save``; ValueError naming the file if it is not one."""
+        """
+        Read a file written by ``save``; ValueError naming the file if it is not one.
+
+        With ``config`` (the caller's fusion settings) the file's voxel size and truncation must
+        be the same (its data are in those units), and the volume then fuses with ``config``
+        (depth range, weight and memory caps); without it, with the file's own settings.
+        """
         from revealnet_core.fusion.volume_io import read_volume_file
 
         fields = read_volume_file(path)
         try:
-            config = TSDFConfig(**fields['config'])
+            saved = TSDFConfig(**fields['config'])
         except (TypeError, ValueError) as e:
             raise ValueError(f'{os.fspath(path)}: invalid TSDF config in file ({e})') from e
-        vol = cls(config, device=device)
+        if config is not None:
+            for name in ('voxel_size_m', 'truncation_voxels'):
+                mine, theirs = getattr(config, name), getattr(saved, name)
+                if not math.isclose(mine, theirs, rel_tol=1e-6):
+                    raise ValueError(
+                        f'{os.fspath(path)}: the volume was fused with {name}={theirs}, this '
+                        f'one is set to {mine}; use the same value or another file'
+                    )
+            saved = replace(
+                config, bounds_min_m=saved.bounds_min_m, bounds_max_m=saved.bounds_max_m
+            )
+        vol = cls(saved, device=device)
         vol._lo = fields['lo_index']
         vol._tsdf = torch.from_numpy(fields['tsdf_m']).to(vol.device)
         vol._weight = torch.from_numpy(fields['weight']).to(vol.device)

@@ -100,6 +100,16 @@ def model_from_checkpoint(
         model.load_state_dict(state['model'])
     except (ValueError, TypeError, RuntimeError, KeyError) as e:
         raise ValueError(f'{path}: checkpoint does not match the RevealNet model: {e}') from e
+    bad = [
+        name
+        for name, t in model.state_dict().items()
+        if t.is_floating_point() and not torch.isfinite(t).all()
+    ]
+    if bad or not np.isfinite(anchors).all():
+        raise ValueError(
+            f'{path}: non-finite weights (NaN or inf) in {bad[:5] or ["anchors_vox"]}'
+            + (f' and {len(bad) - 5} more tensors' if len(bad) > 5 else '')
+        )
     return model.to(device), anchors
 
 
@@ -109,6 +119,5 @@ def export_weights(src: str, dst: str) -> None:
     for key in ('optimizer', 'scheduler', 'rng'):
         state.pop(key, None)
     os.makedirs(os.path.dirname(os.path.abspath(dst)), exist_ok=True)
-    tmp = f'{dst}.tmp{os.getpid()}'
-    torch.save(state, tmp)
-    os.replace(tmp, dst)
+    with atomic_write(dst) as f:
+        torch.save(state, f)

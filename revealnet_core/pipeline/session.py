@@ -353,9 +353,12 @@ class ScanSession:
         Replace the volume and keyframes by those saved at ``path``.
 
         Returns ``(frames, keyframes)``; raises (the file's errors) and keeps the current state
-        when the file cannot be read.
+        when the file cannot be read, or when it was fused with another voxel size or truncation
+        than this session's (the session's depth range and memory cap apply from now on).
         """
-        volume, keyframes = TSDFVolume.load(path, device=self.config.fusion.device)
+        volume, keyframes = TSDFVolume.load(
+            path, device=self.config.fusion.device, config=self.config.tsdf
+        )
         store = KeyframeStore(self.config.keyframes)
         if keyframes is not None:
             for i in range(len(keyframes)):

@@ -85,6 +85,12 @@ def test_bad_weights_files_name_the_path(tmp_path):
     truncated.write_bytes(truncated.read_bytes()[:5000])
     with pytest.raises(ValueError, match='truncated.pt'):
         load_checkpoint(str(truncated))
+    with torch.no_grad():
+        next(model.parameters()).view(-1)[0] = float('nan')
+    nan = tmp_path / 'nan.pt'
+    save_checkpoint(str(nan), model, DEFAULT_ANCHORS_VOX)
+    with pytest.raises(ValueError, match='nan.pt: non-finite weights'):
+        RevealNetPredictor(InferenceConfig(weights_path=str(nan)))
 
 
 @pytest.mark.slow

@@ -177,6 +177,14 @@ def test_reset_save_and_resume(tmp_path):
     with pytest.raises(Exception):  # noqa: B017 - any read error; the state is kept
         other.resume(str(tmp_path / 'missing.npz'))
     assert other.frames_fused == 2
+    # a volume fused at another voxel size is refused, naming the file and both values
+    coarse = ScanSession(SessionConfig(tsdf=TSDFConfig(voxel_size_m=0.2)))
+    with pytest.raises(ValueError, match=r'volume.npz: .*voxel_size_m=0.0469.*0.2'):
+        coarse.resume(path)
+    # the resuming session's own caps apply to the resumed volume
+    capped = ScanSession(SessionConfig(tsdf=TSDFConfig(max_memory_mb=100.0)))
+    capped.resume(path)
+    assert capped.volume.config.max_memory_mb == 100.0
 
 
 def test_adapters_never_integrate_themselves():

@@ -231,6 +231,15 @@ def test_truncated_bag_uses_the_frames_before_the_damage(storage, bags, predicto
 
 
 @pytest.mark.slow
+def test_bad_out_is_refused_before_the_bag_is_read(bags, predictor, tmp_path):
+    a_file = tmp_path / 'results.txt'
+    a_file.write_text('x')
+    for out in (a_file, a_file / 'under'):
+        with pytest.raises(ValueError, match='--out'):
+            run_replay(bags['mcap'], str(out), predictor, ReplayConfig(progress=False))
+    assert a_file.read_text() == 'x'
+
+
 def test_cli_replay_truncated_and_garbage(bags, predictor, tmp_path, capsys):
     from revealnet_core.model.checkpoint import save_checkpoint
     from revealnet_ros.cli import main
