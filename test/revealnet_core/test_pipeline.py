@@ -194,3 +194,18 @@ def test_adapters_never_integrate_themselves():
             source = f.read()
         assert '.integrate(' not in source, name
         assert 'ScanSession' in source or name == 'demo.py', name
+
+
+@pytest.mark.parametrize(
+    'changes',
+    [
+        {'T_world_cam': np.diag([1.0, 1.0, 1.0, 1.0]) + np.eye(4, k=3) * 1e15},  # 1e15 m away
+        {'camera': CameraModel(np.diag([1e-12, 1e-12, 1.0]), np.zeros(5), 'plumb_bob', W, H)},
+    ],
+)
+def test_an_outlier_frame_is_dropped_and_fusion_goes_on(changes):
+    session = ScanSession()
+    assert session.fuse(_frame(0))
+    assert not session.fuse(_frame(1, **changes))
+    assert sum(_dropped(session).values()) == 1
+    assert session.fuse(_frame(2)) and session.frames_fused == 2
