@@ -428,17 +428,18 @@ def check_output_dir(out_dir: str) -> None:
     """
     Raise ValueError naming the problem when ``out_dir`` cannot take the outputs (a file, under
     a file, not writable); checked before the bag is read, so a long replay never fails at the
-    end. A missing folder is created.
+    end. Nothing is created here.
     """
     path = os.path.abspath(out_dir)
     if os.path.exists(path) and not os.path.isdir(path):
         raise ValueError(f'--out {out_dir} is a file, not a folder')
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as err:
-        raise ValueError(f'--out {out_dir}: cannot create the folder ({err})') from err
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise ValueError(f'--out {out_dir}: the folder is not writable')
+    existing = path
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        raise ValueError(f'--out {out_dir}: {existing} is a file, not a folder')
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f'--out {out_dir}: {existing} is not writable')
 
 
 def _fuse_one(replayer: Replayer, frame, out_bag) -> bool:
