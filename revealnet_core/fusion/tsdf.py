@@ -751,13 +751,15 @@ class TSDFVolume:
         """
         Read a file written by ``save``; ValueError naming the file if it is not one.
 
-        With ``config`` (the caller's fusion settings) the file's voxel size and truncation must
-        be the same (its data are in those units), and the volume then fuses with ``config``
+        With ``config`` (the caller's fusion settings) the file's arrays must fit its memory cap
+        (checked from their headers, before unpacking), its voxel size and truncation must be
+        the same (its data are in those units), and the volume then fuses with ``config``
         (depth range, weight and memory caps); without it, with the file's own settings.
         """
-        from revealnet_core.fusion.volume_io import read_volume_file
+        from revealnet_core.fusion.volume_io import EXTRA_BYTES, read_volume_file
 
-        fields = read_volume_file(path)
+        max_bytes = None if config is None else int(config.max_memory_mb * 2**20) + EXTRA_BYTES
+        fields = read_volume_file(path, max_bytes=max_bytes)
         try:
             saved = TSDFConfig(**fields['config'])
         except (TypeError, ValueError) as e:

@@ -1,7 +1,9 @@
 """Reading TSDF volume files (``.npz`` of plain arrays, never pickles)."""
 
 import json
+import math
 import os
+import stat
 import zipfile
 
 import numpy as np
@@ -22,9 +24,50 @@ _CONFIG_KEYS = {
 }
 
 
-def read_volume_file(path) -> dict:
+# Arrays beyond the volume itself (keyframes, metadata) a file may hold, bytes.
+EXTRA_BYTES = 512 * 2**20
+
+
+def _array_headers(name: str) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """``{array name: (shape, dtype)}`` of an npz file from the members' headers, nothing else."""
+    headers = {}
+    with zipfile.ZipFile(name) as archive:
+        for info in archive.infolist():
+            if not info.filename.endswith('.npy'):
+                raise ValueError(f'unexpected member {info.filename!r}')
+            with archive.open(info) as member:
+                version = np.lib.format.read_magic(member)
+                read = (
+                    np.lib.format.read_array_header_1_0
+                    if version == (1, 0)
+                    else np.lib.format.read_array_header_2_0
+                )
+                shape, _, dtype = read(member)
+            headers[info.filename[:-4]] = (tuple(int(n) for n in shape), np.dtype(dtype))
+    return headers
+
+
+def _check_headers(headers: dict, max_bytes: int, bad) -> None:
+    """Sizes and shapes from the headers, before any array is unpacked."""
+    total = sum(math.prod(shape) * dtype.itemsize for shape, dtype in headers.values())
+    if total > max_bytes:
+        raise bad(
+            f'its arrays would take {total / 2**20:.1f} MB, above the limit of '
+            f'{max_bytes / 2**20:.1f} MB'
+        )
+    if 'tsdf_m' in headers and 'weight' in headers:
+        (tsdf_shape, _), (weight_shape, _) = headers['tsdf_m'], headers['weight']
+        if len(tsdf_shape) != 3 or weight_shape != tsdf_shape:
+            raise bad(f'tsdf_m {tsdf_shape} and weight {weight_shape} must be one (X, Y, Z)')
+
+
+def read_volume_file(path, max_bytes: int | None = None) -> dict:
     """
     Load and validate a volume file written by ``TSDFVolume.save``.
+
+    Only a regular file is read, and its array headers are checked (total size at most
+    ``max_bytes``, default: the file's own ``max_memory_mb`` plus ``EXTRA_BYTES``; consistent
+    shapes) before any array is unpacked.
 
     Returns:
         dict with ``config`` (dict of TSDFConfig fields), ``lo_index`` (3,) int64,
@@ -41,11 +84,27 @@ def read_volume_file(path) -> dict:
         return ValueError(f'{name}: not a valid TSDF volume file ({why})')
 
     try:
-        with np.load(name, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+        mode = os.stat(name).st_mode
     except FileNotFoundError as e:
         raise ValueError(f'{name}: no such volume file') from e
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
+    except OSError as e:
+        raise bad(f'{type(e).__name__}: {e}') from e
+    if not stat.S_ISREG(mode):
+        raise bad('not a regular file')
+    try:
+        headers = _array_headers(name)
+        limit = max_bytes if max_bytes is not None else 64 * 2**30
+        _check_headers(headers, limit, bad)
+        with np.load(name, allow_pickle=False) as z:
+            if max_bytes is None and 'config_json' in z.files:
+                cap_mb = json.loads(str(z['config_json'])).get('max_memory_mb', 0)
+                _check_headers(headers, int(float(cap_mb) * 2**20) + EXTRA_BYTES, bad)
+            data = {k: z[k] for k in z.files}
+    except ValueError as e:
+        if str(e).startswith(name):
+            raise
+        raise bad(f'{type(e).__name__}: {e}') from e
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError, TypeError, MemoryError) as e:
         raise bad(f'{type(e).__name__}: {e}') from e
     required = {
         'magic',
@@ -83,6 +142,9 @@ def read_volume_file(path) -> dict:
         )
     if weight.shape != tsdf.shape:
         raise bad(f'weight shape {weight.shape} differs from tsdf_m {tsdf.shape}')
+    frames = data['frames_integrated']
+    if frames.shape != () or frames.dtype.kind not in 'iu' or int(frames) < 0:
+        raise bad(f'frames_integrated must be a count >= 0, got {frames!r}')
     lo = data['lo_index']
     if lo.shape != (3,) or lo.dtype != np.int64:
         raise bad(f'lo_index must be (3,) int64, got {lo.shape} {lo.dtype}')
@@ -93,6 +155,12 @@ def read_volume_file(path) -> dict:
             raise bad(f'color must be uint8 {tsdf.shape + (3,)}, got {color.dtype} {color.shape}')
     if not (np.isfinite(tsdf).all() and np.isfinite(weight).all() and (weight >= 0).all()):
         raise bad('non-finite TSDF or negative weight')
+    try:
+        trunc_m = float(config['truncation_voxels']) * float(config['voxel_size_m'])
+    except (TypeError, ValueError) as e:
+        raise bad(f'voxel_size_m / truncation_voxels: {e}') from e
+    if tsdf.size and float(np.abs(tsdf).max()) > 1.001 * trunc_m + 1e-6:
+        raise bad(f'TSDF values beyond the truncation distance {trunc_m} m')
     keyframes = None
     if bool(data['has_keyframes']):
         keys = ('kf_images', 'kf_depths_m', 'kf_K', 'kf_T_world_cam')
