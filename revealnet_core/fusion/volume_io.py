@@ -58,7 +58,9 @@ def _check_headers(headers: dict, max_bytes: int, bad) -> None:
     if 'tsdf_m' in headers and 'weight' in headers:
         (tsdf_shape, _), (weight_shape, _) = headers['tsdf_m'], headers['weight']
         if len(tsdf_shape) != 3 or weight_shape != tsdf_shape:
-            raise bad(f'tsdf_m {tsdf_shape} and weight {weight_shape} must be one (X, Y, Z)')
+            raise bad(
+                f'tsdf_m shape {tsdf_shape} and weight shape {weight_shape} must be one (X, Y, Z)'
+            )
 
 
 def read_volume_file(path, max_bytes: int | None = None) -> dict:
