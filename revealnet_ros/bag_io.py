@@ -17,6 +17,7 @@ import struct
 import tempfile
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+MAX_CHUNK_BYTES = 2**31  # a larger uncompressed chunk is damage (recorders write a few MB)
 
 
 class BagReadError(ValueError):
@@ -91,6 +92,7 @@ def _mcap_records(path: str):
     with open(path, 'rb') as f:
         if f.read(8) != MCAP_MAGIC:
             raise BagReadError(f'{path}: not an MCAP file (bad magic)')
+        file_size = os.fstat(f.fileno()).st_size
         while True:
             at = f.tell()
             head = f.read(9)
@@ -101,7 +103,8 @@ def _mcap_records(path: str):
             opcode, length = head[0], struct.unpack('<Q', head[1:])[0]
             if opcode == 0x02:  # footer: the summary section is only an index
                 return
-            body = f.read(length)
+            # A length past the end of the file is damage, not an allocation request.
+            body = f.read(min(length, file_size - f.tell()))
             truncated = len(body) < length
             if opcode != 0x06:
                 if truncated:
@@ -123,6 +126,11 @@ def _mcap_records(path: str):
             if compression:
                 if truncated:
                     raise BagReadError(f'{path}: truncated {compression} chunk at byte {at}')
+                if size > MAX_CHUNK_BYTES:
+                    raise BagReadError(
+                        f'{path}: chunk at byte {at} claims {size} uncompressed bytes, above '
+                        f'{MAX_CHUNK_BYTES}'
+                    )
                 from rosbags.rosbag2.storage_mcap import decompress
 
                 try:

@@ -361,3 +361,21 @@ def test_select_topics_errors():
                 ('/depth', IMG), ('/left', IMG), ('/right', IMG), ('/info', INFO), ('/pose', POSE)
             )
         )
+
+
+def test_mcap_scan_refuses_absurd_lengths(tmp_path):
+    import struct
+
+    from revealnet_ros.bag_io import _mcap_records, BagReadError, MCAP_MAGIC
+
+    huge = tmp_path / 'huge.mcap'
+    huge.write_bytes(MCAP_MAGIC + bytes([0x01]) + struct.pack('<Q', 2**62) + b'\x00' * 16)
+    with pytest.raises(BagReadError, match='huge.mcap: truncated inside record 0x01'):
+        list(_mcap_records(str(huge)))
+    # a compressed chunk claiming 2^62 uncompressed bytes
+    body = struct.pack('<QQQI', 0, 0, 2**62, 0) + struct.pack('<I', 4) + b'zstd'
+    body += struct.pack('<Q', 4) + b'\x00' * 4
+    chunk = tmp_path / 'chunk.mcap'
+    chunk.write_bytes(MCAP_MAGIC + bytes([0x06]) + struct.pack('<Q', len(body)) + body)
+    with pytest.raises(BagReadError, match='chunk.mcap: chunk at byte 8 claims'):
+        list(_mcap_records(str(chunk)))
