@@ -10,6 +10,7 @@ rclpy messages or rosbags messages (``data`` as bytes, ``array.array`` or numpy 
 import numpy as np
 
 from msg_adapters.types import make_header, rclpy_types
+from revealnet_core.geometry.camera_model import MAX_IMAGE_SIDE_PX
 
 # encoding -> (numpy dtype, channels)
 ENCODINGS = {
@@ -26,6 +27,10 @@ COLOR_ENCODINGS = ('rgb8', 'bgr8', 'rgba8', 'bgra8', 'mono8')
 DEPTH_ENCODINGS = ('16UC1', 'mono16', '32FC1')
 
 
+class ImageSizeError(ValueError):
+    """An Image whose size fields (height, width, step) do not fit its buffer or the limits."""
+
+
 def _check_encoding(encoding: str, allowed) -> None:
     if encoding not in allowed:
         raise ValueError(
@@ -38,17 +43,23 @@ def array_from_image(msg) -> np.ndarray:
     The pixels of an Image as stored: ``(H, W)`` or ``(H, W, C)`` in the encoding's dtype.
 
     Honours row padding (``step``) and ``is_bigendian``; the result is native-endian and does
-    not alias the message buffer. Raises ValueError for an unsupported encoding or a buffer whose
-    size does not match ``height``, ``width`` and ``step``.
+    not alias the message buffer. Raises ValueError for an unsupported encoding and
+    :class:`ImageSizeError` (a ValueError) for sizes that do not fit the buffer or
+    ``MAX_IMAGE_SIDE_PX``.
     """
     encoding = str(msg.encoding)
     _check_encoding(encoding, tuple(ENCODINGS))
     dtype, channels = ENCODINGS[encoding]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if not (0 < width <= MAX_IMAGE_SIDE_PX and 0 < height <= MAX_IMAGE_SIDE_PX):
+        raise ImageSizeError(
+            f'{encoding} image of {width} x {height}: each side must be 1 to '
+            f'{MAX_IMAGE_SIDE_PX} px'
+        )
     itemsize = np.dtype(dtype).itemsize
     row_bytes = width * channels * itemsize
     if step < row_bytes:
-        raise ValueError(
+        raise ImageSizeError(
             f'{encoding} image step {step} is smaller than width * pixel bytes = {row_bytes}'
         )
     buffer = (
@@ -57,7 +68,7 @@ def array_from_image(msg) -> np.ndarray:
         else (msg.data.view(np.uint8).reshape(-1))
     )
     if buffer.size < step * height:
-        raise ValueError(
+        raise ImageSizeError(
             f'{encoding} image of {height} x {width} with step {step} needs {step * height} '
             f'bytes, got {buffer.size}'
         )

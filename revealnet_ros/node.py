@@ -75,6 +75,7 @@ from msg_adapters import (
     undistortion_maps,
 )
 from msg_adapters.cdr import cdr_types, serialize
+from msg_adapters.image import ImageSizeError
 from revealnet_core.geometry.camera_model import CameraModel
 from revealnet_core.pipeline import (
     CompletionError,
@@ -336,13 +337,15 @@ class RevealNetNode(Node):
             self._camera_info[which] = camera
 
     def _decoded(self, stream: str, decode, msg):
-        """Count a ``stream`` image and decode it; None (dropped as bad_encoding) on failure."""
+        """Count a ``stream`` image and decode it; None (dropped, counted) on failure."""
         self.session.received(stream)
         try:
             return decode(msg)
+        except ImageSizeError as e:
+            self._drop('size_mismatch', f'{stream}/image: {e}')
         except ValueError as e:
             self._drop('bad_encoding', f'{stream}/image: {e}')
-            return None
+        return None
 
     def _on_depth(self, msg) -> None:
         arrival_s = time.monotonic()

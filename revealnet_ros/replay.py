@@ -18,7 +18,7 @@ import logging
 import os
 
 from msg_adapters.camera_info import intrinsics_from_camera_info
-from msg_adapters.image import depth_m_from_image, rgb_from_image
+from msg_adapters.image import depth_m_from_image, ImageSizeError, rgb_from_image
 from msg_adapters.mesh import mesh_marker_from_trimesh
 from msg_adapters.objects import marker_array_from_objects, point_cloud_from_objects
 from msg_adapters.pose import POSE_READERS
@@ -189,6 +189,11 @@ class _OutputBag:
         self._writer.close()
 
 
+def _decode_cause(err: ValueError) -> str:
+    """The drop cause of an image that could not be decoded."""
+    return 'size_mismatch' if isinstance(err, ImageSizeError) else 'bad_encoding'
+
+
 class Replayer:
     """Feeds the messages of one bag into a :class:`ScanSession`; :func:`run_replay` drives it."""
 
@@ -257,14 +262,14 @@ class Replayer:
         try:
             depth_m = depth_m_from_image(synced.depth)
         except ValueError as err:
-            self.session.drop('bad_encoding', f'depth image: {err}')
+            self.session.drop(_decode_cause(err), f'depth image: {err}')
             return False
         rgb = None
         if synced.color is not None:
             try:
                 rgb = rgb_from_image(synced.color)
             except ValueError as err:
-                self.session.drop('bad_encoding', f'colour image: {err}; fusing depth only')
+                self.session.drop(_decode_cause(err), f'colour image: {err}; fusing depth only')
         frame = Frame(synced.stamp_ns, depth_m, synced.T_world_cam, self.camera, color_rgb=rgb)
         return self.session.fuse(frame)
 

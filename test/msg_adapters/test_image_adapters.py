@@ -9,6 +9,7 @@ from msg_adapters.image import (
     ENCODINGS,
     image_from_array,
     image_from_depth_m,
+    ImageSizeError,
     rgb_from_image,
 )
 from msg_adapters.types import rclpy_types, rosbags_types
@@ -128,8 +129,15 @@ def test_errors_name_the_problem():
         depth_m_from_image(msg)
     msg.encoding = 'mono8'
     msg.height = 3
-    with pytest.raises(ValueError, match='needs 6 bytes, got 4'):
+    with pytest.raises(ImageSizeError, match='needs 6 bytes, got 4'):
         array_from_image(msg)
+    msg.height, msg.width, msg.step = 100_000, 100_000, 100_000  # sizes, not an encoding
+    with pytest.raises(ImageSizeError, match='each side must be 1 to 16384 px'):
+        array_from_image(msg)
+    msg.encoding = 'yuv422'
+    with pytest.raises(ValueError) as info:
+        array_from_image(msg)
+    assert not isinstance(info.value, ImageSizeError)
     with pytest.raises(ValueError, match=r'\(H, W, 3\)'):
         image_from_array(np.zeros((2, 2)), 'rgb8', types=types)
     with pytest.raises(ValueError, match='8UC3'):

@@ -99,6 +99,14 @@ def test_bad_encodings_are_logged_once(node, graph, scene_frames, stamps):
     assert len(warnings) == 1, warnings  # throttled: once per cause and period
 
 
+def test_image_sizes_that_do_not_fit_the_buffer_are_size_errors(node, graph, scene_frames, stamps):
+    before = int(graph.diagnostics()['dropped_size_mismatch'])
+    bad_depth = image_from_depth_m(scene_frames[0]['depth_m'], '16UC1', 'camera', stamps.next())
+    bad_depth.height = bad_depth.height * 2  # the header claims twice the rows it carries
+    graph.publish('depth', bad_depth)
+    wait_cause(graph, 'size_mismatch', before + 1)
+
+
 def test_all_invalid_depth(node, graph, scene_frames, stamps):
     frame = dict(scene_frames[1], depth_m=np.zeros_like(scene_frames[1]['depth_m']))
     publish(graph, frame, stamps.next())
