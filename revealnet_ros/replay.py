@@ -16,6 +16,7 @@ from collections import Counter
 from dataclasses import dataclass, field, replace
 import logging
 import os
+import shutil
 
 from msg_adapters.camera_info import intrinsics_from_camera_info
 from msg_adapters.image import depth_m_from_image, ImageSizeError, rgb_from_image
@@ -161,17 +162,31 @@ def select_topics(topics: list, config: ReplayConfig = ReplayConfig()) -> dict[s
 
 
 class _OutputBag:
-    """MCAP bag of the node's output topics, written with rosbags types."""
+    """
+    MCAP bag of the node's output topics, written with rosbags types.
+
+    The bag is written in ``.<name>.partial/<name>`` beside ``path`` and moved to ``path`` when
+    closed, so ``path`` only ever holds a finished bag; a crashed run leaves the partial folder,
+    which the next run removes (it used to leave a 43-byte bag that blocked every later run).
+    """
 
     def __init__(self, path: str):
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         from msg_adapters.types import rosbags_types
 
-        if os.path.exists(path):
+        self.path = os.path.abspath(path)
+        if os.path.exists(self.path):
             raise ValueError(f'--out-bag {path} already exists')
+        name = os.path.basename(self.path.rstrip(os.sep))
+        self._partial = os.path.join(os.path.dirname(self.path), f'.{name}.partial')
+        if os.path.isdir(self._partial):
+            shutil.rmtree(self._partial)  # left by a run that crashed
+        os.makedirs(self._partial)
         self.types = rosbags_types()
-        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer = Writer(
+            os.path.join(self._partial, name), version=9, storage_plugin=StoragePlugin.MCAP
+        )
         self._writer.open()
         self._connections = {
             key: self._writer.add_connection(topic, msgtype, typestore=self.types.typestore)
@@ -186,7 +201,11 @@ class _OutputBag:
         self.messages += 1
 
     def close(self) -> None:
+        """Finish the bag and move it to its path."""
         self._writer.close()
+        name = os.path.basename(self.path.rstrip(os.sep))
+        os.replace(os.path.join(self._partial, name), self.path)
+        os.rmdir(self._partial)
 
 
 def _decode_cause(err: ValueError) -> str:

@@ -379,3 +379,22 @@ def test_mcap_scan_refuses_absurd_lengths(tmp_path):
     chunk.write_bytes(MCAP_MAGIC + bytes([0x06]) + struct.pack('<Q', len(body)) + body)
     with pytest.raises(BagReadError, match='chunk.mcap: chunk at byte 8 claims'):
         list(_mcap_records(str(chunk)))
+
+
+def test_a_crashed_out_bag_does_not_block_the_next_run(bags, predictor, tmp_path):
+    from revealnet_ros.replay import _OutputBag
+
+    out_bag = str(tmp_path / 'out_bag')
+    crashed = _OutputBag(out_bag)  # a run that dies before closing its output bag
+    empty = crashed.types.new('visualization_msgs/msg/MarkerArray', markers=[])
+    crashed.write('markers', 1, empty)
+    assert not os.path.exists(out_bag)  # the path never holds a partial bag
+    result = run_replay(
+        bags['mcap'],
+        str(tmp_path / 'out'),
+        predictor,
+        ReplayConfig(progress=False, out_bag=out_bag, max_frames=2),
+    )
+    assert result.error is None
+    assert sorted(os.listdir(tmp_path)) == ['out', 'out_bag']  # the partial folder is gone
+    assert open_bag(out_bag).topics
