@@ -7,6 +7,7 @@ No Node, clock or logger: frame ids and stamps are passed in. Readers accept rcl
 """
 
 from msg_adapters.camera_info import (
+    camera_from_info,
     camera_info_from_intrinsics,
     CameraModel,
     intrinsics_from_camera_info,
@@ -47,6 +48,7 @@ __all__ = [
     'POINT_DTYPE',
     'POSE_READERS',
     'array_from_image',
+    'camera_from_info',
     'camera_info_from_intrinsics',
     'depth_m_from_image',
     'header_stamp_ns',

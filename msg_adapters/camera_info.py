@@ -10,6 +10,7 @@ import numpy as np
 from msg_adapters.types import make_header, rclpy_types
 from revealnet_core.geometry.camera_model import (
     CameraModel,
+    check_distortion,
     DISTORTION_MODELS,
     MAX_IMAGE_SIDE_PX,
     undistort_image,
@@ -18,6 +19,7 @@ from revealnet_core.geometry.camera_model import (
 
 __all__ = [
     'CameraModel',
+    'camera_from_info',
     'DISTORTION_MODELS',
     'camera_info_from_intrinsics',
     'intrinsics_from_camera_info',
@@ -50,6 +52,18 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
     if not np.isfinite(distortion).all():
         raise ValueError(f'CameraInfo d must be finite, got {distortion.tolist()}')
     return CameraModel(K, distortion, str(msg.distortion_model), width, height)
+
+
+def camera_from_info(msg) -> CameraModel:
+    """
+    The camera of a CameraInfo as the scan session uses it: :func:`intrinsics_from_camera_info`
+    plus, when distorted, a distortion model and coefficient count it can undistort (ValueError
+    otherwise). The node and the replay read camera infos with this one function.
+    """
+    camera = intrinsics_from_camera_info(msg)
+    if camera.is_distorted:
+        check_distortion(camera)
+    return camera
 
 
 def camera_info_from_intrinsics(

@@ -31,6 +31,11 @@ class ImageSizeError(ValueError):
     """An Image whose size fields (height, width, step) do not fit its buffer or the limits."""
 
 
+def decode_drop_cause(err: ValueError) -> str:
+    """The scan session's drop cause of an Image that could not be decoded."""
+    return 'size_mismatch' if isinstance(err, ImageSizeError) else 'bad_encoding'
+
+
 def _check_encoding(encoding: str, allowed) -> None:
     if encoding not in allowed:
         raise ValueError(

@@ -139,25 +139,43 @@ class FrameSynchronizer:
         self.time_jumps = 0  # clock jumps detected (each reset the synchroniser)
         self._lock = threading.Lock()
         self.drops = Counter()  # depth frames not emitted, by reason
-        self._drops_taken = Counter()
+        self._drops_reported = Counter()
+        self._jumps_reported = 0
         self.counts = Counter()  # received / emitted per stream
+        self._depth = []  # sorted (stamp_ns, seq, payload)
+        self._colors = []  # sorted (stamp_ns, seq, payload)
+        self._poses = []  # sorted (stamp_ns, seq, T_world_cam)
         self.reset()
 
     def reset(self) -> None:
         """Forget all queued messages (counters are kept)."""
         with self._lock:
-            self._depth = []  # sorted (stamp_ns, seq, payload)
-            self._colors = []  # sorted (stamp_ns, seq, payload)
-            self._poses = []  # sorted (stamp_ns, seq, T_world_cam)
-            self._seq = 0
-            self._now_ns = None
+            self._forget()
 
-    def take_drops(self) -> Counter:
-        """The drops (by reason) since the last call: each drop is handed out once."""
+    def _forget(self) -> None:
+        """Empty the queues in place (``_push`` may hold one of them), forget the stream time."""
+        for queue in (self._depth, self._colors, self._poses):
+            queue.clear()
+        self._seq = 0
+        self._now_ns = None
+
+    def report_drops(self, drop, warn) -> None:
+        """
+        Hand the drops since the last call, each once, to ``drop(cause, text, n)`` under the
+        scan session's causes (``SYNC_DROP_CAUSES``); ``warn(text)`` once per new clock jump.
+        """
         with self._lock:
-            new = self.drops - self._drops_taken
-            self._drops_taken = Counter(self.drops)
-            return new
+            new = self.drops - self._drops_reported
+            self._drops_reported = Counter(self.drops)
+            jumps, self._jumps_reported = self.time_jumps - self._jumps_reported, self.time_jumps
+        for reason, n in new.items():
+            cause, why = SYNC_DROP_CAUSES[reason]
+            drop(cause, f'{reason}: {why} (slop {self.config.slop_s} s)', n)
+        if jumps:
+            warn(
+                f'time jump: a stamp more than {self.config.time_jump_s} s behind the newest '
+                'one; pairing starts over (the volume is kept)'
+            )
 
     @property
     def pending(self) -> int:
@@ -209,12 +227,10 @@ class FrameSynchronizer:
         self._now_ns = stamp_ns if self._now_ns is None else max(self._now_ns, stamp_ns)
 
     def _time_jump(self) -> None:
-        """Forget every queued message (in place: ``_push`` holds one of the lists)."""
+        """Drop the pending depth frames as ``time jump`` and forget every queued message."""
         self.drops['time jump'] += len(self._depth)
         self.time_jumps += 1
-        for queue in (self._depth, self._colors, self._poses):
-            queue.clear()
-        self._now_ns = None
+        self._forget()
 
     def _resolve(self, final: bool) -> list[SyncedFrame]:
         out, waiting = [], []

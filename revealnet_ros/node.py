@@ -62,9 +62,9 @@ import torch
 from visualization_msgs.msg import Marker, MarkerArray
 
 from msg_adapters import (
+    camera_from_info,
     depth_m_from_image,
     header_stamp_ns,
-    intrinsics_from_camera_info,
     marker_array_from_objects,
     matrix_from_odometry,
     matrix_from_pose_stamped,
@@ -72,10 +72,9 @@ from msg_adapters import (
     mesh_marker_from_trimesh,
     point_cloud_from_objects,
     rgb_from_image,
-    undistortion_maps,
 )
 from msg_adapters.cdr import cdr_types, serialize
-from msg_adapters.image import ImageSizeError
+from msg_adapters.image import decode_drop_cause
 from revealnet_core.geometry.camera_model import CameraModel
 from revealnet_core.pipeline import (
     CompletionError,
@@ -84,7 +83,7 @@ from revealnet_core.pipeline import (
     SessionConfig,
 )
 from revealnet_ros.diagnostics import diagnostic_array_from_snapshot
-from revealnet_ros.frame_sync import FrameSynchronizer, SYNC_DROP_CAUSES, SyncedFrame
+from revealnet_ros.frame_sync import FrameSynchronizer, SyncedFrame
 from revealnet_ros.node_config import (
     help_text,
     NodeConfig,
@@ -181,7 +180,6 @@ class RevealNetNode(Node):
         self.session = ScanSession(cfg.session, warn=self.get_logger().warning)
         self._resume()
         self._sync = FrameSynchronizer(cfg.sync)
-        self._time_jumps_seen = 0
         try:
             self.session.predictor = build_predictor(cfg)
         except Exception as e:  # noqa: BLE001 - any load failure keeps the node fusing
@@ -327,9 +325,7 @@ class RevealNetNode(Node):
     # ---------------------------------------------------------------- callbacks
     def _on_camera_info(self, msg, which: str) -> None:
         try:
-            camera = intrinsics_from_camera_info(msg)
-            if camera.is_distorted:
-                undistortion_maps(camera)  # unknown model / coefficient count -> ValueError
+            camera = camera_from_info(msg)
         except ValueError as e:
             self._drop('bad_camera_info', f'{which}/camera_info: {e}')
             return
@@ -341,10 +337,8 @@ class RevealNetNode(Node):
         self.session.received(stream)
         try:
             return decode(msg)
-        except ImageSizeError as e:
-            self._drop('size_mismatch', f'{stream}/image: {e}')
         except ValueError as e:
-            self._drop('bad_encoding', f'{stream}/image: {e}')
+            self._drop(decode_drop_cause(e), f'{stream}/image: {e}')
         return None
 
     def _on_depth(self, msg) -> None:
@@ -384,15 +378,7 @@ class RevealNetNode(Node):
 
     def _queue_synced(self, frames: list[SyncedFrame]) -> None:
         """Count new synchroniser drops and queue its frames for fusion (``_input_lock`` held)."""
-        for reason, n in self._sync.take_drops().items():
-            cause, why = SYNC_DROP_CAUSES[reason]
-            self._drop(cause, f'{reason}: {why} (slop {self.config.sync.slop_s} s)', n)
-        if self._sync.time_jumps > self._time_jumps_seen:
-            self._time_jumps_seen = self._sync.time_jumps
-            self.get_logger().warning(
-                f'time jump: a stamp more than {self.config.sync.time_jump_s} s behind the '
-                'newest one; pairing starts over (the volume is kept)'
-            )
+        self._sync.report_drops(self._drop, self.get_logger().warning)
         for synced in frames:
             depth: DepthImage = synced.depth
             if len(self._queue) >= self.config.queue_size:

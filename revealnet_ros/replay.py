@@ -18,15 +18,15 @@ import logging
 import os
 import shutil
 
-from msg_adapters.camera_info import intrinsics_from_camera_info
-from msg_adapters.image import depth_m_from_image, ImageSizeError, rgb_from_image
+from msg_adapters.camera_info import camera_from_info
+from msg_adapters.image import decode_drop_cause, depth_m_from_image, rgb_from_image
 from msg_adapters.mesh import mesh_marker_from_trimesh
 from msg_adapters.objects import marker_array_from_objects, point_cloud_from_objects
 from msg_adapters.pose import POSE_READERS
 from msg_adapters.types import header_stamp_ns
 from revealnet_core.pipeline import Frame, ScanSession, SessionConfig
 from revealnet_ros.bag_io import BagReadError, open_bag
-from revealnet_ros.frame_sync import FrameSynchronizer, SYNC_DROP_CAUSES, SyncConfig
+from revealnet_ros.frame_sync import FrameSynchronizer, SyncConfig
 
 log = logging.getLogger('revealnet.replay')
 
@@ -178,7 +178,7 @@ class _OutputBag:
         self.path = os.path.abspath(path)
         if os.path.exists(self.path):
             raise ValueError(f'--out-bag {path} already exists')
-        name = os.path.basename(self.path.rstrip(os.sep))
+        self._name = name = os.path.basename(self.path.rstrip(os.sep))
         self._partial = os.path.join(os.path.dirname(self.path), f'.{name}.partial')
         if os.path.isdir(self._partial):
             shutil.rmtree(self._partial)  # left by a run that crashed
@@ -203,14 +203,8 @@ class _OutputBag:
     def close(self) -> None:
         """Finish the bag and move it to its path."""
         self._writer.close()
-        name = os.path.basename(self.path.rstrip(os.sep))
-        os.replace(os.path.join(self._partial, name), self.path)
+        os.replace(os.path.join(self._partial, self._name), self.path)
         os.rmdir(self._partial)
-
-
-def _decode_cause(err: ValueError) -> str:
-    """The drop cause of an image that could not be decoded."""
-    return 'size_mismatch' if isinstance(err, ImageSizeError) else 'bad_encoding'
 
 
 class Replayer:
@@ -246,7 +240,7 @@ class Replayer:
         stamp = header_stamp_ns(msg)
         if role == 'camera_info':
             try:
-                self.camera = intrinsics_from_camera_info(msg)
+                self.camera = camera_from_info(msg)
             except ValueError as err:
                 self.session.drop('bad_camera_info', f'camera info: {err}')
             return []
@@ -267,9 +261,7 @@ class Replayer:
 
     def _synced(self, frames: list) -> list:
         """Count the synchroniser's new drops under the session's causes; pass ``frames`` on."""
-        for reason, n in self.sync.take_drops().items():
-            cause, why = SYNC_DROP_CAUSES[reason]
-            self.session.drop(cause, f'{reason}: {why}', n)
+        self.sync.report_drops(self.session.drop, log.warning)
         return frames
 
     def flush(self) -> list:
@@ -281,14 +273,16 @@ class Replayer:
         try:
             depth_m = depth_m_from_image(synced.depth)
         except ValueError as err:
-            self.session.drop(_decode_cause(err), f'depth image: {err}')
+            self.session.drop(decode_drop_cause(err), f'depth image: {err}')
             return False
         rgb = None
         if synced.color is not None:
             try:
                 rgb = rgb_from_image(synced.color)
             except ValueError as err:
-                self.session.drop(_decode_cause(err), f'colour image: {err}; fusing depth only')
+                self.session.drop(
+                    decode_drop_cause(err), f'colour image: {err}; fusing depth only'
+                )
         frame = Frame(synced.stamp_ns, depth_m, synced.T_world_cam, self.camera, color_rgb=rgb)
         return self.session.fuse(frame)
 

@@ -78,6 +78,12 @@ def undistort_image(
 
 def undistortion_maps(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
     """OpenCV remap tables ``(H, W)`` float32 x2 for ``camera``, cached on its calibration."""
+    check_distortion(camera)
+    return _cached_maps(camera.key())
+
+
+def check_distortion(camera: CameraModel) -> None:
+    """Raise ValueError unless ``camera``'s model and coefficient count can be undistorted."""
     model = camera.distortion_model
     if model not in DISTORTION_MODELS:
         raise ValueError(
@@ -89,7 +95,6 @@ def undistortion_maps(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
             f'{model} needs {" or ".join(map(str, DISTORTION_MODELS[model]))} coefficients, '
             f'got {camera.distortion.size}'
         )
-    return _cached_maps(camera.key())
 
 
 @functools.lru_cache(maxsize=8)
