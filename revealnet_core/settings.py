@@ -131,21 +131,26 @@ def _default(f: Field):
     raise ValueError(f'setting {f.name} has no default')
 
 
-def flat_settings(config_type, prefix: str = '', path: tuple = ()) -> list[FlatSetting]:
-    """Every setting of ``config_type`` and of its nested groups, in declaration order."""
+def flat_settings(config_type, prefix: str = '', path: tuple = (), defaults=None):
+    """
+    Every setting of ``config_type`` and of its nested groups, in declaration order.
+
+    Defaults are read from a default instance (``config_type()``), so a group whose factory
+    sets other values than its class (e.g. fewer keyframes) reports those.
+    """
     config_type = config_type if isinstance(config_type, type) else type(config_type)
+    defaults = config_type() if defaults is None else defaults
     hints = typing.get_type_hints(config_type)
     out = []
     for f in fields(config_type):
+        value = getattr(defaults, f.name)
         if SETTING_KEY in f.metadata:
             kind, optional = _field_type(hints[f.name])
-            default = _default(f)
-            default = '' if default is None else default
             out.append(
                 FlatSetting(
                     prefix + f.name,
                     path + (f.name,),
-                    default,
+                    '' if value is None else value,
                     kind,
                     optional,
                     f.metadata[SETTING_KEY],
@@ -155,7 +160,9 @@ def flat_settings(config_type, prefix: str = '', path: tuple = ()) -> list[FlatS
             sub = f.metadata.get(GROUP_KEY)
             sub = f.name if sub is None else sub
             out.extend(
-                flat_settings(hints[f.name], prefix + (sub + '.' if sub else ''), path + (f.name,))
+                flat_settings(
+                    hints[f.name], prefix + (sub + '.' if sub else ''), path + (f.name,), value
+                )
             )
     names = [s.name for s in out]
     if len(set(names)) != len(names):
@@ -198,15 +205,16 @@ def config_from_flat(config_type, values: dict):
         for attr in s.path[:-1]:
             node = node.setdefault(attr, {})
         node[s.path[-1]] = value
-    return _build(config_type, nested)
+    return _replaced(config_type(), nested)
 
 
-def _build(config_type, nested: dict):
-    hints = typing.get_type_hints(config_type)
-    kwargs = {}
-    for attr, value in nested.items():
-        kwargs[attr] = _build(hints[attr], value) if isinstance(value, dict) else value
-    return config_type(**kwargs)
+def _replaced(config, nested: dict):
+    """``config`` with the values of ``nested`` (``{attr: value or {attr: ...}}``) put in."""
+    changes = {
+        attr: _replaced(getattr(config, attr), value) if isinstance(value, dict) else value
+        for attr, value in nested.items()
+    }
+    return replace(config, **changes)
 
 
 def with_values(config, **given):

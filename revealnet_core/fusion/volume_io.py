@@ -63,6 +63,17 @@ def _check_headers(headers: dict, max_bytes: int, bad) -> None:
             )
 
 
+def _own_limit(z, headers: dict) -> int:
+    """The file's own ``max_memory_mb`` plus ``EXTRA_BYTES`` (its small config read first)."""
+    shape, dtype = headers.get('config_json', ((0,), np.dtype(np.uint8)))
+    if math.prod(shape) * dtype.itemsize > 2**20:
+        raise ValueError(f'config_json of {math.prod(shape) * dtype.itemsize} bytes')
+    config = json.loads(str(z['config_json'])) if 'config_json' in headers else {}
+    if not isinstance(config, dict):  # reported as a bad config by the checks that follow
+        config = {}
+    return int(float(config.get('max_memory_mb', 0)) * 2**20) + EXTRA_BYTES
+
+
 def read_volume_file(path, max_bytes: int | None = None) -> dict:
     """
     Load and validate a volume file written by ``TSDFVolume.save``.
@@ -95,12 +106,10 @@ def read_volume_file(path, max_bytes: int | None = None) -> dict:
         raise bad('not a regular file')
     try:
         headers = _array_headers(name)
-        limit = max_bytes if max_bytes is not None else 64 * 2**30
-        _check_headers(headers, limit, bad)
-        with np.load(name, allow_pickle=False) as z:
-            if max_bytes is None and 'config_json' in z.files:
-                cap_mb = json.loads(str(z['config_json'])).get('max_memory_mb', 0)
-                _check_headers(headers, int(float(cap_mb) * 2**20) + EXTRA_BYTES, bad)
+        with np.load(name, allow_pickle=False) as z:  # lazy: nothing unpacked yet
+            if max_bytes is None:
+                max_bytes = _own_limit(z, headers)
+            _check_headers(headers, max_bytes, bad)
             data = {k: z[k] for k in z.files}
     except ValueError as e:
         if str(e).startswith(name):

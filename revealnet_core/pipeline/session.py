@@ -205,7 +205,7 @@ class ScanSession:
         Never raises for a bad frame: what was fused before is kept.
         """
         try:
-            depth_m, K, color, camera = self._prepare(frame)
+            depth_m, K, color = self._prepare(frame)
             stride = self.config.fusion.integrate_stride_px
             depth_s, color_s, K_s = depth_m, color, K
             if stride > 1:
@@ -234,7 +234,7 @@ class ScanSession:
         return True
 
     def _prepare(self, frame: Frame):
-        """``(depth_m, K, colour or None, camera)`` ready to integrate, or FrameRejected."""
+        """``(depth_m, K, colour or None)`` ready to integrate, or FrameRejected."""
         depth_m = np.asarray(frame.depth_m)
         if depth_m.ndim != 2 or min(depth_m.shape) == 0:
             raise FrameRejected('size_mismatch', f'depth must be (H, W), got {depth_m.shape}')
@@ -262,7 +262,7 @@ class ScanSession:
             color = None
         if undistort and color is not None:
             color = undistort_image(color, camera)
-        return depth_m, camera.K, color, camera
+        return depth_m, camera.K, color
 
     # ------------------------------------------------------------ completion
     def set_inference_config(self, config) -> None:
@@ -289,9 +289,7 @@ class ScanSession:
             with self.lock:
                 grid = self.volume.observed_grid()
                 if grid is not None:
-                    crop = self.volume.extract(grid)
-                    tsdf_vox = np.array(crop.tsdf_vox, dtype=np.float32, copy=True)
-                    known = np.array(crop.known, dtype=bool, copy=True)
+                    crop = self.volume.extract(grid)  # new arrays: the volume may fuse on
                     keyframes = self.keyframe_store.keyframes()
                 frames = self.volume.frames_integrated
                 stamp_ns = self.newest_stamp_ns
@@ -299,7 +297,7 @@ class ScanSession:
                 self.refuse('empty_volume', 'completion requested on an empty volume')
                 raise CompletionError('empty_volume', 'volume is empty: no frame fused yet')
             try:
-                objects = self.predictor.predict(tsdf_vox, known, grid, keyframes)
+                objects = self.predictor.predict(crop.tsdf_vox, crop.known, grid, keyframes)
             except Exception as e:  # noqa: BLE001 - report, keep the session usable
                 raise CompletionError(
                     'completion_failed', f'completion failed: {type(e).__name__}: {e}'

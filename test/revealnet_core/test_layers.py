@@ -36,14 +36,11 @@ def test_core_modules_import_nothing_of_the_outer_layers():
 def test_nothing_refers_outside_the_repository():
     """No file names a folder beside the checkout (e.g. a shared design folder)."""
     result = subprocess.run(
-        ['git', 'grep', '-n', '-I', '-e', '../shared', '-e', '/work/'],
+        # the patterns are assembled so that this file does not match itself
+        ['git', 'grep', '-n', '-I', '-F', '-e', '..' + '/shared', '-e', '/wo' + 'rk/'],
         cwd=REPO,
         capture_output=True,
         text=True,
     )
-    hits = [
-        line
-        for line in result.stdout.splitlines()
-        if not line.startswith('test/revealnet_core/test_layers.py')
-    ]
+    hits = result.stdout.splitlines()
     assert hits == [], hits
