@@ -24,6 +24,8 @@ from msg_adapters.mesh import mesh_marker_from_trimesh
 from msg_adapters.objects import marker_array_from_objects, point_cloud_from_objects
 from msg_adapters.pose import POSE_READERS
 from msg_adapters.types import header_stamp_ns
+from revealnet_core.io.atomic import replaced_folder
+from revealnet_core.io.results import RESULT_ENTRIES, write_results
 from revealnet_core.pipeline import Frame, ScanSession, SessionConfig
 from revealnet_ros.bag_io import BagReadError, open_bag
 from revealnet_ros.frame_sync import FrameSynchronizer, SyncConfig
@@ -335,9 +337,7 @@ def run_replay(
     from rosbags.typesys import get_typestore, Stores
     from tqdm import tqdm
 
-    from revealnet_core.io.results import write_results
-
-    check_output_dir(out_dir)
+    check_output_dir(out_dir, config.out_bag)
     source = open_bag(bag_path)
     if getattr(source, 'fallback_reason', None):
         log.warning(
@@ -429,24 +429,26 @@ def run_replay(
             'out_bag': config.out_bag,
         }
         counts = replayer.frame_counts()
-        summary = write_results(
-            out_dir,
-            objects,
-            replayer.session.volume,
-            replayer.session.keyframe_store.keyframes(),
-            frame_counts={k: int(v) for k, v in sorted(counts.items())},
-            extra=run,
-        )
+        with replaced_folder(out_dir) as new_dir:  # the previous result stays until complete
+            summary = write_results(
+                new_dir,
+                objects,
+                replayer.session.volume,
+                replayer.session.keyframe_store.keyframes(),
+                frame_counts={k: int(v) for k, v in sorted(counts.items())},
+                extra=run,
+            )
         return ReplayResult(objects, summary, counts, error)
     finally:
         source.close()
 
 
-def check_output_dir(out_dir: str) -> None:
+def check_output_dir(out_dir: str, out_bag: str | None = None) -> None:
     """
     Raise ValueError naming the problem when ``out_dir`` cannot take the outputs (a file, under
-    a file, not writable); checked before the bag is read, so a long replay never fails at the
-    end. Nothing is created here.
+    a file, not writable, or a folder holding files that are not a replay result, which the
+    swap of the whole folder would delete); checked before the bag is read, so a long replay
+    never fails at the end. Nothing is created here.
     """
     path = os.path.abspath(out_dir)
     if os.path.exists(path) and not os.path.isdir(path):
@@ -456,8 +458,31 @@ def check_output_dir(out_dir: str) -> None:
         existing = os.path.dirname(existing)
     if not os.path.isdir(existing):
         raise ValueError(f'--out {out_dir}: {existing} is a file, not a folder')
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise ValueError(f'--out {out_dir}: {existing} is not writable')
+    parent = os.path.dirname(path) if existing == path else existing
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(
+            f'--out {out_dir}: {parent} is not writable (the result is written beside '
+            'the folder and swapped in when complete)'
+        )
+    if os.path.isdir(path):
+        foreign = sorted(
+            name
+            for name in os.listdir(path)
+            if name not in RESULT_ENTRIES and not (name.startswith('.') and name.endswith('.tmp'))
+        )
+        if foreign:
+            raise ValueError(
+                f'--out {out_dir} holds files that are not a replay result '
+                f'({", ".join(foreign[:5])}{", ..." if len(foreign) > 5 else ""}); the whole '
+                'folder is replaced by the new result: choose a new or empty folder'
+            )
+    if out_bag:
+        bag = os.path.abspath(out_bag)
+        if os.path.commonpath([bag, path]) == path:
+            raise ValueError(
+                f'--out-bag {out_bag} must not be inside --out {out_dir} (the folder is '
+                'replaced as a whole)'
+            )
 
 
 def _fuse_one(replayer: Replayer, frame, out_bag) -> bool:

@@ -25,6 +25,7 @@ from revealnet_core.classes import CLASS_COLORS, CLASS_NAMES
 from revealnet_core.io.atomic import atomic_write
 from revealnet_core.objects import CompletedObject
 
+RESULT_ENTRIES = ('objects.json', 'objects', 'scene_mesh.ply', 'preview.png')  # out_dir's layout
 OBJECT_FILE_RE = re.compile(r'^\d+_[a-z]+\.(ply|npz)$')
 GRID_KEYS = (
     'origin_m',

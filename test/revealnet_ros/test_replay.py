@@ -238,6 +238,15 @@ def test_bad_out_is_refused_before_the_bag_is_read(bags, predictor, tmp_path):
         with pytest.raises(ValueError, match='--out'):
             run_replay(bags['mcap'], str(out), predictor, ReplayConfig(progress=False))
     assert a_file.read_text() == 'x'
+    foreign = tmp_path / 'home'
+    foreign.mkdir()
+    (foreign / 'thesis.tex').write_text('x')
+    with pytest.raises(ValueError, match='thesis.tex.*choose a new or empty folder'):
+        run_replay(bags['mcap'], str(foreign), predictor, ReplayConfig(progress=False))
+    with pytest.raises(ValueError, match='--out-bag .* must not be inside --out'):
+        config = ReplayConfig(progress=False, out_bag=str(tmp_path / 'out' / 'bag'))
+        run_replay(bags['mcap'], str(tmp_path / 'out'), predictor, config)
+    assert (foreign / 'thesis.tex').read_text() == 'x'
 
 
 def test_cli_replay_truncated_and_garbage(bags, predictor, tmp_path, capsys):
