@@ -28,6 +28,7 @@ def diagnostic_values(snapshot: StatsSnapshot) -> dict[str, str]:
     values.update({f'dropped_{cause}': str(n) for cause, n in snapshot.dropped.items()})
     values['requests_refused'] = str(sum(snapshot.refused.values()))
     values.update({f'refused_{cause}': str(n) for cause, n in snapshot.refused.items()})
+    values['time_jumps'] = str(snapshot.time_jumps)
     values.update(
         {
             'fusion_latency_p50_ms': fmt(snapshot.fusion_latency_p50_ms),

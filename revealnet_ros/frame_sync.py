@@ -159,10 +159,11 @@ class FrameSynchronizer:
         self._seq = 0
         self._now_ns = None
 
-    def report_drops(self, drop, warn) -> None:
+    def report_drops(self, drop, warn) -> int:
         """
         Hand the drops since the last call, each once, to ``drop(cause, text, n)`` under the
-        scan session's causes (``SYNC_DROP_CAUSES``); ``warn(text)`` once per new clock jump.
+        scan session's causes (``SYNC_DROP_CAUSES``); ``warn(text)`` when the clock jumped since.
+        Returns the number of clock jumps since the last call.
         """
         with self._lock:
             new = self.drops - self._drops_reported
@@ -176,6 +177,7 @@ class FrameSynchronizer:
                 f'time jump: a stamp more than {self.config.time_jump_s} s behind the newest '
                 'one; pairing starts over (the volume is kept)'
             )
+        return jumps
 
     @property
     def pending(self) -> int:

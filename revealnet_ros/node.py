@@ -378,7 +378,9 @@ class RevealNetNode(Node):
 
     def _queue_synced(self, frames: list[SyncedFrame]) -> None:
         """Count new synchroniser drops and queue its frames for fusion (``_input_lock`` held)."""
-        self._sync.report_drops(self._drop, self.get_logger().warning)
+        jumps = self._sync.report_drops(self._drop, self.get_logger().warning)
+        if jumps:
+            self.session.stats.time_jumped(jumps)
         for synced in frames:
             depth: DepthImage = synced.depth
             if len(self._queue) >= self.config.queue_size:

@@ -263,7 +263,9 @@ class Replayer:
 
     def _synced(self, frames: list) -> list:
         """Count the synchroniser's new drops under the session's causes; pass ``frames`` on."""
-        self.sync.report_drops(self.session.drop, log.warning)
+        jumps = self.sync.report_drops(self.session.drop, log.warning)
+        if jumps:
+            self.session.stats.time_jumped(jumps)
         return frames
 
     def flush(self) -> list:
@@ -313,6 +315,8 @@ class Replayer:
         for cause, n in snapshot.dropped.items():
             if n:
                 counts[f'dropped: {cause}'] = n
+        if snapshot.time_jumps:
+            counts['time jumps'] = snapshot.time_jumps
         return counts
 
 

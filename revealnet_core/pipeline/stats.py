@@ -86,6 +86,7 @@ class StatsSnapshot:
     extra: dict = field(default_factory=dict)
     frames_fused_without_color: int = 0
     refused: dict[str, int] = field(default_factory=dict)  # requests refused, by cause
+    time_jumps: int = 0  # clock jumps seen (each restarted the pairing; not an input)
 
     @property
     def dropped_total(self) -> int:
@@ -104,6 +105,7 @@ class PipelineStats:
             'fused': 0,
             'fused_without_color': 0,
             'completions': 0,
+            'time_jumps': 0,
         }
         self._dropped = dict.fromkeys(DROP_CAUSES, 0)
         self._refused = dict.fromkeys(REFUSAL_CAUSES, 0)
@@ -133,6 +135,11 @@ class PipelineStats:
             raise ValueError(f'unknown refusal cause {cause!r}; known: {REFUSAL_CAUSES}')
         with self._lock:
             self._refused[cause] += 1
+
+    def time_jumped(self, n: int = 1) -> None:
+        """Count clock jumps (stamps going back): events, not dropped inputs."""
+        with self._lock:
+            self._counts['time_jumps'] += int(n)
 
     def fused(self, latency_s: float, integrate_s: float, with_color: bool = True) -> None:
         """Count a fused frame: arrival -> fused latency and time inside integrate (s)."""
@@ -185,6 +192,7 @@ class PipelineStats:
                 model_error=self._model_error,
                 frames_fused_without_color=self._counts['fused_without_color'],
                 refused=dict(self._refused),
+                time_jumps=self._counts['time_jumps'],
             )
 
 

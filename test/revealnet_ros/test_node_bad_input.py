@@ -190,6 +190,20 @@ def test_memory_cap_keeps_what_was_fused(node, graph, scene_frames, stamps):
     assert float(values['volume_memory_mb']) <= 12.0
 
 
+def test_a_future_stamp_is_a_clock_jump_not_the_end_of_fusion(node, graph, scene_frames, stamps):
+    before = graph.diagnostics()
+    publish(graph, scene_frames[2], stamps.next() + 1000 * 10**9)  # one frame 1000 s ahead
+    for frame in scene_frames[3:5]:
+        publish(graph, frame, stamps.next())  # back to normal: time jumped back
+    values = graph.wait_for_diagnostics(
+        lambda v: int(v['frames_fused']) >= int(before['frames_fused']) + 3,
+        20,
+        'frames fused after a future stamp',
+    )
+    assert int(values['time_jumps']) == int(before['time_jumps']) + 1
+    assert int(values['dropped_no_pose']) == int(before['dropped_no_pose'])
+
+
 def test_node_survived_everything(node, graph, scene_frames, stamps):
     before = int(graph.diagnostics()['frames_fused'])
     publish(graph, scene_frames[7], stamps.next())
