@@ -18,7 +18,6 @@ arriving).
 import argparse
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -26,80 +25,18 @@ import tempfile
 import threading
 import time
 
+from harness import (
+    cpu_s,
+    node_command,
+    render_views,
+    ros_environment,
+    rss_mb,
+    use_environment,
+    wait_ready,
+)
 import numpy as np
 
-from revealnet_core.data.synthetic.trajectory import look_at
 from revealnet_core.fusion.tsdf import TSDFConfig
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if REPO not in sys.path:
-    sys.path.insert(0, REPO)
-
-
-def room_mesh():
-    """Floor, four walls and six pieces of furniture; returns (mesh, per-face RGB uint8)."""
-    import trimesh
-
-    def box(size, center, rgb):
-        part = trimesh.creation.box(size)
-        part.apply_translation(center)
-        return part, rgb
-
-    parts = [
-        box((4.0, 4.0, 0.05), (0, 0, -0.025), (150, 140, 130)),
-        box((4.0, 0.1, 2.5), (0, 2.05, 1.25), (220, 220, 210)),
-        box((4.0, 0.1, 2.5), (0, -2.05, 1.25), (210, 220, 220)),
-        box((0.1, 4.0, 2.5), (2.05, 0, 1.25), (220, 210, 220)),
-        box((0.1, 4.0, 2.5), (-2.05, 0, 1.25), (215, 215, 215)),
-        box((1.2, 0.7, 0.05), (1.0, 1.2, 0.75), (120, 80, 40)),  # table top
-        box((0.5, 0.5, 1.2), (-1.5, 1.5, 0.6), (90, 90, 160)),  # cabinet
-        box((1.8, 0.8, 0.45), (-0.8, -1.5, 0.225), (60, 120, 60)),  # sofa seat
-        box((1.8, 0.2, 0.45), (-0.8, -1.8, 0.675), (60, 120, 60)),  # sofa back
-        box((0.8, 0.35, 1.8), (1.7, -1.0, 0.9), (140, 100, 60)),  # bookshelf
-        box((0.45, 0.45, 0.45), (0.6, -0.3, 0.225), (180, 60, 50)),  # chair seat
-    ]
-    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.2)
-    sphere.apply_translation((1.0, 1.2, 0.98))
-    parts.append((sphere, (200, 200, 40)))
-    mesh = trimesh.util.concatenate([p for p, _ in parts])
-    colors = np.concatenate([np.tile(np.array(c, np.uint8), (len(p.faces), 1)) for p, c in parts])
-    return mesh, colors
-
-
-def render_views(n_views: int, width: int, height: int):
-    """One camera turn in the room's centre: list of (depth_m, rgb, K, T_world_cam)."""
-    from revealnet_core.data.synthetic.render import render_depth
-
-    mesh, face_colors = room_mesh()
-    f = 0.8 * width  # about 64 degrees horizontal field of view, like an RGB-D camera
-    K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
-    views = []
-    for k in range(n_views):
-        angle = 2 * np.pi * k / n_views
-        eye = (0.3 * np.cos(angle), 0.3 * np.sin(angle), 1.4 + 0.1 * np.sin(3 * angle))
-        target = (eye[0] + 2 * np.cos(angle), eye[1] + 2 * np.sin(angle), 0.6)
-        T = look_at(eye, target)
-        depth_m, face = render_depth(mesh, K, T, height, width)
-        rgb = np.zeros((height, width, 3), np.uint8)
-        rgb[face >= 0] = face_colors[face[face >= 0]]
-        views.append((depth_m, rgb, K, T))
-    return views
-
-
-def rss_mb(pid: int) -> float:
-    """Resident set size of a process in MiB (from /proc)."""
-    with open(f'/proc/{pid}/status') as f:
-        for line in f:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-    return float('nan')
-
-
-def cpu_s(pid: int) -> float:
-    """User + system CPU seconds a process has used (from /proc)."""
-    with open(f'/proc/{pid}/stat') as f:
-        fields = f.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def main(argv=None) -> int:
@@ -125,28 +62,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     log_dir = tempfile.mkdtemp(prefix='revealnet_bench_')
-    env = dict(
-        os.environ,
-        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-        ROS_DOMAIN_ID=str(random.randint(20, 99)),
-        ROS_LOG_DIR=log_dir,
-        FASTRTPS_DEFAULT_PROFILES_FILE=os.path.join(REPO, 'config', 'fastdds_shm.xml'),
-        RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
-        PYTHONPATH=REPO + os.pathsep + os.environ.get('PYTHONPATH', ''),
-        PYTHONUNBUFFERED='1',
-    )
-    os.environ.update(
-        {
-            k: env[k]
-            for k in (
-                'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                'ROS_DOMAIN_ID',
-                'ROS_LOG_DIR',
-                'FASTRTPS_DEFAULT_PROFILES_FILE',
-                'RMW_IMPLEMENTATION',
-            )
-        }
-    )
+    env = ros_environment(log_dir)
+    use_environment(env)
 
     from revealnet_core.inference import DEFAULT_WEIGHTS
 
@@ -167,10 +84,7 @@ def main(argv=None) -> int:
         'inference.weights_path': weights or '""',
         'inference.score_threshold': 0.5 if weights else 0.0,
     }
-    command = [sys.executable, '-m', 'revealnet_ros.node', '--ros-args']
-    for name, value in params.items():
-        text = str(value).lower() if isinstance(value, bool) else str(value)
-        command += ['-p', f'{name}:={text}']
+    command = node_command(params)
     node_log = os.path.join(log_dir, 'node.log')
     log_file = open(node_log, 'wb')
     node = subprocess.Popen(command, env=env, stdout=log_file, stderr=subprocess.STDOUT)
@@ -201,16 +115,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
         pose_stamped_from_matrix,
     )
 
-    deadline = time.monotonic() + 120
-    while True:
-        with open(node_log, 'rb') as f:
-            if b'revealnet ready' in f.read():
-                break
-        if node.poll() is not None or time.monotonic() > deadline:
-            print(open(node_log).read())
-            raise SystemExit('the node did not start')
-        time.sleep(0.1)
-
+    wait_ready(node, node_log)
     rclpy.init()
     client = rclpy.create_node('revealnet_bench')
     pubs = {
