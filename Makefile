@@ -10,10 +10,19 @@ STAMP := $(VENV)/.installed
 
 setup: $(STAMP)
 
-$(STAMP): setup.py requirements/core.txt requirements/ros.txt requirements/dev.txt
+# The interface packages without a wheel (tf2_msgs, vision_msgs, object_recognition_msgs,
+# moveit_msgs subset) are built from revealnet_ros/interfaces into the venv once (about 40 s on
+# 2 cores; skipped while they import and their files are unchanged).
+INTERFACE_FILES := $(wildcard revealnet_ros/interfaces/*.py revealnet_ros/interfaces/*/package.xml \
+	revealnet_ros/interfaces/*/CMakeLists.txt revealnet_ros/interfaces/*/msg/*.msg)
+
+$(STAMP): setup.py requirements/core.txt requirements/ros.txt requirements/dev.txt \
+		requirements/ros_build.txt $(INTERFACE_FILES)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[core,ros,dev]'
+	$(PY) -m pip install -q -r requirements/ros_build.txt
+	$(PY) -m revealnet_ros.interfaces.build --prefix $(VENV)
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -16,6 +16,11 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <!-- Released interface packages (rosdep); without a ROS install, make setup builds them from
+       revealnet_ros/interfaces into the venv. -->
+  <depend>tf2_msgs</depend>
+  <depend>vision_msgs</depend>
+  <depend>moveit_msgs</depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>

@@ -17,7 +17,12 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*', 'bench']),
-    package_data={'revealnet_core': ['weights/*.pt', 'weights/*.md', 'weights/*.json']},
+    package_data={
+        'revealnet_core': ['weights/*.pt', 'weights/*.md', 'weights/*.json'],
+        # The interface packages built by revealnet_ros.interfaces.build (and their .msg texts,
+        # registered into the replay's rosbags typestore).
+        'revealnet_ros.interfaces': ['*/package.xml', '*/CMakeLists.txt', '*/msg/*.msg'],
+    },
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
