@@ -10,9 +10,11 @@
       voxel_size_m: 0.0469
       # TSDF truncation distance in voxels. Range [0.5, 32].
       truncation_voxels: 3.0
-      # Depth readings closer than this (metres) are ignored. Range [0, 100].
+      # Depth readings closer than this (metres) are ignored. Range [0, 100]. Live (ros2
+      # param set applies it).
       min_depth_m: 0.1
-      # Depth readings farther than this (metres) are ignored. Range [0.01, 100].
+      # Depth readings farther than this (metres) are ignored. Range [0.01, 100]. Live
+      # (ros2 param set applies it).
       max_depth_m: 4.0
       # Cap of the per-voxel fusion weight (running average window). Range [1, 1e+06].
       max_weight: 64.0
@@ -40,6 +42,18 @@
       undistort: true
       # Torch device of the TSDF volume (cpu, cuda, cuda:0, ...).
       device: 'cpu'
+    tracking:
+      # A tracked object missing from this many consecutive completions is removed (1 = as
+      # soon as a completion misses it). Range [1, 1000].
+      keep_missing: 2
+      # An object matches a tracked one when their 3D boxes overlap by at least this IoU
+      # (or their centres are close, see max_centre_distance_m). Range [0, 1].
+      min_iou: 0.25
+      # An object also matches a tracked one when their box centres are at most this far
+      # apart (m), whatever their IoU (thin objects); 0 = match on IoU only. Range [0, 10].
+      max_centre_distance_m: 0.3
+      # Let an object match a tracked one of another class (it then takes the new class).
+      match_across_classes: false
     # A warning for the same cause is repeated at most once per this period (s). Range [0,
     # 3600].
     warn_throttle_s: 10.0
@@ -119,7 +133,8 @@
     # with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms. Range
     # [0, 256].
     torch_threads: 1
-    # Run completion periodically at this rate; 0 = only on ~/complete. Range [0, 100].
+    # Run completion periodically at this rate; 0 = only on ~/complete. Range [0, 100]. Live
+    # (ros2 param set applies it).
     complete_rate_hz: 0.0
     # Also publish the fused surface on ~/scene/mesh at this rate (it is always published
     # after a completion); 0 = only after completions. Range [0, 100].

@@ -231,13 +231,8 @@ class RevealNetNode(Node):
         self.create_service(Trigger, '~/reset', guard(self._on_reset, '~/reset'))
         self.create_service(Trigger, '~/save', self._on_save)
 
-        if cfg.complete_rate_hz > 0:
-            self.create_timer(
-                1.0 / cfg.complete_rate_hz,
-                guard(
-                    lambda: self._submit(self._complete_if_ready, 'periodic completion'), 'timer'
-                ),
-            )
+        self._complete_timer = None
+        self._set_complete_rate(cfg.complete_rate_hz)
         if cfg.mesh_rate_hz > 0:
             self.create_timer(
                 1.0 / cfg.mesh_rate_hz,
@@ -318,9 +313,30 @@ class RevealNetNode(Node):
             config = NodeConfig.from_values(values)
         except ValueError as e:
             return SetParametersResult(successful=False, reason=str(e))
-        self.config = config
+        old, self.config = self.config, config
         self.session.set_inference_config(config.inference)
+        tsdf = config.session.tsdf
+        if (tsdf.min_depth_m, tsdf.max_depth_m) != (
+            old.session.tsdf.min_depth_m,
+            old.session.tsdf.max_depth_m,
+        ):
+            self.session.set_depth_range(tsdf.min_depth_m, tsdf.max_depth_m)
+        if config.complete_rate_hz != old.complete_rate_hz:
+            self._set_complete_rate(config.complete_rate_hz)
         return SetParametersResult(successful=True)
+
+    def _set_complete_rate(self, rate_hz: float) -> None:
+        """(Re)start the periodic completion at ``rate_hz``; 0 stops it."""
+        if self._complete_timer is not None:
+            self.destroy_timer(self._complete_timer)
+            self._complete_timer = None
+        if rate_hz > 0:
+            self._complete_timer = self.create_timer(
+                1.0 / rate_hz,
+                self._guarded(
+                    lambda: self._submit(self._complete_if_ready, 'periodic completion'), 'timer'
+                ),
+            )
 
     # ---------------------------------------------------------------- callbacks
     def _on_camera_info(self, msg, which: str) -> None:
@@ -466,12 +482,22 @@ class RevealNetNode(Node):
             if e.cause == 'completion_failed':
                 self.get_logger().error(str(e))
             return False, str(e)
-        self.publish_objects(completion.objects)
+        self.publish_objects(completion)
         self._submit(self.publish_mesh, 'mesh')  # the surface follows, after this call
         return True, json.dumps(completion.summary(self.config.world_frame))
 
-    def publish_objects(self, objects) -> None:
-        stamp_ns = self.get_clock().now().nanoseconds
+    def _data_stamp_ns(self, stamp_ns: int | None = None) -> int:
+        """Outputs carry the stamp of the data they describe: ``stamp_ns``, else the newest
+        fused frame's, else (a resumed volume, nothing fused since) now."""
+        for candidate in (stamp_ns, self.session.newest_stamp_ns):
+            if candidate is not None:
+                return int(candidate)
+        return self.get_clock().now().nanoseconds
+
+    def publish_objects(self, completion) -> None:
+        """The objects of ``completion`` on every output, stamped with its data's stamp."""
+        objects = completion.objects
+        stamp_ns = self._data_stamp_ns(completion.stamp_ns)
         frame = self.config.world_frame
         # CDR bytes from numpy: rclpy message objects would hold the GIL for every voxel.
         cdr = cdr_types()
@@ -501,7 +527,7 @@ class RevealNetNode(Node):
                 mesh_marker_from_trimesh(
                     mesh,
                     self.config.world_frame,
-                    self.get_clock().now().nanoseconds,
+                    self._data_stamp_ns(),
                     max_triangles=self.config.mesh_max_triangles,
                     types=cdr_types(),
                 )

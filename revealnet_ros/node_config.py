@@ -77,6 +77,7 @@ class NodeConfig:
         'Run completion periodically at this rate; 0 = only on ~/complete.',
         low=0.0,
         high=100.0,
+        live=True,
     )
     mesh_rate_hz: float = setting(
         0.0,

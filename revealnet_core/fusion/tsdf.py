@@ -50,10 +50,18 @@ class TSDFConfig:
         3.0, 'TSDF truncation distance in voxels.', low=0.5, high=32.0
     )
     min_depth_m: float = setting(
-        0.1, 'Depth readings closer than this (metres) are ignored.', low=0.0, high=100.0
+        0.1,
+        'Depth readings closer than this (metres) are ignored.',
+        low=0.0,
+        high=100.0,
+        live=True,
     )
     max_depth_m: float = setting(
-        4.0, 'Depth readings farther than this (metres) are ignored.', low=0.01, high=100.0
+        4.0,
+        'Depth readings farther than this (metres) are ignored.',
+        low=0.01,
+        high=100.0,
+        live=True,
     )
     max_weight: float = setting(
         64.0, 'Cap of the per-voxel fusion weight (running average window).', low=1.0, high=1e6

@@ -6,14 +6,16 @@ its node and its offline fuser): the ROS node, the bag replay and the demo conve
 into :class:`~revealnet_core.pipeline.frame.Frame`\\ s and hand them to :meth:`ScanSession.fuse`,
 then call :meth:`ScanSession.complete`. The session validates each frame, fuses it, keeps
 keyframes, counts every dropped input under exactly one cause (``PipelineStats``), runs the
-network and holds the last completion's objects.
+network and holds the last completion's objects, whose ids persist from one completion to the
+next (:class:`~revealnet_core.tracking.ObjectTracker`; its tracks are saved beside the volume).
 
 Threads: every method may be called from any thread. ``lock`` guards the volume and keyframes; it
 is held while a frame is integrated and while the network input is copied, never while the
 network runs, so frames keep fusing during a completion. One completion runs at a time.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+import json
 import logging
 import os
 import threading
@@ -26,10 +28,12 @@ from revealnet_core.fusion.mesh import mesh_from_crop
 from revealnet_core.fusion.tsdf import TSDFConfig, TSDFVolume, VolumeMemoryError
 from revealnet_core.geometry.camera_model import CameraModel, undistort_image
 from revealnet_core.geometry.transforms import rigid_error
+from revealnet_core.io.atomic import atomic_write
 from revealnet_core.objects import CompletedObject
 from revealnet_core.pipeline.frame import Frame, FrameRejected
 from revealnet_core.pipeline.stats import PipelineStats, StatsSnapshot, WarnThrottle
 from revealnet_core.settings import group, setting, validate
+from revealnet_core.tracking import ObjectTracker, TrackerConfig, TrackUpdate
 
 log = logging.getLogger('revealnet.pipeline')
 
@@ -59,6 +63,7 @@ class SessionConfig:
     tsdf: TSDFConfig = group(TSDFConfig)
     keyframes: KeyframeConfig = group(KeyframeConfig)
     fusion: FusionConfig = group(FusionConfig)
+    tracking: TrackerConfig = group(TrackerConfig)
     warn_throttle_s: float = setting(
         10.0,
         'A warning for the same cause is repeated at most once per this period (s).',
@@ -74,10 +79,11 @@ class SessionConfig:
 class Completion:
     """The result of one completion of the fused volume."""
 
-    objects: list[CompletedObject]
+    objects: list[CompletedObject]  # with persistent ids (the tracker's)
     frames_fused: int  # frames in the volume the network saw
     stamp_ns: int | None  # stamp of the newest frame fused then (the data's time); None: resumed
     seconds: float  # wall time of the completion
+    tracks: TrackUpdate | None = field(default=None, repr=False)  # ids added / updated / removed
 
     def summary(self, frame_id: str) -> dict:
         """The JSON summary of ``~/complete`` (objects in ``frame_id``, metres)."""
@@ -95,6 +101,11 @@ class CompletionError(RuntimeError):
     def __init__(self, cause: str, message: str):
         super().__init__(message)
         self.cause = cause
+
+
+def tracks_path(volume_path: str) -> str:
+    """Where the object tracks of a saved volume are kept: ``<volume_path>.tracks.json``."""
+    return os.fspath(volume_path) + '.tracks.json'
 
 
 def strided_intrinsics(K: np.ndarray, stride: int) -> np.ndarray:
@@ -159,6 +170,7 @@ class ScanSession:
         self._throttle = WarnThrottle(config.warn_throttle_s)
         self.volume = TSDFVolume(config.tsdf, device=config.fusion.device)
         self.keyframe_store = KeyframeStore(config.keyframes)
+        self.tracker = ObjectTracker(config.tracking)  # ids that persist across completions
         self.objects: list[CompletedObject] = []  # the last completion's
         self.last_completion: Completion | None = None
         self.newest_stamp_ns: int | None = None  # newest fused frame
@@ -265,6 +277,15 @@ class ScanSession:
         return depth_m, camera.K, color
 
     # ------------------------------------------------------------ completion
+    def set_depth_range(self, min_depth_m: float, max_depth_m: float) -> None:
+        """Fuse only depth in ``[min_depth_m, max_depth_m]`` from the next frame on (live)."""
+        tsdf = replace(self.config.tsdf, min_depth_m=min_depth_m, max_depth_m=max_depth_m)
+        with self.lock:
+            self.config = replace(self.config, tsdf=tsdf)
+            self.volume.config = replace(
+                self.volume.config, min_depth_m=min_depth_m, max_depth_m=max_depth_m
+            )
+
     def set_inference_config(self, config) -> None:
         """Use ``config`` (an ``InferenceConfig``) from the next completion on (live settings)."""
         self._next_inference_config = config
@@ -302,8 +323,12 @@ class ScanSession:
                 raise CompletionError(
                     'completion_failed', f'completion failed: {type(e).__name__}: {e}'
                 ) from e
-            completion = Completion(objects, frames, stamp_ns, time.monotonic() - t0)
-            self.objects = objects
+            with self.lock:  # reset() may clear the tracks meanwhile
+                tracks = self.tracker.update(objects)
+            completion = Completion(
+                tracks.objects, frames, stamp_ns, time.monotonic() - t0, tracks=tracks
+            )
+            self.objects = tracks.objects
             self.last_completion = completion
             self.stats.completed(completion.seconds, len(objects))
         return completion
@@ -330,20 +355,30 @@ class ScanSession:
         )
         return self.stats.snapshot()
 
-    def reset(self) -> None:
-        """Clear the volume, the keyframes and the objects (counters are kept)."""
+    def reset(self) -> list[int]:
+        """
+        Clear the volume, the keyframes, the objects and their tracks (counters are kept; ids
+        are never reused). Returns the ids of the objects that were tracked (to remove them).
+        """
         with self.lock:
             self.volume.reset()
             self.keyframe_store.reset()
             self.objects = []
             self.last_completion = None
             self.newest_stamp_ns = None
+            return self.tracker.reset()
 
     def save(self, path: str) -> int:
-        """Write the volume and keyframes to ``path`` (.npz); the number of frames saved."""
+        """
+        Write the volume and keyframes to ``path`` (.npz) and the object tracks to
+        :func:`tracks_path` (JSON), each whole or not at all; the number of frames saved.
+        """
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         with self.lock:
             self.volume.save(path, self.keyframe_store.keyframes())
+            state = _jsonable(self.tracker.state_dict())
+            with atomic_write(tracks_path(path), 'w') as f:
+                json.dump(state, f)
             return self.volume.frames_integrated
 
     def resume(self, path: str) -> tuple[int, int]:
@@ -366,9 +401,22 @@ class ScanSession:
                     keyframes.K[i],
                     keyframes.T_world_cam[i],
                 )
+        tracker = ObjectTracker(self.config.tracking)
+        if os.path.exists(tracks_path(path)):
+            try:
+                with open(tracks_path(path)) as f:
+                    tracker.load_state_dict(json.load(f))
+            except (OSError, ValueError) as e:  # the volume is still good: fresh ids
+                self._warn(f'{tracks_path(path)}: {e}; object ids start over')
+                tracker = ObjectTracker(self.config.tracking)
         with self.lock:
-            self.volume, self.keyframe_store = volume, store
+            self.volume, self.keyframe_store, self.tracker = volume, store, tracker
         return volume.frames_integrated, len(store)
+
+
+def _jsonable(state: dict) -> dict:
+    """The tracker's ``state_dict`` with numpy arrays as lists."""
+    return {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in state.items()}
 
 
 __all__ = [
@@ -379,4 +427,5 @@ __all__ = [
     'SessionConfig',
     'depth_camera',
     'strided_intrinsics',
+    'tracks_path',
 ]

@@ -209,3 +209,42 @@ def test_an_outlier_frame_is_dropped_and_fusion_goes_on(changes):
     assert not session.fuse(_frame(1, **changes))
     assert sum(_dropped(session).values()) == 1
     assert session.fuse(_frame(2)) and session.frames_fused == 2
+
+
+def test_object_ids_persist_across_completions_saves_and_restarts(tmp_path):
+    session = ScanSession()
+    session.predictor = untrained_predictor(score_threshold=0.0, max_objects=3)
+    for i in range(3):
+        session.fuse(_frame(i))
+    first = session.complete()
+    ids = [o.id for o in first.objects]
+    assert ids and first.tracks.added == sorted(ids)
+    second = session.complete()  # the same volume: the same objects keep their ids
+    assert [o.id for o in second.objects] == ids
+    assert second.tracks.added == [] and second.tracks.updated == sorted(ids)
+    path = str(tmp_path / 'volume.npz')
+    session.save(path)
+    restarted = ScanSession()
+    restarted.predictor = untrained_predictor(score_threshold=0.0, max_objects=3)
+    restarted.resume(path)
+    assert [o.id for o in restarted.complete().objects] == ids  # ids survive a restart
+    assert restarted.reset() == sorted(ids)  # what the node removes from the planners
+    assert restarted.reset() == []
+    for i in range(3):
+        restarted.fuse(_frame(i))
+    assert min(o.id for o in restarted.complete().objects) > max(ids)  # never reused
+    with open(path + '.tracks.json', 'w') as f:
+        f.write('{"broken')
+    warnings = []
+    fresh = ScanSession(warn=warnings.append)
+    assert fresh.resume(path) == (3, 3)  # the volume still loads; ids start over
+    assert 'tracks.json' in warnings[0] and len(fresh.tracker) == 0
+
+
+def test_depth_range_is_live():
+    session = ScanSession()
+    session.set_depth_range(0.1, 1.0)  # the wall at 1.5 m is now out of range
+    assert not session.fuse(_frame(0))
+    assert _dropped(session) == {'invalid_depth': 1}
+    session.set_depth_range(0.1, 4.0)
+    assert session.fuse(_frame(1)) and session.volume.config.max_depth_m == 4.0
