@@ -14,6 +14,18 @@ from msg_adapters.camera_info import (
     undistort_image,
     undistortion_maps,
 )
+from msg_adapters.collision import (
+    collision_mesh,
+    collision_object_from_object,
+    collision_remove,
+    meshes_from_collision_object,
+)
+from msg_adapters.detections import (
+    classes_from_label_info,
+    detection3d_array_from_objects,
+    label_info_from_classes,
+    objects_from_detection3d_array,
+)
 from msg_adapters.image import (
     array_from_image,
     depth_m_from_image,
@@ -40,7 +52,7 @@ from msg_adapters.pose import (
     pose_stamped_from_matrix,
     transform_stamped_from_matrix,
 )
-from msg_adapters.types import header_stamp_ns, rclpy_types, rosbags_types
+from msg_adapters.types import header_stamp_ns, jazzy_typestore, rclpy_types, rosbags_types
 
 __all__ = [
     'CameraModel',
@@ -50,17 +62,26 @@ __all__ = [
     'array_from_image',
     'camera_from_info',
     'camera_info_from_intrinsics',
+    'classes_from_label_info',
+    'collision_mesh',
+    'collision_object_from_object',
+    'collision_remove',
     'depth_m_from_image',
+    'detection3d_array_from_objects',
     'header_stamp_ns',
     'image_from_array',
     'image_from_depth_m',
     'intrinsics_from_camera_info',
+    'jazzy_typestore',
+    'label_info_from_classes',
     'marker_array_from_objects',
     'matrix_from_odometry',
     'matrix_from_pose',
     'matrix_from_pose_stamped',
     'matrix_from_transform_stamped',
     'mesh_marker_from_trimesh',
+    'meshes_from_collision_object',
+    'objects_from_detection3d_array',
     'point_cloud_from_objects',
     'point_cloud_from_points',
     'points_from_objects',

@@ -8,7 +8,8 @@ the node's subscriptions starve. The ``cdr`` family builds the same messages as 
 :func:`serialize` writes the bytes rclpy would (CDR little endian with the XCDR1 alignment rules
 of Fast DDS, checked byte for byte against ``rclpy.serialization.serialize_message`` in the
 tests). ``Publisher.publish`` sends such bytes as they are. Message layouts come from the
-``rosbags`` typestore (ROS 2 Jazzy), so no ROS install is needed to build them.
+``rosbags`` typestore (ROS 2 Jazzy plus the interfaces shipped in ``revealnet_ros/interfaces``:
+:func:`msg_adapters.types.jazzy_typestore`), so no ROS install is needed to build them.
 """
 
 from dataclasses import dataclass, field
@@ -84,7 +85,7 @@ class CdrTypes(RosbagsTypes):
 
 @functools.cache
 def cdr_types() -> CdrTypes:
-    """The shared CDR family (ROS 2 Jazzy message layouts)."""
+    """The shared CDR family (message layouts of :func:`msg_adapters.types.jazzy_typestore`)."""
     return CdrTypes()
 
 
@@ -151,7 +152,13 @@ def _write_field(writer: _Writer, types: CdrTypes, desc, value, where: str) -> N
             writer.raw(struct.pack('<I', count))
         else:
             count = length
-            if value is not None and len(value) != length:
+            if value is None:  # an unset fixed-size array is its default: all elements zero
+                sub_kind, sub_rest = int(sub[0]), sub[1]
+                if sub_kind == _BASE and sub_rest[0] != 'string':
+                    value = np.zeros(length, _PRIMITIVES[sub_rest[0]])
+                else:
+                    value = [''] * length if sub_kind == _BASE else [None] * length
+            elif len(value) != length:
                 raise ValueError(f'{where} needs {length} elements, got {len(value)}')
         if count:
             _write_elements(writer, types, sub, value, count, where)

@@ -105,17 +105,34 @@ class RclpyTypes:
         return [color(r=r, g=g, b=b, a=a) for r, g, b, a in np.asarray(rgba, np.float32).tolist()]
 
 
+def jazzy_typestore():
+    """
+    A new rosbags ROS 2 Jazzy typestore with the project's shipped interfaces registered.
+
+    The Jazzy store lacks ``vision_msgs``, ``object_recognition_msgs`` and ``moveit_msgs``; their
+    released .msg texts ship in ``revealnet_ros/interfaces`` and are registered here by
+    :func:`revealnet_ros.interfaces.register_bag_types` (imported lazily: a light module that
+    reads the .msg files and imports nothing of ROS or of this package).
+    """
+    from rosbags.typesys import get_typestore, Stores
+
+    from revealnet_ros.interfaces import register_bag_types
+
+    return register_bag_types(get_typestore(Stores.ROS2_JAZZY))
+
+
 class RosbagsTypes:
-    """Builds rosbags message dataclasses from a typestore (default: ROS 2 Jazzy)."""
+    """
+    Builds rosbags message dataclasses from a typestore.
+
+    Default: :func:`jazzy_typestore` (ROS 2 Jazzy plus the shipped ``vision_msgs``,
+    ``object_recognition_msgs``, ``moveit_msgs`` and ``tf2_msgs`` interfaces).
+    """
 
     family = 'rosbags'
 
     def __init__(self, typestore=None):
-        if typestore is None:
-            from rosbags.typesys import get_typestore, Stores
-
-            typestore = get_typestore(Stores.ROS2_JAZZY)
-        self.typestore = typestore
+        self.typestore = jazzy_typestore() if typestore is None else typestore
 
     def cls(self, msgtype: str):
         try:
@@ -213,7 +230,7 @@ def rclpy_types() -> RclpyTypes:
 
 @functools.lru_cache(maxsize=1)
 def rosbags_types() -> RosbagsTypes:
-    """The rosbags ROS 2 Jazzy message family (pure Python, no ROS install)."""
+    """The rosbags family of :func:`jazzy_typestore` (pure Python, no ROS install)."""
     return RosbagsTypes()
 
 

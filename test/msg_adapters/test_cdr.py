@@ -97,3 +97,10 @@ def test_bad_messages():
     marker = types.new('visualization_msgs/msg/Marker', points=np.zeros((4, 2)))
     with pytest.raises(ValueError, match=r'shape \(N, fields\)'):
         serialize(marker)
+
+
+def test_unset_fixed_arrays_serialise_as_zeros_like_rclpy():
+    from geometry_msgs.msg import PoseWithCovariance
+
+    data = serialize(cdr_types().new('geometry_msgs/msg/PoseWithCovariance'))
+    assert data == serialize_message(PoseWithCovariance())  # 36 float64 covariance zeros
