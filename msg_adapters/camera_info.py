@@ -32,7 +32,8 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
     """
     The camera model of a CameraInfo (rclpy or rosbags).
 
-    Raises ValueError when K is not finite, a focal length is not positive, or the size is zero.
+    Raises ValueError when K is not finite, a focal length is not positive, K is not a pinhole
+    matrix ``[fx s cx; 0 fy cy; 0 0 1]``, or the size is zero.
     """
     K = np.array(msg.k, np.float64).reshape(-1)  # own, writable copy
     if K.size != 9:
@@ -41,6 +42,11 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
     if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise ValueError(
             f'CameraInfo k must be finite with positive focal lengths, got {K.tolist()}'
+        )
+    # The fusion reads fx, fy, cx, cy only, OpenCV's undistortion all of K (failing if singular).
+    if not np.allclose([K[1, 0], K[2, 0], K[2, 1], K[2, 2]], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
+        raise ValueError(
+            f'CameraInfo k must be a pinhole matrix [fx s cx; 0 fy cy; 0 0 1], got {K.tolist()}'
         )
     width, height = int(msg.width), int(msg.height)
     if not (0 < width <= MAX_IMAGE_SIDE_PX and 0 < height <= MAX_IMAGE_SIDE_PX):

@@ -18,6 +18,9 @@ def matrix_from_translation_quaternion(translation, q_xyzw) -> np.ndarray:
     q = np.asarray(q_xyzw, np.float64).reshape(-1)
     if t.shape != (3,) or q.shape != (4,):
         raise ValueError(f'need translation (3,) and quaternion (4,), got {t.shape} and {q.shape}')
+    scale = np.abs(q).max()
+    if np.isfinite(scale) and scale > 1.0:
+        q = q / scale  # the norm of components above ~1e154 overflows to inf (identity rotation)
     return pose_matrix(t, q).numpy()
 
 

@@ -46,7 +46,19 @@ class _RosbagsSource:
     def messages(self, topic_names):
         """``(topic, timestamp_ns, raw CDR bytes)`` in bag time order."""
         connections = [c for c in self._reader.connections if c.topic in set(topic_names)]
-        for connection, timestamp, raw in self._reader.messages(connections=connections):
+        messages = self._reader.messages(connections=connections)
+        while True:
+            try:
+                connection, timestamp, raw = next(messages)
+            except StopIteration:
+                return
+            except Exception as err:  # rosbags raises several types for damaged storage
+                raise BagReadError(f'{self.path}: {type(err).__name__}: {err}') from err
+            if not (isinstance(timestamp, int) and isinstance(raw, bytes)):  # a damaged row
+                raise BagReadError(
+                    f'{self.path}: damaged message on {connection.topic}: timestamp '
+                    f'{type(timestamp).__name__}, data {type(raw).__name__}'
+                )
             yield connection.topic, timestamp, raw
 
     def close(self) -> None:
@@ -64,7 +76,29 @@ def _read_exact(f, size: int, path: str, what: str) -> bytes:
 
 def _string(buf: memoryview, pos: int) -> tuple[str, int]:
     (n,) = struct.unpack_from('<I', buf, pos)
+    if pos + 4 + n > len(buf):
+        raise struct.error(f'a string of {n} bytes at {pos} runs past its record')
     return bytes(buf[pos + 4 : pos + 4 + n]).decode(), pos + 4 + n
+
+
+def _schema(body: memoryview) -> tuple[int, str]:
+    """``(schema id, message type)`` of a schema record."""
+    (sid,) = struct.unpack_from('<H', body, 0)
+    return sid, _string(body, 2)[0]
+
+
+def _channel(body: memoryview) -> tuple[int, int, str]:
+    """``(channel id, schema id, topic)`` of a channel record."""
+    cid, sid = struct.unpack_from('<HH', body, 0)
+    return cid, sid, _string(body, 4)[0]
+
+
+def _parsed(parse, body: memoryview, path: str, opcode: int):
+    """``parse(body)``; a record too short for its fields or with bad UTF-8 is damage."""
+    try:
+        return parse(body)
+    except (struct.error, UnicodeDecodeError) as err:
+        raise BagReadError(f'{path}: damaged record 0x{opcode:02x} ({err})') from err
 
 
 def _chunk_records(data: memoryview, path: str, truncated: bool):
@@ -120,8 +154,8 @@ def _mcap_records(path: str):
                 size, crc = struct.unpack_from('<QI', buf, 16)
                 compression, pos = _string(buf, 28)
                 (n,) = struct.unpack_from('<Q', buf, pos)
-            except struct.error:
-                raise BagReadError(f'{path}: truncated chunk header at byte {at}') from None
+            except (struct.error, UnicodeDecodeError):
+                raise BagReadError(f'{path}: damaged chunk header at byte {at}') from None
             data = buf[pos + 8 : pos + 8 + n]
             if compression:
                 if truncated:
@@ -154,11 +188,10 @@ class _McapScanSource:
             try:
                 for opcode, body in _mcap_records(name):
                     if opcode == 0x03:
-                        (sid,) = struct.unpack_from('<H', body, 0)
-                        schemas[(name, sid)], _ = _string(body, 2)
+                        sid, msgtype = _parsed(_schema, body, name, opcode)
+                        schemas[(name, sid)] = msgtype
                     elif opcode == 0x04:
-                        cid, sid = struct.unpack_from('<HH', body, 0)
-                        topic, _ = _string(body, 4)
+                        cid, sid, topic = _parsed(_channel, body, name, opcode)
                         msgtype = schemas.get((name, sid), '')
                         self._channels[(name, cid)] = (topic, msgtype)
                         topics.setdefault(topic, BagTopic(topic, msgtype, None))
@@ -172,14 +205,15 @@ class _McapScanSource:
             schemas = {}
             for opcode, body in _mcap_records(name):
                 if opcode == 0x03:
-                    (sid,) = struct.unpack_from('<H', body, 0)
-                    schemas[sid], _ = _string(body, 2)
+                    sid, msgtype = _parsed(_schema, body, name, opcode)
+                    schemas[sid] = msgtype
                 elif opcode == 0x04:
-                    cid, sid = struct.unpack_from('<HH', body, 0)
-                    topic, _ = _string(body, 4)
+                    cid, sid, topic = _parsed(_channel, body, name, opcode)
                     self._channels[(name, cid)] = (topic, schemas.get(sid, ''))
                 elif opcode == 0x05:
-                    cid, _, log_time = struct.unpack_from('<HIQ', body, 0)
+                    cid, _, log_time = _parsed(
+                        lambda b: struct.unpack_from('<HIQ', b, 0), body, name, opcode
+                    )
                     topic = self._channels.get((name, cid), (None,))[0]
                     if topic in wanted:
                         yield topic, log_time, bytes(body[22:])
@@ -199,6 +233,8 @@ def _readable_sqlite_copy(path: str, folder: str) -> str:
         raise BagReadError(f'{path}: not an sqlite3 file')
     page_size = int.from_bytes(data[16:18], 'big')
     page_size = 65536 if page_size == 1 else page_size
+    if page_size < 512 or page_size & (page_size - 1):  # a power of two, 512 to 65536
+        raise BagReadError(f'{path}: bad sqlite3 page size {page_size}')
     pages = len(data) // page_size
     if pages < 1:
         raise BagReadError(f'{path}: truncated inside the first page')
@@ -208,6 +244,11 @@ def _readable_sqlite_copy(path: str, folder: str) -> str:
     with open(copy, 'wb') as f:
         f.write(data)
     return copy
+
+
+# sqlite3 reports damage as DatabaseError, or as UnicodeDecodeError where its message (naming a
+# damaged schema entry) is not UTF-8.
+_SQLITE_DAMAGE = (sqlite3.DatabaseError, UnicodeDecodeError)
 
 
 class _SqliteScanSource:
@@ -224,13 +265,13 @@ class _SqliteScanSource:
         for name in files:
             try:
                 rows = self._topics(name)
-            except sqlite3.DatabaseError as err:
+            except _SQLITE_DAMAGE as err:
                 if self._tmp is None:
                     self._tmp = tempfile.mkdtemp(prefix='revealnet_bag_')
                 try:
                     copy = _readable_sqlite_copy(name, self._tmp)
                     rows = self._topics(copy)
-                except (sqlite3.DatabaseError, BagReadError) as err2:
+                except (*_SQLITE_DAMAGE, BagReadError) as err2:
                     self.close()
                     raise BagReadError(
                         f'{name}: not a readable rosbag2 sqlite3 file: {err} ({err2})'
@@ -239,13 +280,22 @@ class _SqliteScanSource:
                 name = copy
             self.files.append(name)
             for tid, topic, msgtype in rows:
+                if not (isinstance(topic, str) and isinstance(msgtype, str)):
+                    continue  # a damaged row of the topics table
                 self._ids[(name, tid)] = topic
                 topics.setdefault(topic, BagTopic(topic, msgtype, None))
         self.topics = list(topics.values())
 
     @staticmethod
-    def _topics(name: str) -> list:
+    def _connect(name: str) -> sqlite3.Connection:
         conn = sqlite3.connect(f'file:{name}?mode=ro', uri=True)
+        # damaged text is not UTF-8: decoding it must not raise outside the damage handling
+        conn.text_factory = lambda raw: raw.decode('utf-8', 'replace')
+        return conn
+
+    @staticmethod
+    def _topics(name: str) -> list:
+        conn = _SqliteScanSource._connect(name)
         try:
             return conn.execute('SELECT id, name, type FROM topics').fetchall()
         finally:
@@ -254,14 +304,21 @@ class _SqliteScanSource:
     def messages(self, topic_names):
         wanted = set(topic_names)
         for name in self.files:
-            conn = sqlite3.connect(f'file:{name}?mode=ro', uri=True)
+            conn = self._connect(name)
             try:
                 rows = conn.execute('SELECT topic_id, timestamp, data FROM messages')
                 for tid, timestamp, data in rows:
                     topic = self._ids.get((name, tid))
-                    if topic in wanted:
-                        yield topic, int(timestamp), bytes(data)
-            except sqlite3.DatabaseError as err:
+                    if topic not in wanted:
+                        continue
+                    if not (isinstance(timestamp, int) and isinstance(data, bytes)):
+                        # a damaged row; bytes(an int) would allocate that many bytes
+                        raise sqlite3.DatabaseError(
+                            f'damaged messages row: timestamp {type(timestamp).__name__}, '
+                            f'data {type(data).__name__}'
+                        )
+                    yield topic, timestamp, data
+            except _SQLITE_DAMAGE as err:
                 original = self.repaired[0] if self.repaired else name
                 raise BagReadError(f'{original}: {err}') from err
             finally:

@@ -1,10 +1,14 @@
 """Reading TSDF volume files (``.npz`` of plain arrays, never pickles)."""
 
 import json
+import lzma
 import math
 import os
 import stat
+import struct
+import tokenize
 import zipfile
+import zlib
 
 import numpy as np
 
@@ -24,6 +28,16 @@ _CONFIG_KEYS = {
 }
 
 
+# The scalar members and the dtype kinds they may have.
+_SCALARS = {
+    'magic': 'U',
+    'version': 'iu',
+    'config_json': 'U',
+    'frames_integrated': 'iu',
+    'has_color': 'b',
+    'has_keyframes': 'b',
+}
+
 # Arrays beyond the volume itself (keyframes, metadata) a file may hold, bytes.
 EXTRA_BYTES = 512 * 2**20
 
@@ -42,8 +56,20 @@ def _array_headers(name: str) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
                     if version == (1, 0)
                     else np.lib.format.read_array_header_2_0
                 )
-                shape, _, dtype = read(member)
-            headers[info.filename[:-4]] = (tuple(int(n) for n in shape), np.dtype(dtype))
+                try:
+                    shape, _, dtype = read(member)
+                except (SyntaxError, tokenize.TokenError, TypeError, KeyError) as e:
+                    # numpy's parser of a damaged header, where it does not say ValueError
+                    raise ValueError(
+                        f'member {info.filename!r}: unreadable header ({type(e).__name__}: {e})'
+                    ) from e
+            shape, dtype = tuple(int(n) for n in shape), np.dtype(dtype)
+            if math.prod(shape) * dtype.itemsize > info.file_size:
+                raise ValueError(
+                    f'member {info.filename!r} declares {shape} {dtype}, more than its '
+                    f'{info.file_size} bytes'
+                )
+            headers[info.filename[:-4]] = (shape, dtype)
     return headers
 
 
@@ -115,7 +141,20 @@ def read_volume_file(path, max_bytes: int | None = None) -> dict:
         if str(e).startswith(name):
             raise
         raise bad(f'{type(e).__name__}: {e}') from e
-    except (OSError, EOFError, zipfile.BadZipFile, KeyError, TypeError, MemoryError) as e:
+    except (
+        OSError,  # bz2 data errors included
+        EOFError,
+        zipfile.BadZipFile,
+        zlib.error,
+        lzma.LZMAError,
+        struct.error,
+        NotImplementedError,  # a compression method zipfile does not know
+        RuntimeError,  # an encrypted member
+        OverflowError,
+        KeyError,
+        TypeError,
+        MemoryError,
+    ) as e:
         raise bad(f'{type(e).__name__}: {e}') from e
     required = {
         'magic',
@@ -132,7 +171,13 @@ def read_volume_file(path, max_bytes: int | None = None) -> dict:
     missing = required - set(data)
     if missing:
         raise bad(f'missing arrays {sorted(missing)}')
-    if data['magic'].shape != () or str(data['magic']) != _MAGIC:
+    for key, kinds in _SCALARS.items():
+        if data[key].shape != () or data[key].dtype.kind not in kinds:
+            raise bad(
+                f'{key} must be a scalar of kind {kinds!r}, got {data[key].dtype} '
+                f'{data[key].shape}'
+            )
+    if str(data['magic']) != _MAGIC:
         raise bad('wrong magic')
     if int(data['version']) != _VERSION:
         raise bad(f'unsupported version {int(data["version"])}')
@@ -144,7 +189,10 @@ def read_volume_file(path, max_bytes: int | None = None) -> dict:
         raise bad(f'config keys {sorted(config) if isinstance(config, dict) else config}')
     for key in ('bounds_min_m', 'bounds_max_m'):
         if config[key] is not None:
-            config[key] = tuple(float(x) for x in config[key])
+            try:
+                config[key] = tuple(float(x) for x in config[key])
+            except (TypeError, ValueError) as e:
+                raise bad(f'{key} must be null or numbers, got {config[key]!r}') from e
     tsdf, weight = data['tsdf_m'], data['weight']
     if tsdf.dtype != np.float32 or weight.dtype != np.float32 or tsdf.ndim != 3:
         raise bad(
@@ -178,9 +226,11 @@ def read_volume_file(path, max_bytes: int | None = None) -> dict:
         if any(k not in data for k in keys):
             raise bad('keyframe arrays missing')
         dtypes = (np.uint8, np.float32, np.float32, np.float64)
-        for k, dt in zip(keys, dtypes):
-            if data[k].dtype != dt:
-                raise bad(f'{k} must be {np.dtype(dt)}, got {data[k].dtype}')
+        for k, dt, ndim in zip(keys, dtypes, (4, 3, 3, 3)):
+            if data[k].dtype != dt or data[k].ndim != ndim:
+                raise bad(
+                    f'{k} must be {ndim}-d {np.dtype(dt)}, got {data[k].dtype} {data[k].shape}'
+                )
         try:
             keyframes = Keyframes(*(data[k] for k in keys))
         except ValueError as e:
