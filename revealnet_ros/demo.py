@@ -20,6 +20,7 @@ from revealnet_core.data.sample import SceneSample
 from revealnet_core.data.synthetic.rooms import RoomConfig
 from revealnet_core.data.synthetic.scene import scene_room, SceneConfig
 from revealnet_core.data.synthetic.trajectory import free_mask, look_at
+from revealnet_core.io.atomic import atomic_write
 
 DEMO_TOPICS = {
     'color': ('/camera/color/image_raw', 'sensor_msgs/msg/Image'),
@@ -224,6 +225,9 @@ def report_table(comparison: dict) -> str:
     return '\n'.join(lines)
 
 
+DEMO_ENTRIES = ('demo_scan', 'report.md', 'report.json')  # beside the replay's result files
+
+
 def run_demo(
     out_dir: str, predictor, config: DemoConfig = DemoConfig(), progress: bool = True
 ) -> dict:
@@ -243,7 +247,12 @@ def run_demo(
         bag_path,
         out_dir,
         predictor,
-        replace(ReplayConfig(), progress=progress, world_frame=config.world_frame),
+        replace(
+            ReplayConfig(),
+            progress=progress,
+            world_frame=config.world_frame,
+            keep_entries=DEMO_ENTRIES,
+        ),
     )
     # Redraw the preview from behind the objects, where the scan never looked.
     import trimesh
@@ -271,9 +280,9 @@ def run_demo(
         for a in sample.objects
     ]
     table = report_table(comparison)
-    with open(os.path.join(out_dir, 'report.json'), 'w') as f:
+    with atomic_write(os.path.join(out_dir, 'report.json'), 'w') as f:
         json.dump(comparison, f, indent=2)
-    with open(os.path.join(out_dir, 'report.md'), 'w') as f:
+    with atomic_write(os.path.join(out_dir, 'report.md'), 'w') as f:
         f.write(
             f'# RevealNet demo: {sample.name}\n\n{len(sample.objects)} ground-truth objects, '
             f'{len(result.objects)} detections.\n\n{table}\n'

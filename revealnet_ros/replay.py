@@ -6,7 +6,19 @@ node's :class:`FrameSynchronizer`, converted into :class:`~revealnet_core.pipeli
 handed to the same :class:`~revealnet_core.pipeline.ScanSession` the node uses (validation,
 fusion, keyframes, drop counters, completion), completed at the end (and every
 ``complete_every`` fused frames). Results go to files through :mod:`revealnet_core.io.results`
-and, optionally, to an MCAP bag of the node's output topics.
+and, optionally, to an MCAP bag of the node's output topics (its typestore also holds the
+project's interfaces, ``revealnet_ros.interfaces.register_bag_types``).
+
+Camera poses (``pose_source``): ``'topic'`` reads a pose topic (PoseStamped, TransformStamped or
+Odometry of the camera in the world frame; a pose of another child frame, e.g. ``base_link``, is
+composed with the tf extrinsic to the depth frame,
+:func:`~revealnet_ros.tf_poses.compose_pose_with_extrinsic`, else dropped as
+``pose_frame_mismatch``); ``'tf'`` looks ``world_frame <- depth frame_id`` up at each depth stamp
+in ``/tf`` + ``/tf_static`` (:class:`~revealnet_ros.tf_poses.TFPoseSource`, the node's stage),
+the frames waiting up to ``tf_wait_s`` of stream time for their transform. ``'auto'``
+(the default) is ``'topic'`` when the bag has a pose topic, else ``'tf'``. Either way the tf
+topics are read in bag order when the bag has them. With tf poses the world frame defaults to
+``'map'`` when the tree has it, else the root of the depth frame's tree (e.g. ``'odom'``).
 
 A bag damaged part way is not fatal: the frames read before the damage are fused and exported and
 the result carries an ``error`` naming the file and how much was read.
@@ -29,12 +41,22 @@ from revealnet_core.io.results import RESULT_ENTRIES, write_results
 from revealnet_core.pipeline import Frame, ScanSession, SessionConfig
 from revealnet_ros.bag_io import BagReadError, open_bag
 from revealnet_ros.frame_sync import FrameSynchronizer, SyncConfig
+from revealnet_ros.tf_poses import (
+    compose_pose_with_extrinsic,
+    POSE_SOURCES,
+    PoseFrameError,
+    TFPoseConfig,
+    TFPoseSource,
+    TFPoseUpdate,
+)
 
 log = logging.getLogger('revealnet.replay')
 
 IMAGE = 'sensor_msgs/msg/Image'
 CAMERA_INFO = 'sensor_msgs/msg/CameraInfo'
+TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
 POSE_TYPES = tuple(POSE_READERS)
+ROLES = ('color', 'depth', 'camera_info', 'pose', 'tf', 'tf_static')
 OUTPUT_TOPICS = {
     'markers': ('/revealnet/objects/markers', 'visualization_msgs/msg/MarkerArray'),
     'points': ('/revealnet/objects/points', 'sensor_msgs/msg/PointCloud2'),
@@ -50,16 +72,29 @@ class ReplayConfig:
     depth_topic: str | None = None
     camera_info_topic: str | None = None
     pose_topic: str | None = None
+    tf_topic: str | None = None
+    tf_static_topic: str | None = None
+    pose_source: str = 'auto'  # 'topic', 'tf', or 'auto': topic when the bag has a pose topic
+    tf: TFPoseConfig = field(default_factory=TFPoseConfig)  # tf poses: wait, TF buffer
     session: SessionConfig = field(default_factory=SessionConfig)  # fusion, keyframes
     sync: SyncConfig = field(default_factory=SyncConfig)
     voxel_size_m: float | None = None  # None: the predictor's voxel size (else session's tsdf)
     complete_every: int = 0  # also complete every N fused frames (0: only at the end)
     max_frames: int | None = None  # stop after this many fused frames
-    world_frame: str | None = None  # None: the pose messages' frame id
+    world_frame: str | None = None  # None: the poses' frame id; tf: 'map', else the tree's root
     out_bag: str | None = None  # MCAP bag of the output topics
+    # entries of the --out folder that belong to the caller (e.g. the demo's bag and report):
+    # allowed there, and carried into the new result folder when it is swapped in
+    keep_entries: tuple[str, ...] = ()
     progress: bool = True
 
     def __post_init__(self):
+        if self.pose_source not in POSE_SOURCES:
+            raise ValueError(
+                f'pose_source must be one of {POSE_SOURCES}, got {self.pose_source!r}'
+            )
+        if self.world_frame is not None and not self.world_frame.lstrip('/'):
+            raise ValueError(f'world_frame must name a frame, got {self.world_frame!r}')
         if self.complete_every < 0:
             raise ValueError(f'complete_every must be >= 0, got {self.complete_every}')
         if self.max_frames is not None and self.max_frames < 1:
@@ -74,6 +109,7 @@ class ReplayResult:
     summary: dict  # what objects.json holds
     counts: Counter = field(default_factory=Counter)
     error: str | None = None  # damage met while reading the bag
+    volume: object = None  # the fused TSDFVolume
 
 
 def _has(name: str, *words: str) -> bool:
@@ -100,21 +136,29 @@ def _namespace(topic: str | None) -> str:
 
 def select_topics(topics: list, config: ReplayConfig = ReplayConfig()) -> dict[str, str | None]:
     """
-    Map roles ``color``, ``depth``, ``camera_info``, ``pose`` to topic names.
+    Map roles ``color``, ``depth``, ``camera_info``, ``pose``, ``tf``, ``tf_static`` to topics.
 
     Image topics with "depth" in the name are depth candidates, the other Image topics colour
     candidates (several: the one named "color" or "rgb"); several CameraInfo topics: the one
     next to the depth topic, else next to the colour topic; several pose topics (PoseStamped,
-    TransformStamped, Odometry): the one named "pose". Overrides in ``config`` win. Colour may be
-    absent (geometry only); the others are required. Raises ValueError listing the candidates.
+    TransformStamped, Odometry): the one named "pose"; TFMessage topics named "...tf_static"
+    are ``tf_static`` candidates, the others ``tf`` candidates (several: ``/tf_static``, ``/tf``).
+    Overrides in ``config`` win. Colour may be absent (geometry only), and so may tf. The pose
+    follows ``config.pose_source``: ``'topic'`` needs a pose topic, ``'tf'`` ignores pose topics
+    (``pose`` None) and needs a tf topic, ``'auto'`` takes a pose topic when there is one, else
+    tf. Depth and camera info are required. Raises ValueError listing the candidates.
     """
     by_name = {t.name: t for t in topics}
     listing = ', '.join(f'{t.name} ({t.msgtype})' for t in topics) or 'none'
+    if config.pose_source == 'tf' and config.pose_topic is not None:
+        raise ValueError(f'--pose-topic {config.pose_topic} with --pose-source tf: choose one')
     roles = {
         'color': (config.color_topic, (IMAGE,)),
         'depth': (config.depth_topic, (IMAGE,)),
         'camera_info': (config.camera_info_topic, (CAMERA_INFO,)),
         'pose': (config.pose_topic, POSE_TYPES),
+        'tf': (config.tf_topic, (TF_MESSAGE,)),
+        'tf_static': (config.tf_static_topic, (TF_MESSAGE,)),
     }
     chosen = {}
     for role, (override, types) in roles.items():
@@ -151,16 +195,42 @@ def select_topics(topics: list, config: ReplayConfig = ReplayConfig()) -> dict[s
                 break
         else:
             chosen['camera_info'] = _pick('camera info', infos, lambda n: False)
-    if 'pose' not in chosen:
-        chosen['pose'] = _pick(
-            'pose',
-            [t for t in topics if t.msgtype in POSE_TYPES],
-            lambda n: n.rstrip('/').endswith('pose'),
-        )
-    for role in ('depth', 'camera_info', 'pose'):
+    for role in ('depth', 'camera_info'):
         if chosen[role] is None:
             raise ValueError(f'no {role.replace("_", " ")} topic in the bag; topics: {listing}')
-    return {role: chosen.get(role) for role in ('color', 'depth', 'camera_info', 'pose')}
+    tfs = [t for t in topics if t.msgtype == TF_MESSAGE and t.name not in chosen.values()]
+    if 'tf_static' not in chosen:
+        chosen['tf_static'] = _pick(
+            'tf static',
+            [t for t in tfs if t.name.rstrip('/').endswith('tf_static')],
+            lambda n: n == '/tf_static',
+        )
+    if 'tf' not in chosen:
+        chosen['tf'] = _pick(
+            'tf',
+            [t for t in tfs if not t.name.rstrip('/').endswith('tf_static')],
+            lambda n: n == '/tf',
+        )
+    has_tf = chosen['tf'] is not None or chosen['tf_static'] is not None
+    if config.pose_source == 'tf':
+        chosen['pose'] = None
+        if not has_tf:
+            raise ValueError(
+                f'--pose-source tf: no tf topic ({TF_MESSAGE}) in the bag; topics: {listing}'
+            )
+    elif 'pose' not in chosen:
+        candidates = [t for t in topics if t.msgtype in POSE_TYPES]
+        if candidates or config.pose_source == 'topic' or not has_tf:
+            chosen['pose'] = _pick('pose', candidates, lambda n: n.rstrip('/').endswith('pose'))
+        else:
+            chosen['pose'] = None  # auto: poses from tf
+        if chosen['pose'] is None and (config.pose_source == 'topic' or not has_tf):
+            raise ValueError(
+                'no pose topic in the bag (PoseStamped, TransformStamped or Odometry)'
+                + ('' if config.pose_source == 'topic' else f' and no tf topic ({TF_MESSAGE})')
+                + f'; topics: {listing}'
+            )
+    return {role: chosen.get(role) for role in ROLES}
 
 
 class _OutputBag:
@@ -170,12 +240,16 @@ class _OutputBag:
     The bag is written in ``.<name>.partial/<name>`` beside ``path`` and moved to ``path`` when
     closed, so ``path`` only ever holds a finished bag; a crashed run leaves the partial folder,
     which the next run removes (it used to leave a 43-byte bag that blocked every later run).
+    ``types`` is the Jazzy typestore plus the project's interfaces (``vision_msgs``,
+    ``moveit_msgs``, ...: ``revealnet_ros.interfaces.register_bag_types``).
     """
 
     def __init__(self, path: str):
         from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import get_typestore, Stores
 
-        from msg_adapters.types import rosbags_types
+        from msg_adapters.types import RosbagsTypes
+        from revealnet_ros.interfaces import register_bag_types
 
         self.path = os.path.abspath(path)
         if os.path.exists(self.path):
@@ -185,7 +259,7 @@ class _OutputBag:
         if os.path.isdir(self._partial):
             shutil.rmtree(self._partial)  # left by a run that crashed
         os.makedirs(self._partial)
-        self.types = rosbags_types()
+        self.types = RosbagsTypes(register_bag_types(get_typestore(Stores.ROS2_JAZZY)))
         self._writer = Writer(
             os.path.join(self._partial, name), version=9, storage_plugin=StoragePlugin.MCAP
         )
@@ -226,7 +300,10 @@ class Replayer:
         self.sync = FrameSynchronizer(replace(config.sync, expect_color=expect_color))
         self.counts = Counter()  # messages per role, undecodable messages, messages read
         self.camera = None
+        self.pose_source = 'topic'  # 'topic' or 'tf' (run_replay resolves 'auto')
         self.pose_type = None
+        self.pose_child = ''  # child_frame_id of the topic poses ('' for PoseStamped)
+        self.tf_poses = TFPoseSource(config.tf, world_frame=config.world_frame)
         self.world_frame = config.world_frame
         self.completions = []
 
@@ -237,6 +314,8 @@ class Replayer:
     def add(self, role: str, msg) -> list:
         """Feed one deserialised message; returns the synced frames it completed."""
         self.counts[f'{role} messages'] += 1
+        if role in ('tf', 'tf_static'):
+            return self._posed(self.tf_poses.add_tf(msg, static=role == 'tf_static'))
         if role in ('depth', 'color', 'pose'):
             self.session.received(role)
         stamp = header_stamp_ns(msg)
@@ -256,10 +335,30 @@ class Replayer:
                 return []
             if self.world_frame is None and msg.header.frame_id:
                 self.world_frame = str(msg.header.frame_id)
+            self.pose_child = str(getattr(msg, 'child_frame_id', '') or '')
             return self._synced(self.sync.add_pose(stamp, T))
         if role == 'color':
             return self._synced(self.sync.add_color(stamp, msg))
+        if self.pose_source == 'tf':
+            return self._posed(self.tf_poses.add_depth(stamp, msg.header.frame_id, msg))
         return self._synced(self.sync.add_depth(stamp, msg))
+
+    def _posed(self, update: TFPoseUpdate) -> list:
+        """
+        Count the drops and refused transforms of a tf update; its ready depth frames go to the
+        synchroniser with their pose. Returns the synced frames completed.
+        """
+        update.report(self.session.drop)
+        for notice in update.notices:
+            self.counts[f'tf {notice}'] += 1
+        if self.world_frame is None and self.tf_poses.world_frame and self.pose_source == 'tf':
+            self.world_frame = self.tf_poses.world_frame
+            log.info('world frame %r (from the tf tree)', self.world_frame)
+        frames = []
+        for stamp, depth, T_world_cam in update.ready:
+            frames += self.sync.add_pose(stamp, T_world_cam)
+            frames += self.sync.add_depth(stamp, depth)
+        return self._synced(frames)
 
     def _synced(self, frames: list) -> list:
         """Count the synchroniser's new drops under the session's causes; pass ``frames`` on."""
@@ -269,11 +368,25 @@ class Replayer:
         return frames
 
     def flush(self) -> list:
-        """The frames still waiting in the synchroniser, resolved with what arrived (bag end)."""
-        return self._synced(self.sync.flush())
+        """The frames still waiting (for tf, in the synchroniser), resolved (bag end)."""
+        frames = self._posed(self.tf_poses.flush()) if self.pose_source == 'tf' else []
+        return frames + self._synced(self.sync.flush())
 
     def fuse(self, synced) -> bool:
         """Decode and fuse one synced frame; False (and counted) when it had to be dropped."""
+        T_world_cam = synced.T_world_cam
+        if self.pose_source == 'topic' and self.pose_child:
+            try:
+                T_world_cam = compose_pose_with_extrinsic(
+                    T_world_cam,
+                    self.pose_child,
+                    synced.depth.header.frame_id,
+                    self.tf_poses.buffer,
+                    synced.stamp_ns,
+                )
+            except PoseFrameError as err:
+                self.session.drop(err.cause, str(err))
+                return False
         try:
             depth_m = depth_m_from_image(synced.depth)
         except ValueError as err:
@@ -287,7 +400,7 @@ class Replayer:
                 self.session.drop(
                     decode_drop_cause(err), f'colour image: {err}; fusing depth only'
                 )
-        frame = Frame(synced.stamp_ns, depth_m, synced.T_world_cam, self.camera, color_rgb=rgb)
+        frame = Frame(synced.stamp_ns, depth_m, T_world_cam, self.camera, color_rgb=rgb)
         return self.session.fuse(frame)
 
     def complete(self) -> list:
@@ -341,7 +454,7 @@ def run_replay(
     from rosbags.typesys import get_typestore, Stores
     from tqdm import tqdm
 
-    check_output_dir(out_dir, config.out_bag)
+    check_output_dir(out_dir, config.out_bag, config.keep_entries)
     source = open_bag(bag_path)
     if getattr(source, 'fallback_reason', None):
         log.warning(
@@ -353,7 +466,8 @@ def run_replay(
         msgtypes = {t.name: t.msgtype for t in source.topics}
         typestore = get_typestore(Stores.ROS2_JAZZY)
         replayer = Replayer(config, predictor, expect_color=roles['color'] is not None)
-        replayer.pose_type = msgtypes[roles['pose']]
+        replayer.pose_source = 'topic' if roles['pose'] else 'tf'
+        replayer.pose_type = msgtypes[roles['pose']] if roles['pose'] else None
         out_bag = _OutputBag(config.out_bag) if config.out_bag else None
         counts = {t.name: t.count for t in source.topics}
         total = (
@@ -427,6 +541,7 @@ def run_replay(
             'bag': os.path.abspath(bag_path),
             'reader': source.method,
             'topics': roles,
+            'pose_source': replayer.pose_source,
             'world_frame': replayer.world_frame or 'world',
             'completions': replayer.completions,
             'error': error,
@@ -442,12 +557,17 @@ def run_replay(
                 frame_counts={k: int(v) for k, v in sorted(counts.items())},
                 extra=run,
             )
-        return ReplayResult(objects, summary, counts, error)
+            for name in config.keep_entries:
+                if os.path.lexists(os.path.join(out_dir, name)):
+                    os.rename(os.path.join(out_dir, name), os.path.join(new_dir, name))
+        return ReplayResult(objects, summary, counts, error, replayer.session.volume)
     finally:
         source.close()
 
 
-def check_output_dir(out_dir: str, out_bag: str | None = None) -> None:
+def check_output_dir(
+    out_dir: str, out_bag: str | None = None, keep_entries: tuple[str, ...] = ()
+) -> None:
     """
     Raise ValueError naming the problem when ``out_dir`` cannot take the outputs (a file, under
     a file, not writable, or a folder holding files that are not a replay result, which the
@@ -472,7 +592,9 @@ def check_output_dir(out_dir: str, out_bag: str | None = None) -> None:
         foreign = sorted(
             name
             for name in os.listdir(path)
-            if name not in RESULT_ENTRIES and not (name.startswith('.') and name.endswith('.tmp'))
+            if name not in RESULT_ENTRIES
+            and name not in keep_entries
+            and not (name.startswith('.') and name.endswith('.tmp'))
         )
         if foreign:
             raise ValueError(
@@ -515,6 +637,7 @@ def frame_stats(result: ReplayResult) -> str:
 
 __all__ = [
     'OUTPUT_TOPICS',
+    'POSE_SOURCES',
     'ReplayConfig',
     'ReplayResult',
     'Replayer',

@@ -14,6 +14,7 @@ from revealnet_core.inference.predictor import InferenceConfig
 from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.settings import option_help, with_values
 from revealnet_ros.frame_sync import SyncConfig
+from revealnet_ros.tf_poses import POSE_SOURCES, TFPoseConfig
 
 
 def add_arguments(parser) -> None:
@@ -22,8 +23,18 @@ def add_arguments(parser) -> None:
     )
     parser.add_argument('--out', required=True, metavar='DIR', help='output folder')
     topics = parser.add_argument_group('topics (default: found by type and name)')
-    for role in ('color', 'depth', 'camera-info', 'pose'):
+    for role in ('color', 'depth', 'camera-info', 'pose', 'tf', 'tf-static'):
         topics.add_argument(f'--{role}-topic', default=None, metavar='TOPIC')
+    poses = parser.add_argument_group('camera poses')
+    poses.add_argument(
+        '--pose-source',
+        choices=POSE_SOURCES,
+        default='auto',
+        help='where the camera poses come from: a pose topic (PoseStamped, TransformStamped or '
+        'Odometry), or /tf + /tf_static looked up at each depth stamp (world frame <- the depth '
+        "image's frame_id); auto: the pose topic when the bag has one, else tf (default: auto)",
+    )
+    poses.add_argument('--tf-wait-s', type=float, help=option_help(TFPoseConfig, 'tf_wait_s'))
     add_completion_arguments(parser)
     parser.add_argument(
         '--complete-every',
@@ -47,7 +58,8 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         '--world-frame',
         default=None,
-        help="frame id of the outputs (default: the poses' frame id)",
+        help="fixed frame of the poses and of the outputs (default: the pose topic's frame id; "
+        "with tf poses 'map' when the tf tree has it, else the root of the depth frame's tree)",
     )
     parser.add_argument(
         '--out-bag',
@@ -107,6 +119,10 @@ def config_from_args(args):
         depth_topic=args.depth_topic,
         camera_info_topic=args.camera_info_topic,
         pose_topic=args.pose_topic,
+        tf_topic=args.tf_topic,
+        tf_static_topic=args.tf_static_topic,
+        pose_source=args.pose_source,
+        tf=with_values(base.tf, tf_wait_s=args.tf_wait_s),
         session=with_values(session, tsdf=tsdf, fusion=fusion),
         sync=with_values(base.sync, slop_s=args.slop_s),
         voxel_size_m=args.voxel_size_m,

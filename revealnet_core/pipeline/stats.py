@@ -23,7 +23,9 @@ DROP_CAUSES = (
     'bad_camera_info',  # camera info that cannot be read (K, distortion model)
     'no_pose',  # no pose within sync_slop_s of the depth stamp (missing or too old)
     'bad_pose',  # pose with NaN/inf or not a rigid transform
-    'pose_frame_mismatch',  # pose not in world_frame
+    'pose_frame_mismatch',  # pose not in world_frame, or of a child frame tf cannot link to depth
+    'no_transform',  # no tf world_frame <- depth frame at the stamp in tf_wait_s, or no frame_id
+    'bad_transform',  # a /tf or /tf_static transform refused (NaN, bad quaternion, loop, ...)
     'queue_full',  # fusion fell behind; the oldest queued frame was dropped
     'time_jump',  # pending when the stamps jumped back (bag looped, clock reset)
     'memory_cap',  # the frame would grow the volume beyond max_memory_mb

@@ -49,6 +49,13 @@ def test_demo_pipeline_writes_every_output(tmp_path):
     assert counts['/camera/aligned_depth_to_color/image_raw'][1] == 10
     assert counts['/camera/pose'] == ('geometry_msgs/msg/PoseStamped', 10)
     assert counts['/camera/color/camera_info'] == ('sensor_msgs/msg/CameraInfo', 10)
+    # A second run into the same folder replaces the result and keeps the demo's own files.
+    again = run_demo(out, untrained_predictor(), SMALL, progress=False)
+    assert sorted(os.listdir(out)) == sorted(
+        ['demo_scan', 'objects', 'objects.json', 'preview.png', 'report.json', 'report.md']
+        + ['scene_mesh.ply']
+    )
+    assert open_bag(again['bag']).topics
 
 
 def test_compare_with_ground_truth_scores_the_truth_as_perfect(tmp_path):

@@ -36,10 +36,75 @@ def _scene():
     )
 
 
+def _camera_pose(i, frames):
+    """``T_map_cam`` of frame ``i`` of ``frames`` (an arc around the box); ``i`` may be a float."""
+    angle = -0.6 + 1.2 * i / max(frames - 1, 1)
+    return look_at(np.array([1.6 * np.cos(angle), 1.6 * np.sin(angle), 1.1]), [0, 0, 0.3])
+
+
+def _matrix(t=(0.0, 0.0, 0.0), yaw=0.0):
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = t
+    return T
+
+
+# the camera on the robot: base_link -> camera_link (tilted 0.3 rad) -> cam, the optical frame
+T_BASE_LINK = _matrix((0.05, 0.0, 0.3), 0.3)
+T_LINK_CAM = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 0, 1.0]])
+T_BASE_CAM = T_BASE_LINK @ T_LINK_CAM
+
+
+def _map_odom(i):
+    """The odometry drift: ``T_map_odom`` of frame ``i``."""
+    return _matrix((0.02 * i, -0.01 * i, 0.0), 0.01 * i)
+
+
+def _tf_message(types, transforms):
+    return types.new(
+        'tf2_msgs/msg/TFMessage',
+        transforms=[
+            transform_stamped_from_matrix(T, parent, child, stamp, types)
+            for parent, child, stamp, T in transforms
+        ],
+    )
+
+
+def _robot_tf(types, i, frames, stamp, world):
+    """``[map -> odom,] odom -> base_link`` putting the camera at frame ``i``'s pose."""
+    T_map_base = _camera_pose(i, frames) @ np.linalg.inv(T_BASE_CAM)
+    if world == 'odom':  # no localisation: odom is the world
+        return _tf_message(types, [('odom', 'base_link', stamp, T_map_base)])
+    T_odom_base = np.linalg.inv(_map_odom(i)) @ T_map_base
+    return _tf_message(
+        types,
+        [('map', 'odom', stamp, _map_odom(i)), ('odom', 'base_link', stamp, T_odom_base)],
+    )
+
+
 def write_bag(
-    path, storage='mcap', color='rgb8', depth='16UC1', pose='PoseStamped', frames=FRAMES
+    path,
+    storage='mcap',
+    color='rgb8',
+    depth='16UC1',
+    pose='PoseStamped',
+    frames=FRAMES,
+    child='cam',
+    static_tf=False,
+    world='map',
+    tf_until=None,
+    bad_tf=False,
 ):
-    """A bag of ``frames`` rendered RGB-D frames around a box on a floor (poses in 'map')."""
+    """
+    A bag of ``frames`` rendered RGB-D frames around a box on a floor (poses in 'map').
+
+    ``pose``: 'PoseStamped' / 'TransformStamped' (of ``child``: 'cam' is the depth frame,
+    'base_link' the robot) on /camera/pose, or 'tf': no pose topic, /tf at 20 Hz (``world`` ->
+    odom -> base_link; odom drifts against map) written after each depth image, /tf_static
+    (base_link -> camera_link -> cam) at the start, also written with ``static_tf``. Frames from
+    ``tf_until`` on get no /tf; ``bad_tf`` adds a /tf message with a NaN quaternion.
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from revealnet_core.data.synthetic.render import render_depth
@@ -49,40 +114,67 @@ def write_bag(
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     writer = Writer(path, version=9, storage_plugin=plugin)
     writer.open()
-    pose_type = f'geometry_msgs/msg/{pose}'
+    tf_type = 'tf2_msgs/msg/TFMessage'
     topics = {
         'depth': ('/camera/depth/image', 'sensor_msgs/msg/Image'),
         'info': ('/camera/color/camera_info', 'sensor_msgs/msg/CameraInfo'),
-        'pose': ('/camera/pose', pose_type),
     }
+    if pose == 'tf':
+        topics['tf'] = ('/tf', tf_type)
+    else:
+        topics['pose'] = ('/camera/pose', f'geometry_msgs/msg/{pose}')
+    if pose == 'tf' or static_tf:
+        topics['tf_static'] = ('/tf_static', tf_type)
     if color:
         topics['color'] = ('/camera/color/image', 'sensor_msgs/msg/Image')
     conns = {k: writer.add_connection(t, m, typestore=store) for k, (t, m) in topics.items()}
+
+    def write(key, log_ns, msg):
+        writer.write(conns[key], log_ns, store.serialize_cdr(msg, topics[key][1]))
+
     scene = _scene()
+    t0 = 1_000_000_000
+    if 'tf_static' in topics:
+        extrinsics = [
+            ('base_link', 'camera_link', t0, T_BASE_LINK),
+            ('camera_link', 'cam', t0, T_LINK_CAM),
+        ]
+        write('tf_static', t0, _tf_message(types, extrinsics))
     for i in range(frames):
-        angle = -0.6 + 1.2 * i / max(frames - 1, 1)
-        T = look_at(np.array([1.6 * np.cos(angle), 1.6 * np.sin(angle), 1.1]), [0, 0, 0.3])
+        T = _camera_pose(i, frames)
         depth_m, face = render_depth(scene, K, T, H, W)
         rgb = np.where(face[..., None] >= 0, (face[..., None] * [37, 91, 53]) % 200 + 40, 0)
         rgb = rgb.astype(np.uint8)
-        t = 1_000_000_000 + i * 100_000_000
-        if pose == 'PoseStamped':
-            pose_msg = pose_stamped_from_matrix(T, 'map', t, types=types)
-        else:
-            pose_msg = transform_stamped_from_matrix(T, 'map', 'camera', t, types=types)
+        t = t0 + i * 100_000_000
         messages = [
             (
                 'info',
                 camera_info_from_intrinsics(K, W, H, frame_id='cam', stamp_ns=t, types=types),
             ),
-            ('pose', pose_msg),
-            ('depth', image_from_depth_m(depth_m, depth, 'cam', t, types=types)),
         ]
+        if pose == 'PoseStamped':
+            messages.append(('pose', pose_stamped_from_matrix(T, 'map', t, types=types)))
+        elif pose == 'TransformStamped':
+            T_child = T if child == 'cam' else T @ np.linalg.inv(T_BASE_CAM)
+            messages.append(
+                ('pose', transform_stamped_from_matrix(T_child, 'map', child, t, types=types))
+            )
+        messages.append(('depth', image_from_depth_m(depth_m, depth, 'cam', t, types=types)))
         if color:
             pixels = rgb if color == 'rgb8' else rgb[..., ::-1]
             messages.append(('color', image_from_array(pixels, color, 'cam', t, types=types)))
         for key, msg in messages:
-            writer.write(conns[key], t + 1000, store.serialize_cdr(msg, topics[key][1]))
+            write(key, t + 1000, msg)
+        if pose != 'tf' or (tf_until is not None and i >= tf_until):
+            continue
+        # /tf after the images (they wait for it), and half way to the next frame
+        write('tf', t + 2000, _robot_tf(types, i, frames, t, world))
+        if i + 1 < (frames if tf_until is None else tf_until):
+            write('tf', t + 50_002_000, _robot_tf(types, i + 0.5, frames, t + 50_000_000, world))
+        if bad_tf and i == 1:
+            nan = transform_stamped_from_matrix(np.eye(4), 'odom', 'base_link', t + 1, types)
+            nan.transform.rotation.x = float('nan')
+            write('tf', t + 3000, types.new(tf_type, transforms=[nan]))
     writer.close()
     return path
 
@@ -154,8 +246,11 @@ def test_replay_writes_everything(storage, bags, predictor, tmp_path):
         'depth': '/camera/depth/image',
         'camera_info': '/camera/color/camera_info',
         'pose': '/camera/pose',
+        'tf': None,
+        'tf_static': None,
     }
     assert summary['run']['world_frame'] == 'map' and summary['run']['reader'] == 'rosbags'
+    assert summary['run']['pose_source'] == 'topic'
     assert summary['volume']['frames_integrated'] == FRAMES
     assert summary['volume']['keyframes'] >= 2
     assert len(summary['objects']) == len(result.objects) >= 1
@@ -333,6 +428,8 @@ def test_select_topics_rules():
         'depth': '/cam/depth/image_rect',
         'camera_info': '/cam/depth/camera_info',
         'pose': '/slam/pose',
+        'tf': None,
+        'tf_static': None,
     }
     roles = select_topics(
         topics, ReplayConfig(pose_topic='/odom', camera_info_topic='/cam/color/camera_info')
@@ -407,3 +504,135 @@ def test_a_crashed_out_bag_does_not_block_the_next_run(bags, predictor, tmp_path
     assert result.error is None
     assert sorted(os.listdir(tmp_path)) == ['out', 'out_bag']  # the partial folder is gone
     assert open_bag(out_bag).topics
+
+
+TF = 'tf2_msgs/msg/TFMessage'
+
+
+def test_select_topics_with_tf():
+    camera = (('/cam/depth/image', IMG), ('/cam/color/image', IMG), ('/cam/info', INFO))
+    tf_only = _topics(*camera, ('/tf', TF), ('/tf_static', TF))
+    roles = select_topics(tf_only)
+    assert roles['pose'] is None and roles['tf'] == '/tf' and roles['tf_static'] == '/tf_static'
+    assert select_topics(_topics(*camera, ('/tf_static', TF)))['tf'] is None
+    with_pose = _topics(*camera, ('/tf', TF), ('/tf_static', TF), ('/slam/pose', POSE))
+    assert select_topics(with_pose)['pose'] == '/slam/pose'  # auto: the pose topic wins
+    assert select_topics(with_pose, ReplayConfig(pose_source='tf'))['pose'] is None
+    with pytest.raises(ValueError, match='no pose topic in the bag'):
+        select_topics(tf_only, ReplayConfig(pose_source='topic'))
+    with pytest.raises(ValueError, match='--pose-source tf: no tf topic'):
+        select_topics(_topics(*camera, ('/slam/pose', POSE)), ReplayConfig(pose_source='tf'))
+    with pytest.raises(ValueError, match='--pose-topic /slam/pose with --pose-source tf'):
+        select_topics(with_pose, ReplayConfig(pose_source='tf', pose_topic='/slam/pose'))
+    with pytest.raises(ValueError, match='no pose topic in the bag .* and no tf topic'):
+        select_topics(_topics(*camera))
+    # namespaced robots, several trees
+    robots = _topics(
+        *camera, ('/a/tf', TF), ('/a/tf_static', TF), ('/b/tf', TF), ('/b/tf_static', TF)
+    )
+    with pytest.raises(ValueError, match='ambiguous tf static topic.*--tf-static-topic'):
+        select_topics(robots)
+    roles = select_topics(robots, ReplayConfig(tf_topic='/b/tf', tf_static_topic='/b/tf_static'))
+    assert (roles['tf'], roles['tf_static']) == ('/b/tf', '/b/tf_static')
+    with pytest.raises(ValueError, match='/cam/info has type sensor_msgs/msg/CameraInfo'):
+        select_topics(tf_only, ReplayConfig(tf_topic='/cam/info'))
+    with pytest.raises(ValueError, match='pose_source must be one of'):
+        ReplayConfig(pose_source='odom')
+
+
+def _same_volume(a, b):
+    """Two TSDF volumes hold the same fused scene (float tolerance)."""
+    grid = a.observed_grid()
+    assert grid is not None and grid == b.observed_grid()
+    crop_a, crop_b = a.extract(grid), b.extract(grid)
+    assert crop_a.known.sum() > 1000
+    np.testing.assert_array_equal(crop_a.known, crop_b.known)
+    np.testing.assert_allclose(crop_a.tsdf_vox, crop_b.tsdf_vox, atol=1e-4)
+    np.testing.assert_allclose(crop_a.weight, crop_b.weight, atol=1e-5)
+    np.testing.assert_array_equal(crop_a.color, crop_b.color)
+
+
+TSDF_3M = SessionConfig(tsdf=TSDFConfig(max_depth_m=3.0))
+
+
+@pytest.mark.slow
+def test_poses_from_tf_fuse_the_same_volume_as_pose_stamped(bags, predictor, tmp_path):
+    def replay(bag, name):
+        config = ReplayConfig(progress=False, session=TSDF_3M)
+        return run_replay(bag, str(tmp_path / name), predictor, config)
+
+    reference = replay(bags['mcap'], 'pose_stamped')
+    tf_bag = write_bag(str(tmp_path / 'tf_bag'), pose='tf')
+    result = replay(tf_bag, 'tf')
+    counts = result.counts
+    assert counts['frames fused'] == FRAMES and counts['frames fused without color'] == 0
+    assert not [k for k in counts if k.startswith('dropped')]
+    assert counts['tf messages'] == 2 * FRAMES - 1 and counts['tf_static messages'] == 1
+    run = result.summary['run']
+    assert run['pose_source'] == 'tf' and run['world_frame'] == 'map'
+    assert run['topics']['pose'] is None
+    assert (run['topics']['tf'], run['topics']['tf_static']) == ('/tf', '/tf_static')
+    _same_volume(reference.volume, result.volume)
+
+    # a topic pose of base_link is composed with the camera extrinsic from /tf_static
+    base_bag = write_bag(
+        str(tmp_path / 'base_bag'), pose='TransformStamped', child='base_link', static_tf=True
+    )
+    result = replay(base_bag, 'base_link')
+    assert result.counts['frames fused'] == FRAMES
+    assert result.summary['run']['pose_source'] == 'topic'
+    _same_volume(reference.volume, result.volume)
+
+
+@pytest.mark.slow
+def test_tf_drops_are_counted_and_the_world_frame_is_the_root_without_map(predictor, tmp_path):
+    bag = write_bag(
+        str(tmp_path / 'bag'), pose='tf', world='odom', tf_until=FRAMES - 1, bad_tf=True
+    )
+    result = run_replay(bag, str(tmp_path / 'out'), predictor, ReplayConfig(progress=False))
+    counts = result.counts
+    assert counts['frames fused'] == FRAMES - 1
+    assert counts['dropped: no_transform'] == 1 and counts['dropped: bad_transform'] == 1
+    assert sum(v for k, v in counts.items() if k.startswith('dropped')) == 2
+    assert result.summary['run']['world_frame'] == 'odom'
+    assert result.summary['frames']['dropped: no_transform'] == 1
+
+
+def test_a_topic_pose_of_another_frame_without_extrinsic_is_refused(predictor, tmp_path):
+    bag = write_bag(str(tmp_path / 'bag'), pose='TransformStamped', child='base_link', frames=2)
+    with pytest.raises(
+        BagReadError, match="no frame could be fused.*'dropped: pose_frame_mismatch': 2"
+    ):
+        run_replay(bag, str(tmp_path / 'out'), predictor, ReplayConfig(progress=False))
+
+
+def test_the_output_bag_holds_the_project_interfaces(tmp_path):
+    from revealnet_ros.replay import _OutputBag
+
+    out = _OutputBag(str(tmp_path / 'out_bag'))
+    store = out.types.typestore
+    for msgtype in ('vision_msgs/msg/Detection3DArray', 'moveit_msgs/msg/CollisionObject'):
+        msg = out.types.new(msgtype)
+        assert store.deserialize_cdr(store.serialize_cdr(msg, msgtype), msgtype) is not None
+    out.write('markers', 1, out.types.new('visualization_msgs/msg/MarkerArray', markers=[]))
+    out.close()
+    assert open_bag(str(tmp_path / 'out_bag')).topics
+
+
+def test_cli_pose_source_options():
+    from revealnet_ros.cli import build_parser
+    from revealnet_ros.replay_cli import config_from_args
+
+    parser = build_parser(['replay'])
+    config = config_from_args(parser.parse_args(['replay', 'bag', '--out', 'o']))
+    assert config.pose_source == 'auto' and config.tf.tf_wait_s == 0.2
+    args = parser.parse_args(
+        'replay bag --out o --pose-source tf --tf-wait-s 0.5 --tf-topic /r/tf '
+        '--tf-static-topic /r/tf_static --world-frame odom'.split()
+    )
+    config = config_from_args(args)
+    assert config.pose_source == 'tf' and config.tf.tf_wait_s == 0.5
+    assert (config.tf_topic, config.tf_static_topic) == ('/r/tf', '/r/tf_static')
+    assert config.world_frame == 'odom'
+    with pytest.raises(SystemExit):
+        parser.parse_args(['replay', 'bag', '--out', 'o', '--pose-source', 'gps'])
