@@ -77,6 +77,7 @@ def main(argv=None) -> int:
     )
 
     params = {
+        'pose_source': 'topic',
         'tsdf.voxel_size_m': args.voxel_size_m,
         'tsdf.max_depth_m': 4.0,
         'fusion.integrate_stride_px': args.integrate_stride_px,

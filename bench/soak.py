@@ -400,6 +400,7 @@ def main(argv=None) -> int:
     print(f'rendered {len(views)} views in {time.monotonic() - t:.1f} s', flush=True)
     volume_path = os.path.join(work, 'volume.npz')
     params = {
+        'pose_source': 'topic',
         'tsdf.max_depth_m': 4.0,
         'inference.weights_path': args.weights or DEFAULT_WEIGHTS,
         'volume_path': volume_path,

@@ -2,9 +2,34 @@
   ros__parameters:
     # Fixed frame of the poses and of every output; poses in another frame are dropped.
     world_frame: 'map'
-    # Message type on the pose topic: pose_stamped, transform_stamped or odometry. The pose
-    # is T_world_cam of the depth camera optical frame (it comes on a topic, not from tf).
+    # Where camera poses come from: tf (/tf + /tf_static: world_frame <- the depth image
+    # header.frame_id at the image stamp) or topic (the 'pose' topic, see pose_type).
+    pose_source: 'tf'
+    # Message type on the pose topic (pose_source topic): pose_stamped, transform_stamped or
+    # odometry, the pose of the depth optical frame in world_frame; a TransformStamped or
+    # Odometry of another child frame is composed with the tf extrinsic to the depth frame.
     pose_type: 'pose_stamped'
+    # Stream time (s) a depth frame waits for the transform world_frame <- its frame_id at
+    # its stamp; then it is dropped (no_transform). Range [0, 10].
+    tf_wait_s: 0.2
+    # Depth frames waiting for their transform; beyond, the oldest is dropped (queue_full).
+    # Range [1, 10000].
+    tf_max_pending: 30
+    tf:
+      # How long dynamic transforms are kept, behind the newest stamp of their edge (s).
+      # Range [0.1, 3600].
+      cache_s: 10.0
+      # A lookup up to this far before the oldest / after the newest stamp of a dynamic
+      # transform holds that value; further out it is refused as extrapolation (s). Range
+      # [0, 10].
+      extrapolation_tolerance_s: 0.05
+      # A dynamic transform this much older than the newest of its edge is a jump back in
+      # time (bag loop, simulator restart): all dynamic transforms are dropped first (s, <=
+      # cache_s). Range [0.001, 3600].
+      time_jump_s: 1.0
+      # The most frames the TF buffer holds; transforms adding more are refused. Range [2,
+      # 1e+06].
+      max_frames: 1000
     tsdf:
       # TSDF voxel edge length in metres (the paper uses 4.69 cm). Range [0.001, 1].
       voxel_size_m: 0.0469
@@ -145,3 +170,10 @@
     diagnostics_rate_hz: 1.0
     # Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none.
     volume_path: ''
+    # moveit_msgs/CollisionObject per object (id revealnet/<id>, ADD on new or changed
+    # objects, REMOVE on objects gone and on ~/reset); MoveIt's planning scene monitor
+    # listens on /collision_object. '' = off.
+    collision_object_topic: '/collision_object'
+    # Most triangles of a CollisionObject mesh (watertight, enclosing the completed voxels).
+    # Range [12, 1e+06].
+    collision_mesh_max_triangles: 2000

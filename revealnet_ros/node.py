@@ -47,6 +47,7 @@ import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TransformStamped
+from moveit_msgs.msg import CollisionObject
 from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -58,7 +59,9 @@ from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 import torch
+from vision_msgs.msg import Detection3DArray, LabelInfo
 from visualization_msgs.msg import Marker, MarkerArray
 
 from msg_adapters import (
@@ -74,9 +77,12 @@ from msg_adapters import (
     rgb_from_image,
 )
 from msg_adapters.cdr import cdr_types, serialize
+from msg_adapters.collision import collision_object_from_object, collision_remove
+from msg_adapters.detections import detection3d_array_from_objects, label_info_from_classes
 from msg_adapters.image import decode_drop_cause
 from revealnet_core.geometry.camera_model import CameraModel
 from revealnet_core.pipeline import (
+    Completion,
     CompletionError,
     Frame,
     ScanSession,
@@ -90,6 +96,7 @@ from revealnet_ros.node_config import (
     parameter_descriptor,
     parameter_table,
 )
+from revealnet_ros.tf_poses import compose_pose_with_extrinsic, PoseFrameError, TFPoseSource
 
 NODE_NAME = 'revealnet'
 
@@ -180,6 +187,8 @@ class RevealNetNode(Node):
         self.session = ScanSession(cfg.session, warn=self.get_logger().warning)
         self._resume()
         self._sync = FrameSynchronizer(cfg.sync)
+        self._tf = TFPoseSource(cfg.tf, cfg.world_frame)  # poses (tf) and extrinsics (topic)
+        self._depth_frame_id = ''  # the depth images' frame (to check topic poses against)
         try:
             self.session.predictor = build_predictor(cfg)
         except Exception as e:  # noqa: BLE001 - any load failure keeps the node fusing
@@ -216,7 +225,26 @@ class RevealNetNode(Node):
         def sub(msg_type, topic, callback):
             self.create_subscription(msg_type, topic, guard(callback, topic), input_qos)
 
-        sub(pose_msg_type, 'pose', self._on_pose)
+        tf_qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE
+        )  # tf2_ros's listener QoS; /tf_static latched like its static broadcasters
+        tf_static_qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=100,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self.create_subscription(
+            TFMessage, '/tf', guard(lambda m: self._on_tf(m, False), '/tf'), tf_qos
+        )
+        self.create_subscription(
+            TFMessage,
+            '/tf_static',
+            guard(lambda m: self._on_tf(m, True), '/tf_static'),
+            tf_static_qos,
+        )
+        if cfg.pose_source == 'topic':
+            sub(pose_msg_type, 'pose', self._on_pose)
         sub(CameraInfo, 'color/camera_info', lambda m: self._on_camera_info(m, 'color'))
         sub(CameraInfo, 'depth/camera_info', lambda m: self._on_camera_info(m, 'depth'))
         sub(Image, 'color/image', self._on_color)
@@ -225,6 +253,29 @@ class RevealNetNode(Node):
         self._markers_pub = self.create_publisher(MarkerArray, '~/objects/markers', latched)
         self._points_pub = self.create_publisher(PointCloud2, '~/objects/points', latched)
         self._mesh_pub = self.create_publisher(Marker, '~/scene/mesh', latched)
+        self._detections_pub = self.create_publisher(Detection3DArray, '~/detections', latched)
+        self._label_info_pub = self.create_publisher(LabelInfo, '~/label_info', latched)
+        self._collision_pub = None
+        if cfg.collision_object_topic:
+            self._collision_pub = self.create_publisher(
+                CollisionObject,
+                cfg.collision_object_topic,
+                QoSProfile(
+                    history=HistoryPolicy.KEEP_LAST,
+                    depth=100,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                ),
+            )
+        self._label_info_pub.publish(
+            serialize(
+                label_info_from_classes(
+                    cfg.world_frame,
+                    self.get_clock().now().nanoseconds,
+                    threshold=cfg.inference.detection.score_threshold,
+                    types=cdr_types(),
+                )
+            )
+        )
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
         self.create_service(Trigger, '~/complete', self._on_complete)
@@ -364,7 +415,23 @@ class RevealNetNode(Node):
             return
         image = DepthImage(header_stamp_ns(msg), depth_m, msg.header.frame_id, arrival_s)
         with self._input_lock:
-            self._queue_synced(self._sync.add_depth(image.stamp_ns, image))
+            self._depth_frame_id = image.frame_id
+            if self.config.pose_source == 'tf':  # wait for world <- frame_id at the stamp
+                self._with_tf_poses(self._tf.add_depth(image.stamp_ns, image.frame_id, image))
+            else:
+                self._queue_synced(self._sync.add_depth(image.stamp_ns, image))
+
+    def _on_tf(self, msg, static: bool) -> None:
+        with self._input_lock:
+            self._with_tf_poses(self._tf.add_tf(msg, static))
+
+    def _with_tf_poses(self, update) -> None:
+        """Count the tf stage's drops; hand its ready frames with their pose to the
+        synchroniser (``_input_lock`` held)."""
+        update.report(self._drop)
+        for ready in update.ready:
+            self._sync.add_pose(ready.stamp_ns, ready.T_world_cam)
+            self._queue_synced(self._sync.add_depth(ready.stamp_ns, ready.item))
 
     def _on_color(self, msg) -> None:
         rgb = self._decoded('color', rgb_from_image, msg)
@@ -379,7 +446,7 @@ class RevealNetNode(Node):
             self._drop(
                 'pose_frame_mismatch',
                 f'pose in frame {frame_id!r}, expected {self.config.world_frame!r} '
-                '(there is no tf2 here; publish the pose in the world frame)',
+                '(publish the pose in world_frame, or use pose_source tf)',
             )
             return
         try:
@@ -389,8 +456,16 @@ class RevealNetNode(Node):
             return
         if T is None:
             return
+        stamp_ns = header_stamp_ns(msg)
         with self._input_lock:
-            self._queue_synced(self._sync.add_pose(header_stamp_ns(msg), T))
+            try:  # a pose of another frame (e.g. base_link) composed with the tf extrinsic
+                T = compose_pose_with_extrinsic(
+                    T, getattr(msg, 'child_frame_id', ''), self._depth_frame_id, self._tf.buffer
+                )
+            except PoseFrameError as e:
+                self._drop('pose_frame_mismatch', str(e))
+                return
+            self._queue_synced(self._sync.add_pose(stamp_ns, T))
 
     def _queue_synced(self, frames: list[SyncedFrame]) -> None:
         """Count new synchroniser drops and queue its frames for fusion (``_input_lock`` held)."""
@@ -507,6 +582,39 @@ class RevealNetNode(Node):
         self._points_pub.publish(
             serialize(point_cloud_from_objects(objects, frame, stamp_ns, types=cdr))
         )
+        self._detections_pub.publish(
+            serialize(detection3d_array_from_objects(objects, frame, stamp_ns, types=cdr))
+        )
+        tracks = completion.tracks
+        if self._collision_pub is None or tracks is None:
+            return
+        changed = set(tracks.added) | set(tracks.updated)
+        for obj in objects:  # ADD replaces an object of the same id in MoveIt's scene
+            if obj.id in changed:
+                self._collision_pub.publish(
+                    serialize(
+                        collision_object_from_object(
+                            obj,
+                            frame,
+                            stamp_ns,
+                            max_triangles=self.config.collision_mesh_max_triangles,
+                            types=cdr,
+                        )
+                    )
+                )
+        self._remove_collision_objects(tracks.removed, stamp_ns)
+
+    def _remove_collision_objects(self, ids, stamp_ns: int) -> None:
+        if self._collision_pub is None:
+            return
+        for object_id in ids:
+            self._collision_pub.publish(
+                serialize(
+                    collision_remove(
+                        object_id, self.config.world_frame, stamp_ns, types=cdr_types()
+                    )
+                )
+            )
 
     async def _on_complete(self, request, response):
         response.success, response.message = await self._in_worker(self.complete, 'complete')
@@ -539,10 +647,16 @@ class RevealNetNode(Node):
         with self._input_lock:
             self._queue.clear()
             self._sync.reset()
-        self.session.reset()
+            self._tf.reset()  # waiting frames and /tf history; /tf_static stays
+        removed = self.session.reset()
+        stamp_ns = self.get_clock().now().nanoseconds
+        self.publish_objects(Completion([], 0, stamp_ns, 0.0))  # empty latched outputs
+        self._remove_collision_objects(removed, stamp_ns)
         response.success = True
-        response.message = 'volume and keyframes cleared'
-        self.get_logger().info('reset: volume and keyframes cleared')
+        response.message = (
+            f'volume, keyframes and objects cleared ({len(removed)} objects removed)'
+        )
+        self.get_logger().info(f'reset: {response.message}')
         return response
 
     async def _on_save(self, request, response):

@@ -26,8 +26,10 @@ from revealnet_core.settings import (
     validate,
 )
 from revealnet_ros.frame_sync import SyncConfig
+from revealnet_ros.tf_poses import TFPoseConfig
 
 POSE_TYPES = ('pose_stamped', 'transform_stamped', 'odometry')
+NODE_POSE_SOURCES = ('tf', 'topic')
 RELIABILITIES = ('best_effort', 'reliable')
 
 
@@ -38,12 +40,20 @@ class NodeConfig:
     world_frame: str = setting(
         'map', 'Fixed frame of the poses and of every output; poses in another frame are dropped.'
     )
+    pose_source: str = setting(
+        'tf',
+        'Where camera poses come from: tf (/tf + /tf_static: world_frame <- the depth image '
+        "header.frame_id at the image stamp) or topic (the 'pose' topic, see pose_type).",
+        choices=NODE_POSE_SOURCES,
+    )
     pose_type: str = setting(
         'pose_stamped',
-        'Message type on the pose topic: pose_stamped, transform_stamped or odometry. The pose '
-        'is T_world_cam of the depth camera optical frame (it comes on a topic, not from tf).',
+        'Message type on the pose topic (pose_source topic): pose_stamped, transform_stamped or '
+        'odometry, the pose of the depth optical frame in world_frame; a TransformStamped or '
+        'Odometry of another child frame is composed with the tf extrinsic to the depth frame.',
         choices=POSE_TYPES,
     )
+    tf: TFPoseConfig = group(TFPoseConfig, prefix='')
     session: SessionConfig = group(SessionConfig, prefix='')
     sync: SyncConfig = group(SyncConfig)
     queue_size: int = setting(
@@ -98,6 +108,18 @@ class NodeConfig:
     volume_path: str = setting(
         '',
         "Volume file (.npz) written by ~/save and loaded at start-up when it exists; '' = none.",
+    )
+    collision_object_topic: str = setting(
+        '/collision_object',
+        'moveit_msgs/CollisionObject per object (id revealnet/<id>, ADD on new or changed '
+        "objects, REMOVE on objects gone and on ~/reset); MoveIt's planning scene monitor "
+        "listens on /collision_object. '' = off.",
+    )
+    collision_mesh_max_triangles: int = setting(
+        2000,
+        'Most triangles of a CollisionObject mesh (watertight, enclosing the completed voxels).',
+        low=12,
+        high=1_000_000,
     )
 
     def __post_init__(self):

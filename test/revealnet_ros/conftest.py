@@ -123,6 +123,7 @@ def node_command(params: dict, executable: list[str] | None = None) -> list[str]
 # Small parameters shared by the node tests: tiny images, untrained network, reliable inputs,
 # two fused network passes (the default 8 only cost time here).
 TEST_NODE_PARAMS = {
+    'pose_source': 'topic',  # the GraphClient publishes PoseStamped (test_consumer uses /tf)
     'untrained_model': True,
     'inference.augmentations': 2,
     'inference.score_threshold': 0.0,
@@ -352,6 +353,12 @@ def scene_mesh():
     mesh = trimesh.util.concatenate([p for p, _ in parts])
     colors = np.concatenate([np.tile(np.array(c, np.uint8), (len(p.faces), 1)) for p, c in parts])
     return mesh, colors
+
+
+@pytest.fixture(scope='session')
+def scene_geometry():
+    """``scene_mesh()``: the mesh of ``scene_frames`` (map frame, metres) and face colours."""
+    return scene_mesh()
 
 
 @pytest.fixture(scope='session')

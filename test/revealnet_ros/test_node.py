@@ -152,6 +152,22 @@ def test_parameters_read_only_ranges_and_live(fused, graph):
         assert len(json.loads(response.message)['objects']) == 1  # applied at this completion
     finally:
         assert _set_parameter(graph, 'inference.max_objects', 8).successful
+    # complete_rate_hz is live: periodic completions start and stop without a restart
+    before = int(graph.diagnostics()['completions'])
+    assert _set_parameter(graph, 'complete_rate_hz', 4.0).successful
+    graph.wait_for_diagnostics(
+        lambda v: int(v['completions']) >= before + 2, 30, 'periodic completions'
+    )
+    assert _set_parameter(graph, 'complete_rate_hz', 0.0).successful
+    response, _ = graph.call('complete', timeout_s=60)  # queued after any periodic one
+    assert response.success
+    time.sleep(0.5)
+    stopped = int(graph.diagnostics()['completions'])
+    time.sleep(3.0)
+    assert int(graph.diagnostics()['completions']) == stopped
+    depth = _set_parameter(graph, 'tsdf.max_depth_m', 0.05)  # below min_depth_m
+    assert not depth.successful and 'min_depth_m' in depth.reason
+    assert _set_parameter(graph, 'tsdf.max_depth_m', 4.5).successful
 
 
 def test_mesh_is_published(fused, graph):
@@ -227,6 +243,7 @@ def test_save_restart_resumes_and_reset(node, graph, start_node, node_params, vo
     # the same volume and keyframes, hence the same objects from the same (seeded) network
     assert resumed['frames_fused'] == saved['frames_fused']
     assert [o['class'] for o in resumed['objects']] == [o['class'] for o in saved['objects']]
+    assert [o['id'] for o in resumed['objects']] == [o['id'] for o in saved['objects']]
     for a, b in zip(resumed['objects'], saved['objects']):
         assert np.allclose(a['box_min_m'], b['box_min_m'], atol=1e-3)
         assert a['voxels'] == b['voxels']
