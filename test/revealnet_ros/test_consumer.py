@@ -303,3 +303,66 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
     )
     assert sorted(int(m.id.split('/')[1]) for m in removes) == ids
     assert 'Traceback' not in node.log()
+
+
+def _diagnostics(player) -> dict:
+    for array in reversed(player.messages('diagnostics')):
+        for status in array.status:
+            if status.name.startswith('revealnet'):
+                return {kv.key: kv.value for kv in status.values}
+    return {}
+
+
+def test_bad_tf_is_counted_and_nothing_is_fused_wrongly(robot, scene_frames):
+    player, node = robot
+    frame = scene_frames[3]
+    K = frame['K']
+    height, width = frame['depth_m'].shape
+    T_base_optical = T_BASE_LINK @ T_LINK_OPTICAL
+    stamp = STAMP0_NS + 10**12  # after the first test's stream (a jump forward is no jump back)
+    before = player.wait_for(lambda: _diagnostics(player), 10, 'diagnostics')
+
+    def publish_frame(stamp_ns: int, frame_id: str = OPTICAL) -> None:
+        T_odom_base = frame['T_world_cam'] @ np.linalg.inv(T_base_optical)
+        player.pubs['tf'].publish(
+            player.TFMessage(
+                transforms=[
+                    player.transform('map', 'odom', np.eye(4), stamp_ns),
+                    player.transform('odom', 'base_link', T_odom_base, stamp_ns),
+                ]
+            )
+        )
+        player.pubs['info'].publish(
+            camera_info_from_intrinsics(K, width, height, frame_id=frame_id, stamp_ns=stamp_ns)
+        )
+        depth = image_from_depth_m(frame['depth_m'], '16UC1', frame_id, stamp_ns)
+        player.pubs['depth'].publish(depth)
+
+    for k in range(2):
+        publish_frame(stamp + k * STEP_NS)  # the tree: map -> odom -> base_link -> ... optical
+    bad_stamp = stamp + STEP_NS + STEP_NS // 2
+    nan = player.transform('odom', 'base_link', np.eye(4), bad_stamp)
+    nan.transform.rotation.x = float('nan')
+    zero = player.transform('odom', 'base_link', np.eye(4), bad_stamp)
+    q = zero.transform.rotation
+    q.x = q.y = q.z = q.w = 0.0
+    loop = player.transform(OPTICAL, 'map', np.eye(4), bad_stamp)  # map its own ancestor
+    player.pubs['tf'].publish(player.TFMessage(transforms=[nan, zero, loop]))
+    publish_frame(stamp + 2 * STEP_NS, frame_id='camera_without_extrinsic')  # not in the tree
+    for k in range(3, 6):
+        publish_frame(stamp + k * STEP_NS)  # good frames go on fusing
+    values = player.wait_for(
+        lambda: (
+            (v := _diagnostics(player))
+            and int(v['frames_fused']) >= int(before['frames_fused']) + 5
+            and v
+        ),
+        30,
+        'the good frames fused',
+    )
+    assert int(values['dropped_bad_transform']) - int(before['dropped_bad_transform']) == 3
+    assert int(values['dropped_no_transform']) - int(before['dropped_no_transform']) == 1
+    assert node.alive() and 'Traceback' not in node.log()
+    log = node.log()
+    assert log.count('bad_transform: ') == 1  # one warning per cause (throttled)
+    assert 'camera_without_extrinsic' in log
