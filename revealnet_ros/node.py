@@ -2,17 +2,26 @@
 The ``revealnet`` ROS 2 node: fuses RGB-D frames into a TSDF and completes the scanned objects.
 
 Inputs (relative names, remap them): ``color/image``, ``depth/image`` (16UC1 mm or 32FC1 m),
-``color/camera_info``, ``depth/camera_info`` and ``pose`` (``T_world_cam`` of the depth camera's
-optical frame in ``world_frame``; PoseStamped, TransformStamped or Odometry per ``pose_type``).
-Colour must be registered to depth (same size, e.g. RealSense ``aligned_depth_to_color``).
+``color/camera_info``, ``depth/camera_info``, and the camera pose: with ``pose_source`` ``tf``
+(default) from ``/tf`` + ``/tf_static``, ``world_frame`` <- the depth image's ``header.frame_id``
+at its stamp (:class:`revealnet_ros.tf_poses.TFPoseSource`: a frame waits up to ``tf_wait_s`` for
+its transform); with ``topic`` from ``pose`` (``T_world_cam`` of the depth camera's optical frame
+in ``world_frame``; PoseStamped, TransformStamped or Odometry per ``pose_type``; a pose of another
+child frame is composed with the tf extrinsic). Colour must be registered to depth (same size,
+e.g. RealSense ``aligned_depth_to_color``).
 Depth intrinsics come from ``depth/camera_info`` when it has been received, otherwise from
 ``color/camera_info`` when its size matches the depth image; else the frame is dropped as
 ``missing_camera_info``. Depth without colour still fuses geometry.
 
-Outputs (private): ``~/objects/markers`` (MarkerArray), ``~/objects/points`` (PointCloud2),
-``~/scene/mesh`` (TRIANGLE_LIST Marker), and ``/diagnostics``. Services (std_srvs/Trigger):
-``~/complete`` (the response message is the JSON summary of the objects), ``~/reset`` and
-``~/save`` (writes ``volume_path``; a node started with an existing ``volume_path`` resumes).
+Outputs, in ``world_frame`` and stamped with the newest fused frame's stamp: ``~/detections``
+(vision_msgs/Detection3DArray, ``id`` = the persistent object id) and ``~/label_info`` (latched
+class names), ``moveit_msgs/CollisionObject`` on ``collision_object_topic`` (``revealnet/<id>``:
+ADD for new and changed objects, REMOVE for objects gone and on ``~/reset``), ``~/objects/markers``
+(MarkerArray), ``~/objects/points`` (PointCloud2), ``~/scene/mesh`` (TRIANGLE_LIST Marker), and
+``/diagnostics``. Object ids persist across completions (``tracking.*``) and across ``~/save`` and
+a restart. Services (std_srvs/Trigger): ``~/complete`` (the response message is the JSON summary
+of the objects), ``~/reset`` and ``~/save`` (writes ``volume_path`` and its object tracks; a node
+started with an existing ``volume_path`` resumes).
 
 The node is a thin adapter over :class:`revealnet_core.pipeline.ScanSession`: messages ->
 arrays (``msg_adapters``) -> ``FrameSynchronizer`` -> :class:`~revealnet_core.pipeline.Frame` ->
@@ -22,8 +31,9 @@ shared with ``revealnet replay``.
 
 Parameters (``revealnet_ros.node_config``): dotted names of the composed configs (``tsdf.*``,
 ``keyframes.*``, ``fusion.*``, ``sync.*``, ``inference.*``) and the node's own; each declared with
-its range and read-only flag. The ``inference.*`` post-processing parameters are live: ``ros2
-param set`` applies them at the next completion; the others are read-only.
+its range and read-only flag. The ``inference.*`` post-processing parameters are live (``ros2
+param set`` applies them at the next completion), and so are ``complete_rate_hz`` and
+``tsdf.min_depth_m`` / ``tsdf.max_depth_m``; the others are read-only.
 
 Threads: one SingleThreadedExecutor runs every ROS callback; subscription callbacks only convert
 and queue (a bounded queue, the newest frames kept). Fusion runs in its own thread, woken when
@@ -701,8 +711,10 @@ def print_help(out=sys.stdout) -> None:
     print(
         'usage: revealnet_node [--ros-args -p NAME:=VALUE ... -r FROM:=TO ...]\n\n'
         'RevealNet ROS 2 node: fuses RGB-D frames and completes the scanned objects.\n'
-        'Topics in: color/image, depth/image, color/camera_info, depth/camera_info, pose.\n'
-        'Out: ~/objects/markers, ~/objects/points, ~/scene/mesh, /diagnostics.\n'
+        'Topics in: color/image, depth/image, color/camera_info, depth/camera_info, /tf and\n'
+        '/tf_static (pose_source tf) or pose (pose_source topic).\n'
+        'Out: ~/detections, ~/label_info, /collision_object, ~/objects/markers,\n'
+        '~/objects/points, ~/scene/mesh, /diagnostics.\n'
         'Services: ~/complete, ~/reset, ~/save (std_srvs/Trigger).\n\nparameters:',
         file=out,
     )

@@ -410,6 +410,7 @@ class Replayer:
                 'frames_fused': completion.frames_fused,
                 'stamp_ns': completion.stamp_ns or 0,
                 'objects': len(completion.objects),
+                'ids': [int(o.id) for o in completion.objects],  # persistent across completions
                 'seconds': round(completion.seconds, 3),
             }
         )

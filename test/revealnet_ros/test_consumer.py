@@ -9,10 +9,9 @@ extrinsics on ``/tf_static``), the images are stamped in the optical frame. It c
 3D-detection consumer would receive.
 """
 
-import os
-import threading
 import time
 
+from graph_client import GraphClient
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -48,23 +47,19 @@ def _drift(i: int) -> np.ndarray:
     return _T((0.02 * i, -0.01 * i, 0.0), yaw=np.deg2rad(0.3 * i))
 
 
-class TFPlayer:
-    """The robot side: /tf, /tf_static, images and camera info; records the node's outputs."""
+class TFPlayer(GraphClient):
+    """
+    The robot side: a GraphClient (images, camera info, services, /diagnostics) that also
+    publishes /tf and /tf_static and records what MoveIt and a detection consumer receive.
+    """
 
     def __init__(self):
-        from diagnostic_msgs.msg import DiagnosticArray
         from moveit_msgs.msg import CollisionObject
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import CameraInfo, Image
-        from std_srvs.srv import Trigger
         from tf2_msgs.msg import TFMessage
         from vision_msgs.msg import Detection3DArray, LabelInfo
 
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(f'robot_{os.getpid()}', context=self.context)
+        super().__init__()
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(
             depth=1,
@@ -76,67 +71,20 @@ class TFPlayer:
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
-        pub = self.node.create_publisher
-        self.pubs = {
-            'tf': pub(TFMessage, '/tf', reliable),
-            'tf_static': pub(TFMessage, '/tf_static', static),
-            'color': pub(Image, 'color/image', reliable),
-            'depth': pub(Image, 'depth/image', reliable),
-            'info': pub(CameraInfo, 'color/camera_info', reliable),
-        }
+        self.publishers['tf'] = self.node.create_publisher(TFMessage, '/tf', reliable)
+        self.publishers['tf_static'] = self.node.create_publisher(TFMessage, '/tf_static', static)
         self.TFMessage = TFMessage
-        self.lock = threading.Lock()
-        self.received = {'collision': [], 'detections': [], 'label_info': [], 'diagnostics': []}
         for key, msg_type, topic, qos in (
-            ('diagnostics', DiagnosticArray, '/diagnostics', reliable),
             ('collision', CollisionObject, '/collision_object', reliable),
             ('detections', Detection3DArray, '/revealnet/detections', latched),
             ('label_info', LabelInfo, '/revealnet/label_info', latched),
         ):
+            self.received[key] = []
             self.node.create_subscription(msg_type, topic, self._recorder(key), qos)
-        self.clients = {
-            name: self.node.create_client(Trigger, f'/revealnet/{name}')
-            for name in ('complete', 'reset')
-        }
-        self.Trigger = Trigger
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        threading.Thread(target=self._spin, daemon=True).start()
-
-    def _spin(self):
-        from rclpy.executors import ExternalShutdownException
-
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
-
-    def _recorder(self, key):
-        def record(msg):
-            with self.lock:
-                self.received[key].append(msg)
-
-        return record
-
-    def messages(self, key: str) -> list:
-        with self.lock:
-            return list(self.received[key])
 
     def fused(self) -> int:
-        for array in reversed(self.messages('diagnostics')):
-            for status in array.status:
-                if status.name.startswith('revealnet'):
-                    return int({kv.key: kv.value for kv in status.values}['frames_fused'])
-        return 0
-
-    def wait_for(self, predicate, timeout_s: float, what: str):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            value = predicate()
-            if value:
-                return value
-            time.sleep(0.05)
-        raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+        values = self.diagnostics()
+        return int(values['frames_fused']) if values else 0
 
     def transform(self, parent: str, child: str, T: np.ndarray, stamp_ns: int):
         from geometry_msgs.msg import TransformStamped
@@ -150,18 +98,6 @@ class TFPlayer:
         t.x, t.y, t.z = (float(v) for v in T[:3, 3])
         q.x, q.y, q.z, q.w = (float(v) for v in quaternion_from_matrix(T[:3, :3]))
         return msg
-
-    def call(self, name: str, timeout_s: float = 120.0):
-        client = self.clients[name]
-        assert client.wait_for_service(timeout_sec=30), f'no {client.srv_name}'
-        future = client.call_async(self.Trigger.Request())
-        self.wait_for(future.done, timeout_s, f'{client.srv_name} to answer')
-        return future.result()
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.context.try_shutdown()
 
 
 @pytest.fixture(scope='module')
@@ -208,12 +144,15 @@ def _hidden_surface(mesh: trimesh.Trimesh, frames, n: int = 3000) -> np.ndarray:
 def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, scene_geometry):
     player, node = robot
     player.wait_for(
-        lambda: all(p.get_subscription_count() > 0 for p in player.pubs.values()),
+        lambda: all(
+            player.publishers[k].get_subscription_count() > 0
+            for k in ('tf', 'tf_static', 'color', 'depth', 'color_info')
+        ),
         30,
         'the node to subscribe',
     )
     stamp = STAMP0_NS
-    player.pubs['tf_static'].publish(
+    player.publishers['tf_static'].publish(
         player.TFMessage(
             transforms=[
                 player.transform('base_link', 'camera_link', T_BASE_LINK, stamp),
@@ -230,7 +169,7 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
         T_odom_base = (
             np.linalg.inv(T_map_odom) @ frame['T_world_cam'] @ np.linalg.inv(T_base_optical)
         )
-        player.pubs['tf'].publish(
+        player.publishers['tf'].publish(
             player.TFMessage(
                 transforms=[
                     player.transform('map', 'odom', T_map_odom, stamp),
@@ -239,13 +178,17 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
             )
         )
         info = camera_info_from_intrinsics(K, width, height, frame_id=OPTICAL, stamp_ns=stamp)
-        player.pubs['info'].publish(info)
-        player.pubs['color'].publish(image_from_array(frame['color'], 'rgb8', OPTICAL, stamp))
-        player.pubs['depth'].publish(image_from_depth_m(frame['depth_m'], '16UC1', OPTICAL, stamp))
+        player.publishers['color_info'].publish(info)
+        player.publishers['color'].publish(
+            image_from_array(frame['color'], 'rgb8', OPTICAL, stamp)
+        )
+        player.publishers['depth'].publish(
+            image_from_depth_m(frame['depth_m'], '16UC1', OPTICAL, stamp)
+        )
         time.sleep(0.05)
     player.wait_for(lambda: player.fused() == len(scene_frames), 30, 'every frame fused')
 
-    first = player.call('complete')
+    first, _ = player.call('complete', timeout_s=120)
     assert first.success, first.message
     adds = player.wait_for(
         lambda: [m for m in player.messages('collision') if operation_of(m) == ADD],
@@ -286,7 +229,7 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
     assert best >= 0.8, f'best hidden-surface coverage {best:.2f}'
 
     count = len(player.messages('collision'))
-    second = player.call('complete')
+    second, _ = player.call('complete', timeout_s=120)
     assert second.success, second.message
     player.wait_for(
         lambda: len(player.messages('collision')) >= count + len(ids), 30, 'the second ADDs'
@@ -294,7 +237,7 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
     again = player.messages('collision')[count:]
     assert sorted(int(m.id.split('/')[1]) for m in again if operation_of(m) == ADD) == ids
 
-    reset = player.call('reset')
+    reset, _ = player.call('reset')
     assert reset.success
     removes = player.wait_for(
         lambda: [m for m in player.messages('collision') if operation_of(m) == REMOVE],
@@ -305,14 +248,6 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
     assert 'Traceback' not in node.log()
 
 
-def _diagnostics(player) -> dict:
-    for array in reversed(player.messages('diagnostics')):
-        for status in array.status:
-            if status.name.startswith('revealnet'):
-                return {kv.key: kv.value for kv in status.values}
-    return {}
-
-
 def test_bad_tf_is_counted_and_nothing_is_fused_wrongly(robot, scene_frames):
     player, node = robot
     frame = scene_frames[3]
@@ -320,11 +255,11 @@ def test_bad_tf_is_counted_and_nothing_is_fused_wrongly(robot, scene_frames):
     height, width = frame['depth_m'].shape
     T_base_optical = T_BASE_LINK @ T_LINK_OPTICAL
     stamp = STAMP0_NS + 10**12  # after the first test's stream (a jump forward is no jump back)
-    before = player.wait_for(lambda: _diagnostics(player), 10, 'diagnostics')
+    before = player.wait_for(lambda: player.diagnostics(), 10, 'diagnostics')
 
     def publish_frame(stamp_ns: int, frame_id: str = OPTICAL) -> None:
         T_odom_base = frame['T_world_cam'] @ np.linalg.inv(T_base_optical)
-        player.pubs['tf'].publish(
+        player.publishers['tf'].publish(
             player.TFMessage(
                 transforms=[
                     player.transform('map', 'odom', np.eye(4), stamp_ns),
@@ -332,11 +267,11 @@ def test_bad_tf_is_counted_and_nothing_is_fused_wrongly(robot, scene_frames):
                 ]
             )
         )
-        player.pubs['info'].publish(
+        player.publishers['color_info'].publish(
             camera_info_from_intrinsics(K, width, height, frame_id=frame_id, stamp_ns=stamp_ns)
         )
         depth = image_from_depth_m(frame['depth_m'], '16UC1', frame_id, stamp_ns)
-        player.pubs['depth'].publish(depth)
+        player.publishers['depth'].publish(depth)
 
     for k in range(2):
         publish_frame(stamp + k * STEP_NS)  # the tree: map -> odom -> base_link -> ... optical
@@ -347,13 +282,13 @@ def test_bad_tf_is_counted_and_nothing_is_fused_wrongly(robot, scene_frames):
     q = zero.transform.rotation
     q.x = q.y = q.z = q.w = 0.0
     loop = player.transform(OPTICAL, 'map', np.eye(4), bad_stamp)  # map its own ancestor
-    player.pubs['tf'].publish(player.TFMessage(transforms=[nan, zero, loop]))
+    player.publishers['tf'].publish(player.TFMessage(transforms=[nan, zero, loop]))
     publish_frame(stamp + 2 * STEP_NS, frame_id='camera_without_extrinsic')  # not in the tree
     for k in range(3, 6):
         publish_frame(stamp + k * STEP_NS)  # good frames go on fusing
     values = player.wait_for(
         lambda: (
-            (v := _diagnostics(player))
+            (v := player.diagnostics())
             and int(v['frames_fused']) >= int(before['frames_fused']) + 5
             and v
         ),

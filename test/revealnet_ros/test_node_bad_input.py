@@ -193,6 +193,9 @@ def test_memory_cap_keeps_what_was_fused(node, graph, scene_frames, stamps):
 def test_a_future_stamp_is_a_clock_jump_not_the_end_of_fusion(node, graph, scene_frames, stamps):
     before = graph.diagnostics()
     publish(graph, scene_frames[2], stamps.next() + 1000 * 10**9)  # one frame 1000 s ahead
+    graph.wait_for_diagnostics(
+        lambda v: int(v['frames_fused']) > int(before['frames_fused']), 20, 'the future frame'
+    )  # (its messages are not interleaved with the next frames' ones)
     for frame in scene_frames[3:5]:
         publish(graph, frame, stamps.next())  # back to normal: time jumped back
     values = graph.wait_for_diagnostics(

@@ -296,6 +296,10 @@ def test_depth_only_bag_and_periodic_completion(predictor, tmp_path):
     assert result.counts['frames fused without color'] == 4
     completions = result.summary['run']['completions']
     assert [c['frames_fused'] for c in completions] == [2, 4]  # no duplicate at the end
+    # ids persist: objects.json has the last completion's (tracked) ids, never renumbered
+    assert completions[-1]['ids'] == [o['id'] for o in result.summary['objects']]
+    for c in completions:
+        assert len(set(c['ids'])) == len(c['ids'])
     assert result.summary['volume']['keyframes'] == 0
     topics = _read_output_bag(out_bag)
     assert len(topics['/revealnet/objects/markers']) == 2
