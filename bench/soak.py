@@ -425,7 +425,9 @@ def soak(args, client, node, views, rng, volume_path) -> int:
     t0 = time.monotonic()
     phases = []
     restart = {}
+    starts = []  # index of each node process's first RSS sample
     for phase in range(2):
+        starts.append(len(rss))
         stream = Stream(args, client, views, rng)
         stream.run(n_half, node, rss, t0)
         for _, future in stream.calls:
@@ -447,10 +449,16 @@ def soak(args, client, node, views, rng, volume_path) -> int:
                 response.success and same_volume(saved, volume_arrays(volume_path))
             )
             restart['saved_frames'] = int(saved['frames_integrated'])
-    return report(args, phases, rss, restart, node, client.sent_by_stream)
+    return report(args, phases, rss, starts, restart, node, client.sent_by_stream)
 
 
-def report(args, phases, rss, restart, node, sent_by_stream: Counter) -> int:
+def _variation_pct(samples: list) -> float:
+    """(max - min) / mean of the last half of ``samples`` ((t, MB) pairs), in percent."""
+    half = [mb for _, mb in samples[len(samples) // 2 :]]
+    return round(100 * (max(half) - min(half)) / float(np.mean(half)), 2) if half else float('nan')
+
+
+def report(args, phases, rss, starts, restart, node, sent_by_stream: Counter) -> int:
     sent, expected, observed, received = Counter(), Counter(), Counter(), Counter()
     fused = jumps = 0
     for stream, values in phases:
@@ -472,7 +480,6 @@ def report(args, phases, rss, restart, node, sent_by_stream: Counter) -> int:
     causes = sorted(set(expected) | set(observed))
     drops = {c: {'observed': observed[c], 'from_faults': expected[c]} for c in causes}
     valid_lost = {c: observed[c] - expected[c] for c in causes if observed[c] != expected[c]}
-    half = [mb for _, mb in rss[len(rss) // 2 :]]
     result = {
         'duration_s': args.duration_s,
         'rate_hz': args.rate_hz,
@@ -491,7 +498,10 @@ def report(args, phases, rss, restart, node, sent_by_stream: Counter) -> int:
         'time_jumps_injected': sent['future_stamp'] + sent['loop_back'],
         'time_jumps_seen': jumps,
         'rss_mb_first_last_max': [rss[0][1], rss[-1][1], max(mb for _, mb in rss)],
-        'rss_last_half_variation_pct': round(100 * (max(half) - min(half)) / np.mean(half), 2),
+        # per node process (the restart starts a new one): the last half of its samples
+        'rss_last_half_variation_pct_per_process': [
+            _variation_pct(rss[a:b]) for a, b in zip(starts, starts[1:] + [len(rss)])
+        ],
         'rss_samples_s_mb': ' '.join(
             f'{t:.0f}:{mb:.0f}' for t, mb in rss[:: max(1, len(rss) // 30)]
         ),

@@ -33,6 +33,7 @@ from revealnet_core.objects import Keyframes
 from revealnet_core.settings import setting, validate
 
 CHUNK_VOXELS = 16  # the allocated block grows in lattice-aligned chunks of this size
+MAX_LATTICE_INDEX = 2**40  # a block reaching farther from the origin (5e10 m at 4.69 cm) is refused
 _TILE_PX = TILE_PX  # image tiles used to bound the frustum region of a frame
 BLOCK_VOXELS = 4  # frames are culled and processed in blocks of BLOCK_VOXELS^3 voxels
 _FILE_MAGIC = 'revealnet-tsdf-volume'  # also checked by volume_io.read_volume_file
@@ -277,7 +278,15 @@ class TSDFVolume:
             new_lo, new_hi = cur_lo, cur_hi
         new_dims = new_hi - new_lo
         color = with_color or self._color is not None
-        need_bytes = int(np.prod(new_dims)) * self._bytes_per_voxel(color)
+        reach = max(abs(int(n)) for n in (*new_lo, *new_hi))
+        if reach > MAX_LATTICE_INDEX or (new_dims <= 0).any():  # a pose far out (or overflowed)
+            raise VolumeMemoryError(
+                f'TSDF volume would reach lattice index {reach} (more than '
+                f'{MAX_LATTICE_INDEX} voxels from the origin), beyond any max_memory_mb='
+                f'{self.config.max_memory_mb}; fused data kept'
+            )
+        # Python ints: np.prod of int64 wraps around for a box spanning ~1e15 m
+        need_bytes = math.prod(int(n) for n in new_dims) * self._bytes_per_voxel(color)
         cap = self.config.max_memory_mb * 2**20
         if need_bytes > cap:
             raise VolumeMemoryError(

@@ -196,19 +196,35 @@ def test_adapters_never_integrate_themselves():
         assert 'ScanSession' in source or name == 'demo.py', name
 
 
+def _far(distance_m: float) -> np.ndarray:
+    T = _frame(0).T_world_cam.copy()
+    T[0, 3] += distance_m
+    return T
+
+
+TINY_FOCAL = CameraModel(np.diag([1e-12, 1e-12, 1.0]), np.zeros(5), 'plumb_bob', W, H)
+
+
 @pytest.mark.parametrize(
-    'changes',
+    'changes, alone',
     [
-        {'T_world_cam': np.diag([1.0, 1.0, 1.0, 1.0]) + np.eye(4, k=3) * 1e15},  # 1e15 m away
-        {'camera': CameraModel(np.diag([1e-12, 1e-12, 1.0]), np.zeros(5), 'plumb_bob', W, H)},
+        ({'T_world_cam': _far(1e15)}, False),  # the box size overflows int64 voxel counts
+        ({'T_world_cam': _far(1e18)}, False),  # lattice indices beyond int64
+        ({'T_world_cam': _far(1e9)}, True),  # fine on its own, too far from the first frame
+        ({'camera': TINY_FOCAL}, False),
     ],
 )
-def test_an_outlier_frame_is_dropped_and_fusion_goes_on(changes):
+@pytest.mark.parametrize('first', [False, True])
+def test_an_outlier_frame_is_dropped_and_fusion_goes_on(changes, alone, first):
     session = ScanSession()
-    assert session.fuse(_frame(0))
+    if not first:  # else the outlier is the very first frame, on an empty volume
+        assert session.fuse(_frame(0))
+    if first and alone:
+        assert session.fuse(_frame(1, **changes))
+        return
     assert not session.fuse(_frame(1, **changes))
-    assert sum(_dropped(session).values()) == 1
-    assert session.fuse(_frame(2)) and session.frames_fused == 2
+    assert _dropped(session) == {'memory_cap': 1}
+    assert session.fuse(_frame(2)) and session.frames_fused == (1 if first else 2)
 
 
 def test_object_ids_persist_across_completions_saves_and_restarts(tmp_path):
