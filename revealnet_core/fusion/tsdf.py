@@ -33,7 +33,7 @@ from revealnet_core.objects import Keyframes
 from revealnet_core.settings import setting, validate
 
 CHUNK_VOXELS = 16  # the allocated block grows in lattice-aligned chunks of this size
-MAX_LATTICE_INDEX = 2**40  # a block reaching farther from the origin (5e10 m at 4.69 cm) is refused
+MAX_LATTICE_INDEX = 2**40  # blocks reaching farther from the origin are refused (5e10 m)
 _TILE_PX = TILE_PX  # image tiles used to bound the frustum region of a frame
 BLOCK_VOXELS = 4  # frames are culled and processed in blocks of BLOCK_VOXELS^3 voxels
 _FILE_MAGIC = 'revealnet-tsdf-volume'  # also checked by volume_io.read_volume_file
