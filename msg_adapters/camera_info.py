@@ -28,14 +28,20 @@ __all__ = [
 ]
 
 
+def _field(msg, name: str):
+    """A CameraInfo matrix field: ROS 2 names it ``k`` / ``d``, ROS 1 ``K`` / ``D``."""
+    value = getattr(msg, name, None)
+    return getattr(msg, name.upper()) if value is None else value
+
+
 def intrinsics_from_camera_info(msg) -> CameraModel:
     """
-    The camera model of a CameraInfo (rclpy or rosbags).
+    The camera model of a CameraInfo (rclpy or rosbags; ROS 2 or ROS 1 field names).
 
     Raises ValueError when K is not finite, a focal length is not positive, K is not a pinhole
     matrix ``[fx s cx; 0 fy cy; 0 0 1]``, or the size is zero.
     """
-    K = np.array(msg.k, np.float64).reshape(-1)  # own, writable copy
+    K = np.array(_field(msg, 'k'), np.float64).reshape(-1)  # own, writable copy
     if K.size != 9:
         raise ValueError(f'CameraInfo k must have 9 values, got {K.size}')
     K = K.reshape(3, 3)
@@ -54,7 +60,7 @@ def intrinsics_from_camera_info(msg) -> CameraModel:
             f'CameraInfo size must be positive and at most {MAX_IMAGE_SIDE_PX} px per side, '
             f'got {width} x {height}'
         )
-    distortion = np.array(msg.d, np.float64).reshape(-1)
+    distortion = np.array(_field(msg, 'd'), np.float64).reshape(-1)
     if not np.isfinite(distortion).all():
         raise ValueError(f'CameraInfo d must be finite, got {distortion.tolist()}')
     return CameraModel(K, distortion, str(msg.distortion_model), width, height)

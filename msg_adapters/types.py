@@ -58,7 +58,12 @@ def stamp_from_ns(stamp_ns: int) -> tuple[int, int]:
 
 
 def ns_from_stamp(stamp) -> int:
-    """Nanoseconds of a ``builtin_interfaces/Time`` (rclpy or rosbags)."""
+    """
+    Nanoseconds of a ``builtin_interfaces/Time`` (rclpy or rosbags, ``sec`` / ``nanosec``) or of
+    a ROS 1 time (rospy / genpy, ``secs`` / ``nsecs``; rosbags reads ROS 1 times as the former).
+    """
+    if not hasattr(stamp, 'sec') and hasattr(stamp, 'secs'):
+        return int(stamp.secs) * 1_000_000_000 + int(stamp.nsecs)
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 

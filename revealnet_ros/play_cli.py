@@ -85,6 +85,14 @@ def run(args) -> int:
     except ValueError as err:
         print(f'revealnet play: error: {err}', file=sys.stderr)
         return 2
+    if source.method.startswith('rosbag1'):  # its bytes are not CDR: never publish them as such
+        source.close()
+        print(
+            f'revealnet play: error: {args.bag} is a ROS 1 bag; play publishes rosbag2 bags only '
+            '(revealnet replay reads ROS 1 bags)',
+            file=sys.stderr,
+        )
+        return 2
     topics = [t for t in source.topics if args.topics is None or t.name in args.topics]
     missing = sorted(set(args.topics or ()) - {t.name for t in source.topics})
     if missing or not topics:

@@ -39,6 +39,23 @@ from revealnet_core.fusion.tsdf import TSDFConfig
 SENS_VERSION = 4
 COLOR_COMPRESSION = {-1: 'unknown', 0: 'raw', 1: 'png', 2: 'jpeg'}
 DEPTH_COMPRESSION = {-1: 'unknown', 0: 'raw_ushort', 1: 'zlib_ushort', 2: 'occi_ushort'}
+MAX_FRAME_BYTES = 1 << 30  # a larger colour or depth blob is corruption
+
+
+class SensFrameError(ValueError):
+    """
+    A frame whose colour or depth does not decode; ``cause`` is the scan session's drop cause
+    (``bad_encoding``: undecodable data; ``size_mismatch``: another size than the header's).
+    """
+
+    def __init__(self, message: str, cause: str = 'bad_encoding'):
+        super().__init__(message)
+        self.cause = cause
+
+
+def sens_drop_cause(err: ValueError) -> str:
+    """The scan session's drop cause of a frame error (``bad_encoding`` unless it says)."""
+    return getattr(err, 'cause', 'bad_encoding')
 
 
 class _Reader:
@@ -63,6 +80,16 @@ class _Reader:
 
     def matrix(self, what: str) -> np.ndarray:
         return np.frombuffer(self.read(64, what), '<f4').reshape(4, 4).copy()
+
+    def skip(self, n: int, what: str) -> None:
+        """Seek over ``n`` bytes; ValueError (like :meth:`read`) when the file ends first."""
+        at = self.f.tell()
+        end = os.fstat(self.f.fileno()).st_size
+        if at + n > end:
+            raise ValueError(
+                f'{self.path}: truncated while reading {what} (wanted {n} bytes, got {end - at})'
+            )
+        self.f.seek(n, os.SEEK_CUR)
 
 
 @dataclass
@@ -103,57 +130,73 @@ class SensFrame:
     depth_data: bytes
 
     def depth_m(self, header: SensHeader) -> np.ndarray:
-        """``(H, W)`` float32 metres (0 = invalid)."""
+        """``(H, W)`` float32 metres (0 = invalid); :class:`SensFrameError` when it does not
+        decode to the header's size (zlib is inflated to at most that size)."""
         h, w = header.depth_height, header.depth_width
+        expected = h * w * 2
         if header.depth_compression == 'zlib_ushort':
             try:
-                raw = zlib.decompress(self.depth_data)
+                inflate = zlib.decompressobj()
+                raw = inflate.decompress(self.depth_data, expected + 1)
             except zlib.error as exc:
-                raise ValueError(
+                raise SensFrameError(
                     f'{header.path}: frame {self.index} depth_data is not valid zlib ({exc})'
                 ) from exc
         elif header.depth_compression == 'raw_ushort':
             raw = self.depth_data
         else:
-            raise ValueError(
+            raise SensFrameError(
                 f'{header.path}: depth_compression {header.depth_compression!r} is not supported'
             )
-        if len(raw) != h * w * 2:
-            raise ValueError(
-                f'{header.path}: frame {self.index} depth_data holds {len(raw)} '
-                f'bytes, expected {h * w * 2} for {w} x {h} uint16'
+        if len(raw) != expected:
+            raise SensFrameError(
+                f'{header.path}: frame {self.index} depth_data holds '
+                f'{"more than " if len(raw) > expected else ""}{len(raw)} '
+                f'bytes, expected {expected} for {w} x {h} uint16',
+                'size_mismatch',
             )
         depth = np.frombuffer(raw, '<u2').reshape(h, w)
         return (depth.astype(np.float32) / np.float32(header.depth_shift)).astype(np.float32)
 
     def color_rgb(self, header: SensHeader) -> np.ndarray:
-        """``(H, W, 3)`` uint8 RGB at the colour resolution."""
+        """``(H, W, 3)`` uint8 RGB at the colour resolution; :class:`SensFrameError` when it
+        does not decode to the header's size (checked from the JPEG / PNG header first)."""
         import cv2
+
+        from revealnet_core.io.image_codecs import (
+            decode_image,
+            encoded_image_info,
+            ImageCodecError,
+        )
 
         h, w = header.color_height, header.color_width
         if header.color_compression in ('jpeg', 'png'):
-            img = cv2.imdecode(np.frombuffer(self.color_data, np.uint8), cv2.IMREAD_COLOR)
-            if img is None:
-                raise ValueError(
+            try:
+                info = encoded_image_info(self.color_data)
+                if (info.width, info.height) != (w, h):
+                    raise SensFrameError(
+                        f'{header.path}: frame {self.index} colour is {info.width} x '
+                        f'{info.height}, header says {w} x {h}',
+                        'size_mismatch',
+                    )
+                img = decode_image(self.color_data, cv2.IMREAD_COLOR, info=info)
+            except ImageCodecError as exc:
+                raise SensFrameError(
                     f'{header.path}: frame {self.index} color_data is not a valid '
-                    f'{header.color_compression} image'
-                )
+                    f'{header.color_compression} image ({exc})'
+                ) from exc
             img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
         elif header.color_compression == 'raw':
             if len(self.color_data) != h * w * 3:
-                raise ValueError(
+                raise SensFrameError(
                     f'{header.path}: frame {self.index} color_data holds '
-                    f'{len(self.color_data)} bytes, expected {h * w * 3}'
+                    f'{len(self.color_data)} bytes, expected {h * w * 3}',
+                    'size_mismatch',
                 )
             img = np.frombuffer(self.color_data, np.uint8).reshape(h, w, 3).copy()
         else:
-            raise ValueError(
+            raise SensFrameError(
                 f'{header.path}: color_compression {header.color_compression!r} is not supported'
-            )
-        if img.shape[:2] != (h, w):
-            raise ValueError(
-                f'{header.path}: frame {self.index} colour is {img.shape[1]} x '
-                f'{img.shape[0]}, header says {w} x {h}'
             )
         return img
 
@@ -213,18 +256,21 @@ def _read_header(r: _Reader) -> SensHeader:
     )
 
 
-def _read_frame(r: _Reader, index: int) -> SensFrame:
+def _read_frame(r: _Reader, index: int, skip: bool = False) -> SensFrame | None:
+    """The next frame; with ``skip`` its colour and depth bytes are seeked over (None)."""
     pose = r.matrix(f'frame {index} camera_to_world').astype(np.float64)
     tc = r.unpack('Q', f'frame {index} timestamp_color')
     td = r.unpack('Q', f'frame {index} timestamp_depth')
     nc = r.unpack('Q', f'frame {index} color_size_bytes')
     nd = r.unpack('Q', f'frame {index} depth_size_bytes')
-    limit = 1 << 30
-    if nc > limit or nd > limit:
+    if nc > MAX_FRAME_BYTES or nd > MAX_FRAME_BYTES:
         raise ValueError(
             f'{r.path}: frame {index} color/depth_size_bytes {nc}/{nd} is '
             'implausible (corrupt file)'
         )
+    if skip:
+        r.skip(nc + nd, f'frame {index} color_data + depth_data')
+        return None
     color = r.read(nc, f'frame {index} color_data')
     depth = r.read(nd, f'frame {index} depth_data')
     valid = bool(np.isfinite(pose).all())
@@ -241,8 +287,10 @@ def iter_sens_frames(path, stride: int = 1, max_frames: int | None = None):
     """
     Yield ``(header, frame)`` for frames ``0, stride, 2 * stride, ...`` of a ``.sens`` file.
 
-    Every frame is parsed (the format has no index), so corruption anywhere before the last
-    yielded frame raises ValueError naming the file and the field.
+    Streams: one frame is in memory at a time and the frames in between are seeked over (their
+    fixed fields are still read: the format has no index). Corruption or truncation before the
+    last yielded frame raises ValueError naming the file and the field, after the frames before
+    it were yielded.
     """
     if stride < 1:
         raise ValueError(f'stride must be >= 1, got {stride}')
@@ -252,8 +300,8 @@ def iter_sens_frames(path, stride: int = 1, max_frames: int | None = None):
         header = _read_header(r)
         emitted = 0
         for i in range(header.num_frames):
-            frame = _read_frame(r, i)
-            if i % stride == 0:
+            frame = _read_frame(r, i, skip=i % stride != 0)
+            if frame is not None:
                 yield header, frame
                 emitted += 1
                 if max_frames is not None and emitted >= max_frames:
@@ -477,7 +525,7 @@ def scene_from_scannet(
         if frame.T_world_cam is None:
             continue
         T = frame.T_world_cam.copy()
-        T[:3, :3] = _orthonormalise(T[:3, :3])
+        T[:3, :3] = orthonormalised(T[:3, :3])
         depth = frame.depth_m(header)
         color = cv2.resize(
             frame.color_rgb(header),
@@ -533,7 +581,7 @@ def scene_from_scannet(
     )
 
 
-def _orthonormalise(R: np.ndarray) -> np.ndarray:
+def orthonormalised(R: np.ndarray) -> np.ndarray:
     """Nearest rotation to a float32-rounded rotation matrix."""
     U, _, Vt = np.linalg.svd(R)
     Q = U @ Vt
