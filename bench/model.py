@@ -8,9 +8,11 @@ configurations it measures the 2D encoder and the back-projection of 49, 107 and
 the forward pass (backbone, RPN, classification, completion of up to 20 objects with the
 predictor's post-processing ``InferenceConfig().detection``, every score kept; random weights;
 one pass, no test-time augmentation) and the peak memory (process RSS on CPU, allocator peak on
-CUDA). Every case runs in a fresh process so peaks do not mix.
+CUDA), in fp32 and in bf16 (``revealnet_core.model.precision``: autocast + channels_last_3d; on
+CPUs without native bf16 it is emulated and slow). Every case runs in a fresh process so peaks do
+not mix. The last line is the bf16 / fp32 forward speed-up of ``lite`` at 124 x 136 on the CPU.
 
-    .venv/bin/python bench/model.py [--device cpu|cuda|auto] [--threads 2]
+    .venv/bin/python bench/model.py [--device cpu|cuda|auto] [--threads 2] [--precisions fp32]
 """
 
 import argparse
@@ -107,7 +109,7 @@ def _sync(device):
         torch.cuda.synchronize()
 
 
-def run_case(config_name, footprint, device, threads, queue):
+def run_case(config_name, footprint, device, threads, precision, queue):
     import torch
 
     from revealnet_core.inference import InferenceConfig
@@ -115,16 +117,23 @@ def run_case(config_name, footprint, device, threads, queue):
     from revealnet_core.model.color import back_project, ColorViews, surface_candidates
     from revealnet_core.model.config import get_config
     from revealnet_core.model.network_input import network_input
+    from revealnet_core.model.precision import autocast, resolve_precision, to_memory_format
     from revealnet_core.model.revealnet import build_model
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     tsdf, known = make_scene(footprint)
+    dtype = resolve_precision(precision, device)
     model = build_model(get_config(config_name), DEFAULT_ANCHORS_VOX).to(device).eval()
+    model = to_memory_format(model, dtype)
     x = torch.from_numpy(network_input(tsdf, known))[None].to(device)
     # The predictor's post-processing (mask boxes, mask scoring, recompletion), all scores kept.
     detection = replace(InferenceConfig().detection, score_threshold=0.0, max_objects=20)
-    result = {'config': config_name, 'scene': f'{footprint[0]}x{footprint[1]}x{HEIGHT_VOX}'}
+    result = {
+        'config': config_name,
+        'scene': f'{footprint[0]}x{footprint[1]}x{HEIGHT_VOX}',
+        'precision': precision,
+    }
     cand = surface_candidates(x[0, 0], x[0, 1] > 0.5, model.config.surface_band_vox)
     result['surface_voxels'] = int(cand.sum())
     with torch.no_grad():
@@ -134,7 +143,8 @@ def run_case(config_name, footprint, device, threads, queue):
             for _ in range(2):  # first run warms up
                 _sync(device)
                 t0 = time.perf_counter()
-                feats = model.color_encoder(views.images)
+                with autocast(dtype, device):
+                    feats = model.color_encoder(views.images).float()
                 _sync(device)
                 t1 = time.perf_counter()
                 vol = back_project(feats, views, cand, model.config.depth_tolerance_vox)
@@ -148,7 +158,7 @@ def run_case(config_name, footprint, device, threads, queue):
         for _ in range(2):
             _sync(device)
             t0 = time.perf_counter()
-            det = model.detect(x, None, detection)
+            det = model.detect(x, None, detection, dtype)
             _sync(device)
             times.append(time.perf_counter() - t0)
         result['forward_s'] = min(times)
@@ -171,6 +181,7 @@ def main(argv=None) -> int:
     parser.add_argument('--device', default='auto', help="'cpu', 'cuda' or 'auto' (both)")
     parser.add_argument('--threads', type=int, default=os.cpu_count() or 1)
     parser.add_argument('--configs', nargs='+', default=['lite', 'paper'])
+    parser.add_argument('--precisions', nargs='+', default=['fp32', 'bf16'])
     parser.add_argument(
         '--max-mb',
         type=float,
@@ -189,7 +200,7 @@ def main(argv=None) -> int:
     rows = []
     for device in devices:
         for name in args.configs:
-            for fp in SCENES:
+            for fp, precision in [(fp, p) for fp in SCENES for p in args.precisions]:
                 est = estimated_mb(name, fp)
                 if device == 'cpu' and est > max_mb:
                     print(
@@ -203,7 +214,9 @@ def main(argv=None) -> int:
                     )
                     continue
                 q = ctx.Queue()
-                proc = ctx.Process(target=run_case, args=(name, fp, device, args.threads, q))
+                proc = ctx.Process(
+                    target=run_case, args=(name, fp, device, args.threads, precision, q)
+                )
                 proc.start()
                 proc.join()
                 if proc.exitcode != 0 or q.empty():
@@ -215,11 +228,19 @@ def main(argv=None) -> int:
                 print(_format_row(row), flush=True)
     print()
     print(_table(rows))
+    forward = {
+        r['precision']: r['forward_s']
+        for r in rows
+        if (r['device'], r['config'], r['scene']) == ('cpu', 'lite', '124x136x48')
+    }
+    if 'fp32' in forward and 'bf16' in forward:
+        print(f'bf16_vs_fp32_forward_speedup: {forward["fp32"] / forward["bf16"]:.2f}')
     return 0
 
 
 _HEADER = (
     'device',
+    'precision',
     'config',
     'scene',
     'surface',
@@ -236,7 +257,8 @@ _HEADER = (
 
 def _format_row(r) -> str:
     return (
-        f'{r["device"]:6s} {r["config"]:6s} {r["scene"]:12s} surface {r["surface_voxels"]} '
+        f'{r["device"]:6s} {r["precision"]:5s} {r["config"]:6s} {r["scene"]:12s} '
+        f'surface {r["surface_voxels"]} '
         f'enc49 {r["encode_49_s"]:.3f}s proj49 {r["project_49_s"]:.3f}s '
         f'proj107 {r["project_107_s"]:.3f}s proj121 {r["project_121_s"]:.3f}s '
         f'forward {r["forward_s"]:.2f}s peak {r["peak_mb"]:.0f} MB'
@@ -248,6 +270,7 @@ def _table(rows) -> str:
     for r in rows:
         vals = [
             r['device'],
+            r['precision'],
             r['config'],
             r['scene'],
             str(r['surface_voxels']),

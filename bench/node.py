@@ -59,6 +59,14 @@ def main(argv=None) -> int:
         action='store_true',
         help='also call ~/complete half-way through the stream',
     )
+    parser.add_argument(
+        '--network-in-thread',
+        action='store_true',
+        help='run the network in a thread of the node (network_process false), as before',
+    )
+    parser.add_argument(
+        '--precision', default='auto', help='inference.precision of the node (auto, fp32, bf16)'
+    )
     args = parser.parse_args(argv)
 
     log_dir = tempfile.mkdtemp(prefix='revealnet_bench_')
@@ -78,6 +86,8 @@ def main(argv=None) -> int:
 
     params = {
         'pose_source': 'topic',
+        'network_process': not args.network_in_thread,
+        'inference.precision': args.precision,
         'tsdf.voxel_size_m': args.voxel_size_m,
         'tsdf.max_depth_m': 4.0,
         'fusion.integrate_stride_px': args.integrate_stride_px,
@@ -158,6 +168,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
     n_frames = int(round(args.duration_s * args.rate_hz))
     late = []
     samples = []
+    received = []  # the node's depth_received once per second (its /diagnostics)
     mid = {}  # ~/complete called half-way, while frames stream in
     start = time.monotonic()
     for i in range(n_frames):
@@ -183,6 +194,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
             rss['after_first_turn'] = rss_mb(node.pid)
         if i % int(args.rate_hz) == 0:
             samples.append((round(time.monotonic() - start, 1), round(rss_mb(node.pid), 1)))
+            received.append(int(latest.get('values', {}).get('depth_received', 0)))
     publish_s = time.monotonic() - start
     while 'future' in mid and not mid['future'].done():
         time.sleep(0.01)
@@ -237,6 +249,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
         'keyframes': int(values['keyframes']),
         'node_rss_mb': {k: round(v, 1) for k, v in rss.items()},
         'node_rss_samples_s_mb': samples,
+        'depth_received_per_s': ' '.join(str(n) for n in received),
         'node_cpu_ms_per_frame': round(cpu_node / n_frames * 1e3, 1),
         'publisher_cpu_ms_per_frame': round(cpu_self / n_frames * 1e3, 1),
         'complete_while_streaming_s': None if mid.get('s') is None else round(mid['s'], 3),
@@ -249,6 +262,8 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
         'complete_network_s': summary.get('completion_s'),
         'objects': len(summary.get('objects', [])),
         'model': weights or 'untrained',
+        'network_process': not args.network_in_thread,
+        'precision': args.precision,
         'load_avg_1min': os.getloadavg()[0],
     }
     print(json.dumps(result, indent=1))

@@ -112,12 +112,26 @@
     input_qos_reliability: 'best_effort'
     # History depth of the input subscriptions. Range [1, 1000].
     input_qos_depth: 10
+    image_transport:
+      # Colour image transport: raw (sensor_msgs/Image on color/image) or compressed
+      # (sensor_msgs/CompressedImage, JPEG or PNG, on color/image/compressed; remapping
+      # color/image remaps it too).
+      color: 'raw'
+      # Depth image transport: raw (sensor_msgs/Image on depth/image) or compressed
+      # (sensor_msgs/CompressedImage on depth/image/compressedDepth: compressedDepth PNG of
+      # 16UC1 millimetres or 32FC1 inverse depth, or a 16-bit PNG; remapping depth/image
+      # remaps it too).
+      depth: 'raw'
     inference:
       # Network checkpoint (.pt) to load; unset ('' or None) = the shipped weights
       # (revealnet_core/weights/lite.pt).
       weights_path: ''
       # Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...
       device: 'cpu'
+      # Numeric precision of the network: fp32, bf16 (convolutions in bfloat16, post-
+      # processing in fp32), or auto = bf16 where the device has native bf16 (AVX512-BF16 /
+      # AMX CPUs, bf16 CUDA devices), else fp32.
+      precision: 'auto'
       # Most colour keyframes whose image features are back-projected into the scene per
       # completion (chosen to cover the observed surface); more views cost time and memory.
       # Range [1, 1000]. Live (ros2 param set applies it).
@@ -154,9 +168,13 @@
       recomplete: true
     # Use a small randomly initialised network instead of weights (tests, no weights).
     untrained_model: false
-    # Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared CPU:
-    # with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms. Range
-    # [0, 256].
+    # Run the network in a child process (its own interpreter and torch threads), so the
+    # node's callbacks keep taking frames while a completion runs; false = a thread of the
+    # node (the network then holds the GIL often enough for DDS to drop frames).
+    network_process: true
+    # Torch CPU threads of the node and of its network process (0 = torch default). 1 keeps
+    # fusion fast on a shared CPU: with 2 threads on 2 busy cores one integration took
+    # 200-500 ms instead of 10 ms. Range [0, 256].
     torch_threads: 1
     # Run completion periodically at this rate; 0 = only on ~/complete. Range [0, 100]. Live
     # (ros2 param set applies it).

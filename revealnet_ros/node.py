@@ -1,14 +1,17 @@
 """
 The ``revealnet`` ROS 2 node: fuses RGB-D frames into a TSDF and completes the scanned objects.
 
-Inputs (relative names, remap them): ``color/image``, ``depth/image`` (16UC1 mm or 32FC1 m),
-``color/camera_info``, ``depth/camera_info``, and the camera pose: with ``pose_source`` ``tf``
-(default) from ``/tf`` + ``/tf_static``, ``world_frame`` <- the depth image's ``header.frame_id``
-at its stamp (:class:`revealnet_ros.tf_poses.TFPoseSource`: a frame waits up to ``tf_wait_s`` for
-its transform); with ``topic`` from ``pose`` (``T_world_cam`` of the depth camera's optical frame
-in ``world_frame``; PoseStamped, TransformStamped or Odometry per ``pose_type``; a pose of another
-child frame is composed with the tf extrinsic). Colour must be registered to depth (same size,
-e.g. RealSense ``aligned_depth_to_color``).
+Inputs (relative names, remap them): ``color/image``, ``depth/image`` (16UC1 mm or 32FC1 m), or
+with ``image_transport.color`` / ``image_transport.depth`` ``compressed`` image_transport's
+``color/image/compressed`` (JPEG / PNG) / ``depth/image/compressedDepth`` (compressedDepth or a
+16-bit PNG) ``CompressedImage`` topics (named after the remapped ``color/image`` /
+``depth/image``), ``color/camera_info``, ``depth/camera_info``, and the camera pose: with
+``pose_source`` ``tf`` (default) from ``/tf`` + ``/tf_static``, ``world_frame`` <- the depth
+image's ``header.frame_id`` at its stamp (:class:`revealnet_ros.tf_poses.TFPoseSource`: a frame
+waits up to ``tf_wait_s`` for its transform); with ``topic`` from ``pose`` (``T_world_cam`` of the
+depth camera's optical frame in ``world_frame``; PoseStamped, TransformStamped or Odometry per
+``pose_type``; a pose of another child frame is composed with the tf extrinsic). Colour must be
+registered to depth (same size, e.g. RealSense ``aligned_depth_to_color``).
 Depth intrinsics come from ``depth/camera_info`` when it has been received, otherwise from
 ``color/camera_info`` when its size matches the depth image; else the frame is dropped as
 ``missing_camera_info``. Depth without colour still fuses geometry.
@@ -62,12 +65,13 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 import torch
@@ -88,6 +92,7 @@ from msg_adapters import (
 )
 from msg_adapters.cdr import cdr_types, serialize
 from msg_adapters.collision import collision_object_from_object, collision_remove
+from msg_adapters.compressed import depth_m_from_compressed, rgb_from_compressed
 from msg_adapters.detections import detection3d_array_from_objects, label_info_from_classes
 from msg_adapters.image import decode_drop_cause
 from revealnet_core.geometry.camera_model import CameraModel
@@ -148,18 +153,51 @@ def build_predictor(config: NodeConfig):
     """
     from revealnet_core import inference
 
-    if config.untrained_model:
-        predictor = inference.untrained_predictor(device=config.inference.device)
-        predictor.config = config.inference
+    if config.network_process:  # its own GIL: the callbacks keep taking frames meanwhile
+        from revealnet_core.inference.process import ProcessPredictor
+
+        predictor = ProcessPredictor(
+            config.inference, untrained=config.untrained_model, threads=config.torch_threads
+        )
+        model_voxel_m = predictor.voxel_size_m
     else:
-        predictor = inference.RevealNetPredictor(config.inference)
-    model_voxel_m = float(predictor.model.config.voxel_size_m)
+        if config.untrained_model:
+            predictor = inference.untrained_predictor(device=config.inference.device)
+            predictor.config = config.inference
+        else:
+            predictor = inference.RevealNetPredictor(config.inference)
+        model_voxel_m = float(predictor.model.config.voxel_size_m)
     voxel_m = config.session.tsdf.voxel_size_m
     if abs(model_voxel_m - voxel_m) > 0.01 * model_voxel_m:
         raise ValueError(
             f'the network works at voxel_size_m={model_voxel_m}, the node is set to {voxel_m}'
         )
     return predictor
+
+
+# image_transport's sub-topic of each compressed stream: <base>/compressed, <base>/compressedDepth
+COMPRESSED_SUFFIX = {'color': 'compressed', 'depth': 'compressedDepth'}
+
+
+def image_input(node, stream: str, transport: str):
+    """
+    ``(message type, topic, decode)`` of the ``stream`` ('color' / 'depth') images for an
+    ``image_transport.<stream>`` value: ``raw`` is ``sensor_msgs/Image`` on ``<stream>/image``,
+    ``compressed`` a ``CompressedImage`` on image_transport's name for it,
+    ``<stream>/image/compressed`` (colour) or ``<stream>/image/compressedDepth`` (depth), formed
+    from the resolved (remapped) ``<stream>/image`` as image_transport does.
+    """
+    base = f'{stream}/image'
+    if transport == 'raw':
+        return Image, base, rgb_from_image if stream == 'color' else depth_m_from_image
+    if transport != 'compressed':
+        raise ValueError(f'image_transport.{stream} must be raw or compressed, got {transport!r}')
+    topic = f'{node.resolve_topic_name(base)}/{COMPRESSED_SUFFIX[stream]}'
+    return (
+        CompressedImage,
+        topic,
+        rgb_from_compressed if stream == 'color' else depth_m_from_compressed,
+    )
 
 
 def pose_reader(pose_type: str):
@@ -257,8 +295,11 @@ class RevealNetNode(Node):
             sub(pose_msg_type, 'pose', self._on_pose)
         sub(CameraInfo, 'color/camera_info', lambda m: self._on_camera_info(m, 'color'))
         sub(CameraInfo, 'depth/camera_info', lambda m: self._on_camera_info(m, 'depth'))
-        sub(Image, 'color/image', self._on_color)
-        sub(Image, 'depth/image', self._on_depth)
+        transports = cfg.image_transport
+        color_type, color_topic, self._decode_color = image_input(self, 'color', transports.color)
+        depth_type, depth_topic, self._decode_depth = image_input(self, 'depth', transports.depth)
+        sub(color_type, color_topic, self._on_color)
+        sub(depth_type, depth_topic, self._on_depth)
 
         self._markers_pub = self.create_publisher(MarkerArray, '~/objects/markers', latched)
         self._points_pub = self.create_publisher(PointCloud2, '~/objects/points', latched)
@@ -288,9 +329,13 @@ class RevealNetNode(Node):
         )
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
-        self.create_service(Trigger, '~/complete', self._on_complete)
+        # The awaiting service coroutines get their own group: a pending coroutine holds its
+        # callback group, and in the node's default (mutually exclusive) group it would keep
+        # every subscription from running until the network finished (frames lost by DDS).
+        awaiting = ReentrantCallbackGroup()
+        self.create_service(Trigger, '~/complete', self._on_complete, callback_group=awaiting)
         self.create_service(Trigger, '~/reset', guard(self._on_reset, '~/reset'))
-        self.create_service(Trigger, '~/save', self._on_save)
+        self.create_service(Trigger, '~/save', self._on_save, callback_group=awaiting)
 
         self._complete_timer = None
         self._set_complete_rate(cfg.complete_rate_hz)
@@ -420,7 +465,7 @@ class RevealNetNode(Node):
 
     def _on_depth(self, msg) -> None:
         arrival_s = time.monotonic()
-        depth_m = self._decoded('depth', depth_m_from_image, msg)
+        depth_m = self._decoded('depth', self._decode_depth, msg)
         if depth_m is None:
             return
         image = DepthImage(header_stamp_ns(msg), depth_m, msg.header.frame_id, arrival_s)
@@ -444,7 +489,7 @@ class RevealNetNode(Node):
             self._queue_synced(self._sync.add_depth(ready.stamp_ns, ready.item))
 
     def _on_color(self, msg) -> None:
-        rgb = self._decoded('color', rgb_from_image, msg)
+        rgb = self._decoded('color', self._decode_color, msg)
         if rgb is not None:
             with self._input_lock:
                 self._queue_synced(self._sync.add_color(header_stamp_ns(msg), rgb))
@@ -556,6 +601,9 @@ class RevealNetNode(Node):
         self._jobs.put(None)
         for thread in getattr(self, '_threads', ()):
             thread.join(timeout=30)
+        predictor = getattr(getattr(self, 'session', None), 'predictor', None)
+        if hasattr(predictor, 'close'):
+            predictor.close()  # the network process
         return super().destroy_node()
 
     # ---------------------------------------------------------------- completion
@@ -711,8 +759,9 @@ def print_help(out=sys.stdout) -> None:
     print(
         'usage: revealnet_node [--ros-args -p NAME:=VALUE ... -r FROM:=TO ...]\n\n'
         'RevealNet ROS 2 node: fuses RGB-D frames and completes the scanned objects.\n'
-        'Topics in: color/image, depth/image, color/camera_info, depth/camera_info, /tf and\n'
-        '/tf_static (pose_source tf) or pose (pose_source topic).\n'
+        'Topics in: color/image, depth/image (or color/image/compressed,\n'
+        'depth/image/compressedDepth with image_transport.* compressed), color/camera_info,\n'
+        'depth/camera_info, /tf and /tf_static (pose_source tf) or pose (pose_source topic).\n'
         'Out: ~/detections, ~/label_info, /collision_object, ~/objects/markers,\n'
         '~/objects/points, ~/scene/mesh, /diagnostics.\n'
         'Services: ~/complete, ~/reset, ~/save (std_srvs/Trigger).\n\nparameters:',

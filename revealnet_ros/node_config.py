@@ -31,6 +31,31 @@ from revealnet_ros.tf_poses import TFPoseConfig
 POSE_TYPES = ('pose_stamped', 'transform_stamped', 'odometry')
 NODE_POSE_SOURCES = ('tf', 'topic')
 RELIABILITIES = ('best_effort', 'reliable')
+IMAGE_TRANSPORTS = ('raw', 'compressed')
+
+
+@dataclass(frozen=True)
+class ImageTransportConfig:
+    """How the images arrive (image_transport's transports and topic names)."""
+
+    color: str = setting(
+        'raw',
+        'Colour image transport: raw (sensor_msgs/Image on color/image) or compressed '
+        '(sensor_msgs/CompressedImage, JPEG or PNG, on color/image/compressed; remapping '
+        'color/image remaps it too).',
+        choices=IMAGE_TRANSPORTS,
+    )
+    depth: str = setting(
+        'raw',
+        'Depth image transport: raw (sensor_msgs/Image on depth/image) or compressed '
+        '(sensor_msgs/CompressedImage on depth/image/compressedDepth: compressedDepth PNG of '
+        '16UC1 millimetres or 32FC1 inverse depth, or a 16-bit PNG; remapping depth/image '
+        'remaps it too).',
+        choices=IMAGE_TRANSPORTS,
+    )
+
+    def __post_init__(self):
+        validate(self)
 
 
 @dataclass(frozen=True)
@@ -70,15 +95,23 @@ class NodeConfig:
     input_qos_depth: int = setting(
         10, 'History depth of the input subscriptions.', low=1, high=1000
     )
+    image_transport: ImageTransportConfig = group(ImageTransportConfig)
     inference: InferenceConfig = group(InferenceConfig)
     untrained_model: bool = setting(
         False,
         'Use a small randomly initialised network instead of weights (tests, no weights).',
     )
+    network_process: bool = setting(
+        True,
+        'Run the network in a child process (its own interpreter and torch threads), so the '
+        "node's callbacks keep taking frames while a completion runs; false = a thread of the "
+        'node (the network then holds the GIL often enough for DDS to drop frames).',
+    )
     torch_threads: int = setting(
         1,
-        'Torch CPU threads of the node (0 = torch default). 1 keeps fusion fast on a shared '
-        'CPU: with 2 threads on 2 busy cores one integration took 200-500 ms instead of 10 ms.',
+        'Torch CPU threads of the node and of its network process (0 = torch default). 1 keeps '
+        'fusion fast on a shared CPU: with 2 threads on 2 busy cores one integration took '
+        '200-500 ms instead of 10 ms.',
         low=0,
         high=256,
     )

@@ -1,8 +1,9 @@
 """
-``revealnet replay BAG --out DIR``: fuse a recorded bag, complete its objects, write the files.
+``revealnet replay BAG --out DIR``: fuse a recording, complete its objects, write the files.
 
-Needs no ROS install (rosbags reads MCAP and sqlite3 bags). Exit status 0 on success, 1 when the
-bag is damaged part way (outputs written from the frames read before the damage), 2 on errors
+Needs no ROS install: rosbags reads rosbag2 (MCAP, sqlite3) and ROS 1 bags (raw or compressed
+images), and ScanNet ``.sens`` scans are read directly. Exit status 0 on success, 1 when the
+input is damaged part way (outputs written from the frames read before the damage), 2 on errors
 that leave no output. Options that mirror a setting default to None = the config's default.
 """
 
@@ -12,6 +13,7 @@ from revealnet_core.fusion.tsdf import TSDFConfig
 from revealnet_core.geometry.augmentation import AUGMENTATION_COUNTS
 from revealnet_core.inference.predictor import InferenceConfig
 from revealnet_core.model.detection_config import DetectionConfig
+from revealnet_core.model.precision import PRECISIONS
 from revealnet_core.settings import option_help, with_values
 from revealnet_ros.frame_sync import SyncConfig
 from revealnet_ros.tf_poses import POSE_SOURCES, TFPoseConfig
@@ -19,12 +21,45 @@ from revealnet_ros.tf_poses import POSE_SOURCES, TFPoseConfig
 
 def add_arguments(parser) -> None:
     parser.add_argument(
-        'bag', metavar='BAG', help='rosbag2 folder (MCAP or sqlite3) or a .mcap / .db3 file'
+        'bag',
+        metavar='BAG',
+        help='rosbag2 folder (MCAP or sqlite3), a .mcap / .db3 file, a ROS 1 .bag, or a ScanNet '
+        '.sens scan',
     )
     parser.add_argument('--out', required=True, metavar='DIR', help='output folder')
-    topics = parser.add_argument_group('topics (default: found by type and name)')
+    topics = parser.add_argument_group(
+        'topics (default: found by type and name; raw images, else compressed ones)'
+    )
     for role in ('color', 'depth', 'camera-info', 'pose', 'tf', 'tf-static'):
         topics.add_argument(f'--{role}-topic', default=None, metavar='TOPIC')
+    topics.add_argument(
+        '--camera',
+        default=None,
+        metavar='NAMESPACE',
+        help='replay the camera under this namespace (e.g. /cam_left) of a bag of several '
+        'cameras; without it such a bag is an error that lists them',
+    )
+    parser.add_argument(
+        '--frame-step',
+        type=int,
+        default=None,
+        metavar='N',
+        help='fuse every N-th frame (default: 1, every frame)',
+    )
+    scannet = parser.add_argument_group('ScanNet')
+    scannet.add_argument(
+        '--scan2cad',
+        default=None,
+        metavar='FILE',
+        help='Scan2CAD full_annotations.json: also write scan2cad_report.md / .json comparing '
+        "the detections with the scan's Scan2CAD boxes",
+    )
+    scannet.add_argument(
+        '--scan-id',
+        default=None,
+        metavar='ID',
+        help='the scan in --scan2cad (default: the file name, e.g. scene0000_00)',
+    )
     poses = parser.add_argument_group('camera poses')
     poses.add_argument(
         '--pose-source',
@@ -86,6 +121,9 @@ def add_completion_arguments(parser) -> None:
         choices=AUGMENTATION_COUNTS,
         help=option_help(InferenceConfig, 'augmentations'),
     )
+    model.add_argument(
+        '--precision', choices=PRECISIONS, help=option_help(InferenceConfig, 'precision')
+    )
 
 
 def inference_config(args) -> InferenceConfig:
@@ -97,6 +135,7 @@ def inference_config(args) -> InferenceConfig:
         weights_path=args.weights,
         device=args.device,
         augmentations=args.augmentations,
+        precision=args.precision,
         detection=detection,
     )
 
@@ -129,6 +168,10 @@ def config_from_args(args):
         complete_every=args.complete_every,
         max_frames=args.max_frames,
         world_frame=args.world_frame,
+        camera=args.camera,
+        frame_step=args.frame_step,
+        scan2cad=args.scan2cad,
+        scan_id=args.scan_id,
         out_bag=args.out_bag,
         progress=not args.no_progress,
     )
@@ -157,6 +200,10 @@ def run(args) -> int:
             f'  {entry["id"]:3d} {entry["class"]:10s} score {entry["score"]:.2f} '
             f'voxels {entry["voxels"]:6d} observed {entry["observed_fraction"]:.2f}'
         )
+    if result.report is not None:
+        from revealnet_ros.scan2cad_report import report_table
+
+        print(report_table(result.report).split('\n', 1)[0])
     if result.error:
         print(f'revealnet replay: error: {result.error}', file=sys.stderr)
         return 1

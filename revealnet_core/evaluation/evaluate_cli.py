@@ -33,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from revealnet_core.geometry.augmentation import AUGMENTATION_COUNTS
     from revealnet_core.inference import InferenceConfig
     from revealnet_core.model.detection_config import DetectionConfig
+    from revealnet_core.model.precision import PRECISIONS
     from revealnet_core.settings import option_help
 
     parser.add_argument(
@@ -93,6 +94,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         choices=AUGMENTATION_COUNTS,
         help=option_help(InferenceConfig, 'augmentations'),
+    )
+    parser.add_argument(
+        '--precision', choices=PRECISIONS, help=option_help(InferenceConfig, 'precision')
     )
     parser.add_argument(
         '--max-objects',
@@ -363,7 +367,11 @@ def run(args: argparse.Namespace) -> int:
             inference.detection, score_threshold=score_threshold, max_objects=args.max_objects
         )
         inference = with_values(
-            inference, device=args.device, augmentations=args.augmentations, detection=detection
+            inference,
+            device=args.device,
+            augmentations=args.augmentations,
+            precision=args.precision,
+            detection=detection,
         )
     except ValueError as e:
         return fail(str(e))

@@ -28,6 +28,7 @@ from revealnet_core.inference.tta import (
 )
 from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.network_input import network_input
+from revealnet_core.model.precision import PRECISIONS, resolve_precision, to_memory_format
 from revealnet_core.objects import CompletedObject, Keyframes
 from revealnet_core.settings import group, setting, validate
 
@@ -53,6 +54,13 @@ class InferenceConfig:
         '(revealnet_core/weights/lite.pt).',
     )
     device: str = setting('cpu', "Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...")
+    precision: str = setting(
+        'auto',
+        'Numeric precision of the network: fp32, bf16 (convolutions in bfloat16, '
+        'post-processing in fp32), or auto = bf16 where the device has native bf16 '
+        '(AVX512-BF16 / AMX CPUs, bf16 CUDA devices), else fp32.',
+        choices=PRECISIONS,
+    )
     max_views: int = setting(
         20,
         'Most colour keyframes whose image features are back-projected into the scene per '
@@ -98,10 +106,12 @@ class RevealNetPredictor:
         self.step = int(state.get('step', 0))
 
     def _setup(self, model, anchors, config: InferenceConfig) -> None:
-        self.model = model.to(config.device).eval()
+        self.device = torch.device(config.device)
+        self.compute_dtype = resolve_precision(config.precision, self.device)
+        # channels_last_3d weights for bf16 (oneDNN's fast layout)
+        self.model = to_memory_format(model.to(config.device), self.compute_dtype).eval()
         self.anchors_vox = np.asarray(anchors, dtype=np.float32)
         self.config = config
-        self.device = torch.device(config.device)
 
     @classmethod
     def from_model(
@@ -202,7 +212,7 @@ class RevealNetPredictor:
                 scene.keyframes, scene.grid.origin_m, scene.grid.voxel_size_m, self.device
             )
         x = torch.from_numpy(scene.input)[None].to(self.device)
-        det = self.model.detect(x, views, self.config.detection)
+        det = self.model.detect(x, views, self.config.detection, self.compute_dtype)
         # The 'no completion' ablation has no probabilities: its masks are certain.
         probs = det.mask_probs or [m.float() for m in det.masks]
         return pass_to_scene(

@@ -23,6 +23,7 @@ from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, s
 from revealnet_core.model.config import ModelConfig
 from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.heads import box_crop_bounds, ClassificationHead, CompletionHead
+from revealnet_core.model.precision import autocast, memory_format
 from revealnet_core.model.roi import roi_pool_3d
 from revealnet_core.model.rpn import (
     decode_deltas,
@@ -88,12 +89,23 @@ class RevealNet(nn.Module):
         self.large_vox = config.large_anchor_m / config.voxel_size_m
 
     # ---------------------------------------------------------------- features
-    def features(self, x: torch.Tensor, views: ColorViews | None = None) -> dict:
-        """Backbone feature maps of the padded input (see :meth:`Backbone.forward`)."""
+    def features(
+        self,
+        x: torch.Tensor,
+        views: ColorViews | None = None,
+        compute_dtype: torch.dtype = torch.float32,
+    ) -> dict:
+        """
+        Backbone feature maps of the padded input (see :meth:`Backbone.forward`), fp32.
+
+        With ``compute_dtype`` bf16 the 2D colour encoder and the backbone run under autocast in
+        ``channels_last_3d``; the back-projection (index operations) stays fp32.
+        """
         if x.ndim != 5 or x.shape[:2] != (1, 2):
             raise ValueError(f'x must be (1, 2, X, Y, Z), got {tuple(x.shape)}')
         dims = x.shape[2:]
         pad = [(-n) % self.stride for n in dims]
+        amp = compute_dtype != torch.float32
         color = None
         if self.color_encoder is not None:
             C = self.color_encoder.out_channels
@@ -101,16 +113,25 @@ class RevealNet(nn.Module):
                 candidates = surface_candidates(
                     x[0, 0], x[0, 1] > 0.5, self.config.surface_band_vox
                 )
-                feat2d = self.color_encoder(views.images.to(x.device))
-                color = back_project(feat2d, views, candidates, self.config.depth_tolerance_vox)[
-                    None
-                ]
+                with autocast(compute_dtype, x.device):
+                    feat2d = self.color_encoder(views.images.to(x.device))
+                color = back_project(
+                    feat2d.float(), views, candidates, self.config.depth_tolerance_vox
+                )[None]
             else:
                 color = x.new_zeros(1, C, *dims)
             color = F.pad(color, (0, pad[2], 0, pad[1], 0, pad[0]))
         geo = F.pad(x[:, :1], (0, pad[2], 0, pad[1], 0, pad[0]), value=-3.0)
         known = F.pad(x[:, 1:], (0, pad[2], 0, pad[1], 0, pad[0]), value=0.0)
-        return self.backbone(torch.cat([geo, known], dim=1), color)
+        inputs = torch.cat([geo, known], dim=1)
+        if not amp:
+            return self.backbone(inputs, color)
+        fmt = memory_format(compute_dtype)
+        if color is not None:
+            color = color.contiguous(memory_format=fmt)
+        with autocast(compute_dtype, x.device):
+            feats = self.backbone(inputs.contiguous(memory_format=fmt), color)
+        return {k: v.float().contiguous() for k, v in feats.items()}
 
     def _pool(self, feats: dict, boxes: torch.Tensor) -> torch.Tensor:
         """RoI features ``(N, C, 4, 4, 4)``: F3 for large boxes (any axis > 1.125 m), else F2."""
@@ -235,6 +256,7 @@ class RevealNet(nn.Module):
         x: torch.Tensor,
         views: ColorViews | None = None,
         config: DetectionConfig = DetectionConfig(),
+        compute_dtype: torch.dtype = torch.float32,
     ) -> Detections:
         """
         Detect and complete the objects of one scene (class-wise NMS on refined boxes).
@@ -252,11 +274,16 @@ class RevealNet(nn.Module):
         masks are the output (the final box is blended with the second mask's box; the scores
         stay those of the first pass): the first crop, from a regressed box, can cut off part of
         the object.
+
+        ``compute_dtype`` bf16 runs the convolutions and linear layers in bf16
+        (:mod:`revealnet_core.model.precision`); decoding, NMS and thresholds stay fp32.
         """
         cfg = self.config
         dims = tuple(x.shape[2:])
-        feats = self.features(x, views)
-        anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
+        feats = self.features(x, views, compute_dtype)
+        with autocast(compute_dtype, x.device):
+            anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
+        logits, deltas = logits.float(), deltas.float()
         proposals, _ = select_proposals(
             anchors,
             logits,
@@ -266,7 +293,10 @@ class RevealNet(nn.Module):
             cfg.rpn_post_nms_test,
             cfg.rpn_nms_iou,
         )
-        cls_logits, cls_deltas = self.box_head(self._pool(feats, proposals))
+        pooled = self._pool(feats, proposals)
+        with autocast(compute_dtype, x.device):
+            cls_logits, cls_deltas = self.box_head(pooled)
+        cls_logits, cls_deltas = cls_logits.float(), cls_deltas.float()
         probs = torch.softmax(cls_logits, dim=1)[:, : cfg.num_classes]
         scores, classes = probs.max(dim=1) if probs.shape[0] else (probs[:, 0], probs[:, 0].long())
         refined = decode_deltas(cls_deltas[torch.arange(classes.numel()), classes], proposals)
@@ -288,7 +318,7 @@ class RevealNet(nn.Module):
         masks, offsets, probs = [], [], []
         if self.completion_head is not None and cfg.use_completion:
             masks, offsets, probs, maskness = self._complete(
-                feats['f5'], refined, classes, dims, config.mask_scoring
+                feats['f5'], refined, classes, dims, config.mask_scoring, compute_dtype
             )
             if config.mask_scoring and masks:
                 scores = scores * torch.stack(maskness).to(scores.dtype)
@@ -301,7 +331,9 @@ class RevealNet(nn.Module):
             if config.mask_box_weight > 0 and masks:
                 refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
                 if config.recomplete:
-                    masks, offsets, probs, _ = self._complete(feats['f5'], refined, classes, dims)
+                    masks, offsets, probs, _ = self._complete(
+                        feats['f5'], refined, classes, dims, compute_dtype=compute_dtype
+                    )
                     refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
@@ -321,14 +353,17 @@ class RevealNet(nn.Module):
         classes: torch.Tensor,
         dims,
         confidences: bool = False,
+        compute_dtype: torch.dtype = torch.float32,
     ) -> tuple[list, list, list, list]:
         """
         Masks (probability > 0.5), crop offsets, probabilities and, if asked, mean mask
-        probabilities.
+        probabilities (the head's convolutions in ``compute_dtype``, the sigmoid in fp32).
         """
         masks, offsets, probs, maskness = [], [], [], []
-        for logit, lo in self.completion_head(f5, boxes, classes, dims):
-            prob = torch.sigmoid(logit)
+        with autocast(compute_dtype, f5.device):
+            outputs = self.completion_head(f5, boxes, classes, dims)
+        for logit, lo in outputs:
+            prob = torch.sigmoid(logit.float())
             masks.append(prob > 0.5)
             offsets.append(lo)
             probs.append(prob)

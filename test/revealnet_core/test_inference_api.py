@@ -187,7 +187,14 @@ def test_inference_settings_are_described():
         described = settings_of(config_type)
         assert described and all(meta.description.strip() for _, meta in described)
     names = {f.name for f, _ in settings_of(InferenceConfig)}
-    assert names == {'weights_path', 'device', 'max_views', 'augmentations', 'cluster_iou'}
+    assert names == {
+        'weights_path',
+        'device',
+        'precision',
+        'max_views',
+        'augmentations',
+        'cluster_iou',
+    }
     assert {f.name for f, _ in settings_of(DetectionConfig)} == {
         'score_threshold',
         'nms_iou',

@@ -1,0 +1,74 @@
+"""
+Numeric precision of the network: fp32, or bf16 on hardware that runs it fast.
+
+``auto`` means bf16 where the device has native bf16 matrix units (a CPU whose oneDNN build
+reports bf16 support, i.e. AVX512-BF16 or AMX; a CUDA device with bf16), fp32 elsewhere. In bf16
+the convolutions and linear layers run under ``torch.autocast`` with ``channels_last_3d``
+tensors; everything numerically sensitive stays fp32: box decoding, NMS, the scatter and index
+operations of the colour back-projection and RoI pooling, the sigmoid and its 0.5 occupancy
+threshold, and the losses (the outputs of each autocast region are cast back to fp32).
+"""
+
+import contextlib
+
+import torch
+
+PRECISIONS = ('auto', 'fp32', 'bf16')
+
+
+def bf16_supported(device: torch.device | str = 'cpu') -> bool:
+    """Whether ``device`` runs bf16 convolutions natively (not emulated)."""
+    device = torch.device(device)
+    if device.type == 'cuda':
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+    if device.type == 'cpu':
+        try:  # oneDNN's own check: AVX512-BF16 / AMX (it emulates bf16 slowly elsewhere)
+            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        except (AttributeError, RuntimeError):
+            return False
+    return False
+
+
+def resolve_precision(precision: str, device: torch.device | str = 'cpu') -> torch.dtype:
+    """The compute dtype of ``precision`` ('auto', 'fp32' or 'bf16') on ``device``."""
+    if precision not in PRECISIONS:
+        raise ValueError(f'precision must be one of {PRECISIONS}, got {precision!r}')
+    if precision == 'fp32':
+        return torch.float32
+    if precision == 'bf16':
+        if torch.device(device).type not in ('cpu', 'cuda'):
+            raise ValueError(f'bf16 needs a cpu or cuda device, got {device}')
+        return torch.bfloat16
+    return torch.bfloat16 if bf16_supported(device) else torch.float32
+
+
+def autocast(dtype: torch.dtype, device: torch.device | str = 'cpu'):
+    """A context running convolutions and linear layers in ``dtype`` (fp32: no-op)."""
+    if dtype == torch.float32:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=torch.device(device).type, dtype=dtype)
+
+
+def memory_format(dtype: torch.dtype) -> torch.memory_format:
+    """``channels_last_3d`` for bf16 (what oneDNN's fast kernels use), else contiguous."""
+    return torch.channels_last_3d if dtype != torch.float32 else torch.contiguous_format
+
+
+def to_memory_format(model: torch.nn.Module, dtype: torch.dtype) -> torch.nn.Module:
+    """Store ``model``'s 5D weights (3D convolutions) in :func:`memory_format` of ``dtype``."""
+    fmt = memory_format(dtype)
+    with torch.no_grad():
+        for param in model.parameters():
+            if param.ndim == 5:
+                param.data = param.data.contiguous(memory_format=fmt)
+    return model
+
+
+__all__ = [
+    'PRECISIONS',
+    'autocast',
+    'bf16_supported',
+    'memory_format',
+    'resolve_precision',
+    'to_memory_format',
+]

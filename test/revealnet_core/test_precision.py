@@ -1,0 +1,90 @@
+"""Network precision: bf16 (autocast, channels_last_3d) against fp32, and the choice of it."""
+
+import numpy as np
+import pytest
+import torch
+
+from revealnet_core.inference import InferenceConfig, untrained_predictor
+from revealnet_core.model.precision import (
+    autocast,
+    bf16_supported,
+    resolve_precision,
+    to_memory_format,
+)
+
+
+def _scene(seed: int = 0):
+    """A small box room: ``(1, 2, X, Y, Z)`` network input (tsdf in voxels, known)."""
+    from scipy import ndimage
+
+    solid = np.zeros((40, 36, 24), bool)
+    solid[:, :, :2] = True
+    solid[10:22, 8:20, 2:14] = True
+    solid[26:34, 20:30, 2:10] = True
+    tsdf = np.where(
+        solid,
+        -ndimage.distance_transform_edt(solid) + 0.5,
+        ndimage.distance_transform_edt(~solid) - 0.5,
+    )
+    x = np.stack([np.clip(tsdf, -3, 3), np.abs(tsdf) <= 3]).astype(np.float32)
+    return torch.from_numpy(x)[None]
+
+
+def test_resolve_precision():
+    assert resolve_precision('fp32') == torch.float32
+    assert resolve_precision('bf16') == torch.bfloat16
+    expected = torch.bfloat16 if bf16_supported('cpu') else torch.float32
+    assert resolve_precision('auto', 'cpu') == expected
+    with pytest.raises(ValueError, match='precision must be one of'):
+        resolve_precision('fp16')
+    with pytest.raises(ValueError, match='precision'):
+        InferenceConfig(precision='half')
+
+
+def test_bf16_features_and_detections_follow_fp32():
+    model = untrained_predictor().model
+    x = _scene()
+    with torch.no_grad():
+        ref = model.features(x)
+        to_memory_format(model, torch.bfloat16)
+        low = model.features(x, compute_dtype=torch.bfloat16)
+        for name in ('f2', 'f3', 'f5'):
+            assert low[name].dtype == torch.float32  # cast back for the fp32 post-processing
+            scale = ref[name].abs().mean()
+            assert (low[name] - ref[name]).abs().mean() < 0.05 * scale, name
+        det = model.detect(x, compute_dtype=torch.bfloat16)
+    assert det.boxes_vox.dtype == torch.float32 and det.scores.dtype == torch.float32
+    assert all(p.dtype == torch.float32 for p in det.mask_probs)
+    assert all(m.dtype == torch.bool for m in det.masks)
+    assert not torch.is_autocast_enabled('cpu')  # nothing leaks out of the autocast regions
+
+
+def test_shipped_weights_find_the_same_objects_in_both_precisions():
+    from revealnet_core.geometry.grid import Grid
+    from revealnet_core.inference import RevealNetPredictor
+
+    x = _scene()[0].numpy()
+    grid = Grid((0.0, 0.0, 0.0), 0.0469, x.shape[1:])
+    results = {}
+    for precision in ('fp32', 'bf16'):
+        predictor = RevealNetPredictor(InferenceConfig(precision=precision, augmentations=1))
+        assert predictor.compute_dtype == resolve_precision(precision)
+        results[precision] = predictor.predict(x[0], x[1] > 0.5, grid, None)
+    fp32, bf16 = results['fp32'], results['bf16']
+    assert len(fp32) == len(bf16) > 0
+    for a, b in zip(fp32, bf16):
+        assert a.class_id == b.class_id and abs(a.score - b.score) < 0.02
+        assert np.allclose(a.box_min_m, b.box_min_m, atol=0.02)
+        assert np.allclose(a.box_max_m, b.box_max_m, atol=0.02)
+        overlap = (a.occupancy.shape == b.occupancy.shape) and (a.occupancy & b.occupancy).sum()
+        assert overlap >= 0.95 * max(a.num_voxels, b.num_voxels)
+
+
+def test_memory_format_only_touches_3d_convolutions():
+    model = untrained_predictor().model
+    to_memory_format(model, torch.bfloat16)
+    for param in model.parameters():
+        if param.ndim == 5:
+            assert param.is_contiguous(memory_format=torch.channels_last_3d)
+    with autocast(torch.float32):
+        assert not torch.is_autocast_enabled('cpu')
