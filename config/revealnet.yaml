@@ -168,9 +168,8 @@
       recomplete: true
     # Use a small randomly initialised network instead of weights (tests, no weights).
     untrained_model: false
-    # Run the network in a child process (its own interpreter and torch threads), so the
-    # node's callbacks keep taking frames while a completion runs; false = a thread of the
-    # node (the network then holds the GIL often enough for DDS to drop frames).
+    # Run the network in a child process (its own interpreter and torch threads, a lower CPU
+    # priority than the node's callbacks and fusion); false = a thread of the node.
     network_process: true
     # Torch CPU threads of the node and of its network process (0 = torch default). 1 keeps
     # fusion fast on a shared CPU: with 2 threads on 2 busy cores one integration took

@@ -103,9 +103,8 @@ class NodeConfig:
     )
     network_process: bool = setting(
         True,
-        'Run the network in a child process (its own interpreter and torch threads), so the '
-        "node's callbacks keep taking frames while a completion runs; false = a thread of the "
-        'node (the network then holds the GIL often enough for DDS to drop frames).',
+        'Run the network in a child process (its own interpreter and torch threads, a lower '
+        "CPU priority than the node's callbacks and fusion); false = a thread of the node.",
     )
     torch_threads: int = setting(
         1,
