@@ -566,7 +566,18 @@ def _ros1_connection(fields: dict, body, path: str) -> tuple[int, str, str, str,
     return conn, topic, msgtype, msgdef, md5sum
 
 
-class _Ros1Source:
+class _Ros1Messages:
+    """What both ROS 1 sources share: ``topics`` and ``_types`` (a :class:`_Ros1Types`)."""
+
+    @property
+    def type_errors(self) -> dict:
+        return _topic_errors(self.topics, self._types)
+
+    def deserialize(self, raw, msgtype: str):
+        return self._types.deserialize(raw, msgtype)
+
+
+class _Ros1Source(_Ros1Messages):
     """A ROS 1 bag read with ``rosbags.rosbag1.Reader`` (it needs the bag's index)."""
 
     def __init__(self, path: str):
@@ -583,13 +594,6 @@ class _Ros1Source:
             types.setdefault(c.topic, c.msgtype)
             self._types.add(c.msgtype, c.msgdef.data, c.digest)
         self.topics = [BagTopic(t, types[t], counts[t]) for t in types]
-
-    @property
-    def type_errors(self) -> dict:
-        return _topic_errors(self.topics, self._types)
-
-    def deserialize(self, raw, msgtype: str):
-        return self._types.deserialize(raw, msgtype)
 
     def messages(self, topic_names):
         """``(topic, timestamp_ns, raw ROS 1 bytes)`` in time order."""
@@ -615,7 +619,7 @@ def _topic_errors(topics, types: _Ros1Types) -> dict:
     return {t.name: types.errors[t.msgtype] for t in topics if t.msgtype in types.errors}
 
 
-class _Ros1ScanSource:
+class _Ros1ScanSource(_Ros1Messages):
     """A ROS 1 bag read record by record (no index needed: a killed recorder, a truncation)."""
 
     def __init__(self, path: str):
@@ -638,13 +642,6 @@ class _Ros1ScanSource:
             self._connections[conn] = topic
             self._types.add(msgtype, msgdef, md5sum)
             topics.setdefault(topic, BagTopic(topic, msgtype, None))
-
-    @property
-    def type_errors(self) -> dict:
-        return _topic_errors(self.topics, self._types)
-
-    def deserialize(self, raw, msgtype: str):
-        return self._types.deserialize(raw, msgtype)
 
     def messages(self, topic_names):
         """``(topic, timestamp_ns, raw ROS 1 bytes)`` in file order."""
