@@ -297,13 +297,15 @@ def write_report(
         metrics['results'][label] = _label_metrics(acc, stats.get(label, {}), weights.get(label))
     completion_map = per_task['completion'][labels[0]]['mAP']
     metrics['completion_map50'] = _json_value(completion_map)
-    with open(os.path.join(out_dir, 'metrics.json'), 'w') as f:
+    from revealnet_core.io.atomic import atomic_write
+
+    with atomic_write(os.path.join(out_dir, 'metrics.json'), 'w') as f:
         json.dump(metrics, f, indent=2)
     final = 'completion_map50: ' + (
         'nan' if math.isnan(completion_map) else format_percent(completion_map)
     )
     text = '\n'.join(lines + [final])
-    with open(os.path.join(out_dir, 'report.md'), 'w') as f:
+    with atomic_write(os.path.join(out_dir, 'report.md'), 'w') as f:
         f.write(text + '\n')
     return text
 

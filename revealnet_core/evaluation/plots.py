@@ -19,7 +19,10 @@ def _save(fig, path: str) -> str:
 
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100)
+    from revealnet_core.io.atomic import atomic_write
+
+    with atomic_write(path) as f:  # whole or not at all
+        fig.savefig(f, format='png', dpi=100)
     return path
 
 

@@ -249,5 +249,8 @@ def plot_losses(csv_path: str, png_path: str) -> None:
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(png_path, dpi=100)
+    from revealnet_core.io.atomic import atomic_write
+
+    with atomic_write(png_path) as f:  # whole or not at all
+        fig.savefig(f, format='png', dpi=100)
     plt.close(fig)
