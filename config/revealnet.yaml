@@ -129,9 +129,10 @@
       # Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...
       device: 'cpu'
       # Numeric precision of the network: fp32, bf16 (convolutions in bfloat16, post-
-      # processing in fp32), or auto = bf16 where the device has native bf16 (AVX512-BF16 /
-      # AMX CPUs, bf16 CUDA devices), else fp32.
-      precision: 'auto'
+      # processing in fp32; about 3x faster on CPUs with AMX, mAP within about 2 points of
+      # fp32), or auto = bf16 where the device has native bf16 (AVX512-BF16 / AMX CPUs,
+      # bf16 CUDA devices), else fp32.
+      precision: 'fp32'
       # Most colour keyframes whose image features are back-projected into the scene per
       # completion (chosen to cover the observed surface); more views cost time and memory.
       # Range [1, 1000]. Live (ros2 param set applies it).

@@ -55,10 +55,11 @@ class InferenceConfig:
     )
     device: str = setting('cpu', "Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...")
     precision: str = setting(
-        'auto',
+        'fp32',
         'Numeric precision of the network: fp32, bf16 (convolutions in bfloat16, '
-        'post-processing in fp32), or auto = bf16 where the device has native bf16 '
-        '(AVX512-BF16 / AMX CPUs, bf16 CUDA devices), else fp32.',
+        'post-processing in fp32; about 3x faster on CPUs with AMX, mAP within about 2 '
+        'points of fp32), or auto = bf16 where the device has native bf16 (AVX512-BF16 / '
+        'AMX CPUs, bf16 CUDA devices), else fp32.',
         choices=PRECISIONS,
     )
     max_views: int = setting(
