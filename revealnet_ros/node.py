@@ -41,8 +41,10 @@ param set`` applies them at the next completion), and so are ``complete_rate_hz`
 Threads: one SingleThreadedExecutor runs every ROS callback; subscription callbacks only convert
 and queue (a bounded queue, the newest frames kept). Fusion runs in its own thread, woken when
 frames are queued; completion, the mesh and ``~/save`` run in a second worker thread, and the
-``~/complete`` / ``~/save`` callbacks are coroutines that await the worker's result, so inputs
-keep flowing and services answer while frames are fused and while the network runs. (rclpy's
+``~/complete`` / ``~/save`` callbacks are coroutines that await the worker's result, in their own
+callback group (a pending coroutine holds its group; in the default one it would keep every
+subscription waiting), so inputs keep flowing and services answer while frames are fused and
+while the network runs; with ``network_process`` the network runs in a child process. (rclpy's
 MultiThreadedExecutor spends a core on its own bookkeeping at 30 Hz RGB-D and drops most frames;
 see bench/node.py.) The fusion kernels and torch release the GIL. The session's lock is held while
 a frame is integrated and while the network input is copied, never while the network runs.
@@ -153,7 +155,7 @@ def build_predictor(config: NodeConfig):
     """
     from revealnet_core import inference
 
-    if config.network_process:  # its own GIL: the callbacks keep taking frames meanwhile
+    if config.network_process:  # the network's memory, threads and crashes stay out of the node
         from revealnet_core.inference.process import ProcessPredictor
 
         predictor = ProcessPredictor(
