@@ -63,6 +63,31 @@ class _CdrSource:
         return _jazzy_typestore().deserialize_cdr(raw, msgtype)
 
 
+def _reader_messages(reader, path: str, topic_names):
+    """
+    ``(topic, timestamp_ns, raw bytes)`` of ``topic_names`` from a rosbags ``Reader`` (rosbag2
+    or rosbag1), in time order; its errors, and damaged rows, as :class:`BagReadError`.
+    """
+    wanted = set(topic_names)
+    connections = [c for c in reader.connections if c.topic in wanted]
+    if not connections:  # rosbags reads every connection for an empty list
+        return
+    messages = reader.messages(connections=connections)
+    while True:
+        try:
+            connection, timestamp, raw = next(messages)
+        except StopIteration:
+            return
+        except Exception as err:  # noqa: BLE001 - rosbags raises several types for damage
+            raise BagReadError(f'{path}: {type(err).__name__}: {err}') from err
+        if not (isinstance(timestamp, int) and isinstance(raw, bytes)):  # a damaged row
+            raise BagReadError(
+                f'{path}: damaged message on {connection.topic}: timestamp '
+                f'{type(timestamp).__name__}, data {type(raw).__name__}'
+            )
+        yield connection.topic, timestamp, raw
+
+
 class _RosbagsSource(_CdrSource):
     """A bag folder read with ``rosbags.rosbag2.Reader``."""
 
@@ -77,21 +102,7 @@ class _RosbagsSource(_CdrSource):
 
     def messages(self, topic_names):
         """``(topic, timestamp_ns, raw CDR bytes)`` in bag time order."""
-        connections = [c for c in self._reader.connections if c.topic in set(topic_names)]
-        messages = self._reader.messages(connections=connections)
-        while True:
-            try:
-                connection, timestamp, raw = next(messages)
-            except StopIteration:
-                return
-            except Exception as err:  # rosbags raises several types for damaged storage
-                raise BagReadError(f'{self.path}: {type(err).__name__}: {err}') from err
-            if not (isinstance(timestamp, int) and isinstance(raw, bytes)):  # a damaged row
-                raise BagReadError(
-                    f'{self.path}: damaged message on {connection.topic}: timestamp '
-                    f'{type(timestamp).__name__}, data {type(raw).__name__}'
-                )
-            yield connection.topic, timestamp, raw
+        return _reader_messages(self._reader, self.path, topic_names)
 
     def close(self) -> None:
         self._reader.close()
@@ -597,19 +608,7 @@ class _Ros1Source(_Ros1Messages):
 
     def messages(self, topic_names):
         """``(topic, timestamp_ns, raw ROS 1 bytes)`` in time order."""
-        wanted = set(topic_names)
-        connections = [c for c in self._reader.connections if c.topic in wanted]
-        if not connections:
-            return
-        messages = self._reader.messages(connections=connections)
-        while True:
-            try:
-                connection, timestamp, raw = next(messages)
-            except StopIteration:
-                return
-            except Exception as err:  # noqa: BLE001 - rosbags raises several types
-                raise BagReadError(f'{self.path}: {type(err).__name__}: {err}') from err
-            yield connection.topic, timestamp, raw
+        return _reader_messages(self._reader, self.path, topic_names)
 
     def close(self) -> None:
         self._reader.close()
