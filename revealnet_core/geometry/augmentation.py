@@ -84,20 +84,34 @@ def world_matrix(M_vox: np.ndarray, grid: Grid) -> np.ndarray:
     return A
 
 
+def augment_cameras(
+    K: np.ndarray, T_world_cam: np.ndarray, width: int, A: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """
+    Move ``(V, 3, 3)`` intrinsics and ``(V, 4, 4)`` camera-to-world poses into the augmented
+    world ``p' = A p``.
+
+    Returns:
+        ``(K', T', mirrored)``; when ``mirrored`` (``A`` is a reflection) the cameras are
+        mirrored too and their images of ``width`` pixels must be flipped left-right.
+    """
+    T = np.einsum('ij,vjk->vik', A, T_world_cam)
+    K = np.array(K, dtype=np.float32)
+    mirrored = bool(np.linalg.det(A[:3, :3]) < 0)
+    if mirrored:
+        T = T @ np.diag([-1.0, 1.0, 1.0, 1.0])
+        K[:, 0, 2] = (width - 1) - K[:, 0, 2]
+    return K, T, mirrored
+
+
 def augment_keyframes(keyframes: Keyframes, A: np.ndarray) -> Keyframes:
     """Move keyframe poses into the augmented world ``p' = A p`` (mirroring them if needed)."""
-    T = np.einsum('ij,vjk->vik', A, keyframes.T_world_cam)
-    images, depths, K = keyframes.images, keyframes.depths_m, keyframes.K.copy()
-    if np.linalg.det(A[:3, :3]) < 0:
-        C = np.diag([-1.0, 1.0, 1.0, 1.0])
-        T = T @ C
+    images, depths = keyframes.images, keyframes.depths_m
+    K, T, mirrored = augment_cameras(keyframes.K, keyframes.T_world_cam, images.shape[2], A)
+    if mirrored:
         images = images[:, :, ::-1]
         depths = depths[:, :, ::-1]
-        W = images.shape[2]
-        K[:, 0, 2] = (W - 1) - K[:, 0, 2]
-    return Keyframes(
-        np.ascontiguousarray(images), np.ascontiguousarray(depths), K.astype(np.float32), T
-    )
+    return Keyframes(np.ascontiguousarray(images), np.ascontiguousarray(depths), K, T)
 
 
 def unaugment_array(array: np.ndarray, flip_x: bool, quarter_turns: int) -> np.ndarray:

@@ -51,16 +51,22 @@ def nms_3d(
     order = torch.argsort(scores, descending=True, stable=True)
     if order.numel() == 0:
         return order
-    iou = box_iou(boxes[order], boxes[order])
-    suppressed = torch.zeros(order.numel(), dtype=torch.bool, device=boxes.device)
+    # One kept box against the boxes still in the running at a time: O(kept x N) work instead
+    # of the full N x N IoU matrix (2000 RPN proposals of which at most 128 are kept).
+    sorted_boxes = boxes[order].detach().cpu()
+    volumes = box_volume(sorted_boxes)
+    remaining = torch.arange(order.numel())
     keep = []
-    iou_cpu = (iou > iou_threshold).cpu()
-    suppressed = suppressed.cpu()
-    for i in range(order.numel()):
-        if suppressed[i]:
-            continue
-        keep.append(i)
+    while remaining.numel():
+        i = remaining[0]
+        keep.append(int(i))
         if max_keep is not None and len(keep) >= max_keep:
             break
-        suppressed |= iou_cpu[i]
+        rest = remaining[1:]
+        lo = torch.maximum(sorted_boxes[i, :3], sorted_boxes[rest, :3])
+        hi = torch.minimum(sorted_boxes[i, 3:], sorted_boxes[rest, 3:])
+        inter = (hi - lo).clamp(min=0).prod(dim=-1)
+        union = volumes[i] + volumes[rest] - inter
+        iou = torch.where(union > 0, inter / union.clamp(min=1e-12), torch.zeros_like(inter))
+        remaining = rest[iou <= iou_threshold]
     return order[torch.tensor(keep, dtype=torch.long, device=boxes.device)]

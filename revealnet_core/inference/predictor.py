@@ -18,7 +18,12 @@ import numpy as np
 import torch
 
 from revealnet_core.fusion.surface import observed_surface
-from revealnet_core.geometry.augmentation import AUGMENTATION_COUNTS, AUGMENTATIONS
+from revealnet_core.geometry.augmentation import (
+    AUGMENTATION_COUNTS,
+    AUGMENTATIONS,
+    augment_cameras,
+    world_matrix,
+)
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.inference.tta import (
     augment_scene,
@@ -181,8 +186,9 @@ class RevealNetPredictor:
             keyframes = self._select_views(keyframes, tsdf_vox, known, grid)
         else:
             keyframes = None
+        views = _ViewCache(keyframes, self.model, self.device, self.compute_dtype)
         passes = [
-            self._detect_pass(x_np, grid, keyframes, flip_x, quarter_turns)
+            self._detect_pass(x_np, grid, views, flip_x, quarter_turns)
             for flip_x, quarter_turns in AUGMENTATIONS[: self.config.augmentations]
         ]
         if len(passes) > 1:
@@ -199,21 +205,15 @@ class RevealNetPredictor:
         self,
         x_np: np.ndarray,
         grid: Grid,
-        keyframes: Keyframes | None,
+        views: '_ViewCache',
         flip_x: bool,
         quarter_turns: int,
     ) -> PassDetections:
         """Detections on one augmented copy of the scene, mapped back to its voxels."""
-        from revealnet_core.model.color import ColorViews
-
-        scene = augment_scene(x_np, grid, keyframes, flip_x, quarter_turns)
-        views = None
-        if scene.keyframes is not None:
-            views = ColorViews.from_keyframes(
-                scene.keyframes, scene.grid.origin_m, scene.grid.voxel_size_m, self.device
-            )
+        scene = augment_scene(x_np, grid, None, flip_x, quarter_turns)
+        pass_views = views.augmented(world_matrix(scene.M_vox, grid), scene.grid)
         x = torch.from_numpy(scene.input)[None].to(self.device)
-        det = self.model.detect(x, views, self.config.detection, self.compute_dtype)
+        det = self.model.detect(x, pass_views, self.config.detection, self.compute_dtype)
         # The 'no completion' ablation has no probabilities: its masks are certain.
         probs = det.mask_probs or [m.float() for m in det.masks]
         return pass_to_scene(
@@ -264,6 +264,49 @@ class RevealNetPredictor:
             return []
         crop = volume.extract(grid)
         return self.predict(crop.tsdf_vox, crop.known, crop.grid, keyframes)
+
+
+class _ViewCache:
+    """
+    The colour keyframes of one completion as network tensors, shared by its passes.
+
+    A test-time augmentation pass moves the cameras (:func:`augment_cameras`); only a mirrored
+    pass also flips the images, so the image tensors and the 2D encoder's features are built once
+    per orientation (plain, mirrored) instead of once per pass.
+    """
+
+    def __init__(self, keyframes: Keyframes | None, model, device, compute_dtype):
+        self.keyframes = keyframes
+        self.model = model
+        self.device = device
+        self.compute_dtype = compute_dtype
+        self._oriented: dict[bool, tuple] = {}
+
+    def augmented(self, A: np.ndarray, grid: Grid) -> 'ColorViews | None':
+        """The views of the augmented world ``p' = A p`` on ``grid`` (None without keyframes)."""
+        from revealnet_core.model.color import ColorViews
+
+        kf = self.keyframes
+        if kf is None:
+            return None
+        K, T, mirrored = augment_cameras(kf.K, kf.T_world_cam, kf.images.shape[2], A)
+        if mirrored not in self._oriented:
+            base = ColorViews.from_keyframes(kf, grid.origin_m, grid.voxel_size_m, self.device)
+            images, depths = base.images, base.depths_m
+            if mirrored:
+                images, depths = images.flip(3), depths.flip(2)
+            features = self.model.encode_images(images, self.compute_dtype)
+            self._oriented[mirrored] = (images, depths, features)
+        images, depths, features = self._oriented[mirrored]
+        return ColorViews(
+            images=images,
+            depths_m=depths,
+            K=torch.from_numpy(K).to(self.device),
+            T_world_cam=torch.from_numpy(T).double().to(self.device),
+            origin_m=tuple(float(v) for v in grid.origin_m),
+            voxel_size_m=float(grid.voxel_size_m),
+            image_features=features,
+        )
 
 
 def untrained_predictor(

@@ -28,7 +28,9 @@ class ColorViews:
 
     images: (V, 3, H, W) float32 RGB in [0, 1]; depths_m: (V, H, W) float32, 0 = invalid;
     K: (V, 3, 3) float32 at (H, W); T_world_cam: (V, 4, 4) float64 camera-to-world;
-    origin_m: world corner of input voxel (0, 0, 0); voxel_size_m: metres.
+    origin_m: world corner of input voxel (0, 0, 0); voxel_size_m: metres;
+    image_features: the 2D encoder's (V, C, H / 4, W / 4) fp32 output of ``images`` when
+    already computed (test-time augmentation passes share it), else None.
     """
 
     images: torch.Tensor
@@ -37,6 +39,7 @@ class ColorViews:
     T_world_cam: torch.Tensor
     origin_m: tuple[float, float, float]
     voxel_size_m: float
+    image_features: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.images.shape[0])

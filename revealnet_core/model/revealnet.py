@@ -113,10 +113,11 @@ class RevealNet(nn.Module):
                 candidates = surface_candidates(
                     x[0, 0], x[0, 1] > 0.5, self.config.surface_band_vox
                 )
-                with autocast(compute_dtype, x.device):
-                    feat2d = self.color_encoder(views.images.to(x.device))
+                feat2d = views.image_features
+                if feat2d is None:
+                    feat2d = self.encode_images(views.images.to(x.device), compute_dtype)
                 color = back_project(
-                    feat2d.float(), views, candidates, self.config.depth_tolerance_vox
+                    feat2d, views, candidates, self.config.depth_tolerance_vox
                 )[None]
             else:
                 color = x.new_zeros(1, C, *dims)
@@ -132,6 +133,15 @@ class RevealNet(nn.Module):
         with autocast(compute_dtype, x.device):
             feats = self.backbone(inputs.contiguous(memory_format=fmt), color)
         return {k: v.float().contiguous() for k, v in feats.items()}
+
+    def encode_images(
+        self, images: torch.Tensor, compute_dtype: torch.dtype = torch.float32
+    ) -> torch.Tensor:
+        """2D colour features ``(V, C, H / 4, W / 4)`` fp32 of ``(V, 3, H, W)`` images."""
+        if self.color_encoder is None:
+            raise ValueError('this model has no colour encoder (use_color is off)')
+        with autocast(compute_dtype, images.device):
+            return self.color_encoder(images).float()
 
     def _pool(self, feats: dict, boxes: torch.Tensor) -> torch.Tensor:
         """RoI features ``(N, C, 4, 4, 4)``: F3 for large boxes (any axis > 1.125 m), else F2."""

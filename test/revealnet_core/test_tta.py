@@ -75,6 +75,45 @@ def test_augment_scene_moves_keyframes_with_the_grid():
     assert augment_scene(x, grid, None, True, 1).keyframes is None
 
 
+def test_shared_pass_views_equal_per_pass_keyframes_and_encode_twice():
+    """The 8 passes share two image tensors and two encoder runs (plain, mirrored) and see the
+    same views as augmenting the keyframes pass by pass."""
+    import torch
+
+    from revealnet_core.geometry.augmentation import world_matrix
+    from revealnet_core.inference.predictor import _ViewCache
+    from revealnet_core.model.color import ColorViews
+
+    predictor = untrained_predictor()
+    model = predictor.model
+    grid = Grid((1.0, -2.0, 0.0), 0.05, (8, 6, 4))
+    x = np.zeros((2, 8, 6, 4), np.float32)
+    rng = np.random.default_rng(0)
+    K = np.array([[[60.0, 0, 30.0], [0, 60, 23.5], [0, 0, 1]]] * 2, np.float32)
+    T = np.stack([np.eye(4), np.eye(4)])
+    T[1, :3, 3] = (0.3, -0.1, 1.2)
+    kf = Keyframes(
+        rng.integers(0, 255, (2, 48, 64, 3), dtype=np.uint8),
+        rng.random((2, 48, 64)).astype(np.float32),
+        K,
+        T,
+    )
+    calls = []
+    encode = model.encode_images
+    model.encode_images = lambda images, dtype: calls.append(1) or encode(images, dtype)
+    cache = _ViewCache(kf, model, torch.device('cpu'), torch.float32)
+    for flip_x, quarter_turns in AUGMENTATIONS:
+        scene = augment_scene(x, grid, kf, flip_x, quarter_turns)
+        shared = cache.augmented(world_matrix(scene.M_vox, grid), scene.grid)
+        ref = ColorViews.from_keyframes(scene.keyframes, scene.grid.origin_m, 0.05)
+        for name in ('images', 'depths_m', 'K', 'T_world_cam'):
+            torch.testing.assert_close(getattr(shared, name), getattr(ref, name), rtol=0, atol=0)
+        assert shared.origin_m == ref.origin_m
+        torch.testing.assert_close(shared.image_features, encode(ref.images, torch.float32))
+    assert len(calls) == 2
+    assert _ViewCache(None, model, 'cpu', torch.float32).augmented(np.eye(4), grid) is None
+
+
 def _pass(boxes, scores, classes, probs=None, offsets=None):
     boxes = np.asarray(boxes, np.float64).reshape(-1, 6)
     n = boxes.shape[0]
