@@ -19,9 +19,9 @@ import torch
 
 from revealnet_core.fusion.surface import observed_surface
 from revealnet_core.geometry.augmentation import (
+    augment_cameras,
     AUGMENTATION_COUNTS,
     AUGMENTATIONS,
-    augment_cameras,
     world_matrix,
 )
 from revealnet_core.geometry.grid import Grid
@@ -31,6 +31,7 @@ from revealnet_core.inference.tta import (
     pass_to_scene,
     PassDetections,
 )
+from revealnet_core.model.color import ColorViews
 from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.network_input import network_input
 from revealnet_core.model.precision import PRECISIONS, resolve_precision, to_memory_format
@@ -282,10 +283,8 @@ class _ViewCache:
         self.compute_dtype = compute_dtype
         self._oriented: dict[bool, tuple] = {}
 
-    def augmented(self, A: np.ndarray, grid: Grid) -> 'ColorViews | None':
+    def augmented(self, A: np.ndarray, grid: Grid) -> ColorViews | None:
         """The views of the augmented world ``p' = A p`` on ``grid`` (None without keyframes)."""
-        from revealnet_core.model.color import ColorViews
-
         kf = self.keyframes
         if kf is None:
             return None

@@ -116,9 +116,9 @@ class RevealNet(nn.Module):
                 feat2d = views.image_features
                 if feat2d is None:
                     feat2d = self.encode_images(views.images.to(x.device), compute_dtype)
-                color = back_project(
-                    feat2d, views, candidates, self.config.depth_tolerance_vox
-                )[None]
+                color = back_project(feat2d, views, candidates, self.config.depth_tolerance_vox)[
+                    None
+                ]
             else:
                 color = x.new_zeros(1, C, *dims)
             color = F.pad(color, (0, pad[2], 0, pad[1], 0, pad[0]))
