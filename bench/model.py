@@ -9,8 +9,12 @@ the forward pass (backbone, RPN, classification, completion of up to 20 objects 
 predictor's post-processing ``InferenceConfig().detection``, every score kept; random weights;
 one pass, no test-time augmentation) and the peak memory (process RSS on CPU, allocator peak on
 CUDA), in fp32 and in bf16 (``revealnet_core.model.precision``: autocast + channels_last_3d; on
-CPUs without native bf16 it is emulated and slow). Every case runs in a fresh process so peaks do
-not mix. The last line is the bf16 / fp32 forward speed-up of ``lite`` at 124 x 136 on the CPU.
+CPUs without native bf16 it is emulated and slow). Then, per precision, one ``lite`` training
+step (forward, backward, Adam) on a default-size training crop with 5 views, and the backbone on
+two same-shape passes as one batch of 2 against two batches of 1 (is batching test-time
+augmentation passes worth it?). Every case runs in a fresh process so peaks do not mix. The last
+lines are the bf16 / fp32 speed-ups of the training step and of the ``lite`` forward at
+124 x 136 on the CPU.
 
     .venv/bin/python bench/model.py [--device cpu|cuda|auto] [--threads 2] [--precisions fp32]
 """
@@ -30,8 +34,11 @@ HEIGHT_VOX = 48
 VOXEL_M = 0.0469
 
 
-def make_scene(footprint, seed=0):
-    """``(tsdf_vox (X, Y, Z) float32, known (X, Y, Z) bool)`` of a furnished box room."""
+def make_scene(footprint, seed=0, with_boxes=False):
+    """
+    ``(tsdf_vox (X, Y, Z) float32, known (X, Y, Z) bool)`` of a furnished box room, and with
+    ``with_boxes`` its furniture's ``(N, 6)`` voxel boxes.
+    """
     from scipy import ndimage
 
     X, Y = footprint
@@ -40,15 +47,20 @@ def make_scene(footprint, seed=0):
     solid = np.zeros((X, Y, Z), bool)
     solid[:, :, :2] = True  # floor
     solid[:2], solid[-2:], solid[:, :2], solid[:, -2:] = True, True, True, True  # walls
-    n_objects = int(X * Y / 900)
+    n_objects = max(2, int(X * Y / 900))
+    boxes = []
     for _ in range(n_objects):
         size = rng.integers([8, 8, 8], [40, 30, 24])
+        size = np.minimum(size, [X - 8, Y - 8, Z - 4])
         lo = rng.integers([3, 3, 2], [max(4, X - size[0] - 3), max(4, Y - size[1] - 3), 3])
         solid[lo[0] : lo[0] + size[0], lo[1] : lo[1] + size[1], lo[2] : lo[2] + size[2]] = True
+        boxes.append(np.concatenate([lo, lo + size]).astype(np.float32))
     outside = ndimage.distance_transform_edt(~solid)
     inside = ndimage.distance_transform_edt(solid)
     tsdf = np.where(solid, -inside + 0.5, outside - 0.5).astype(np.float32)
     known = inside <= 3.0
+    if with_boxes:
+        return np.clip(tsdf, -3, 3), known, np.stack(boxes)
     return np.clip(tsdf, -3, 3), known
 
 
@@ -167,6 +179,112 @@ def run_case(config_name, footprint, device, threads, precision, queue):
     queue.put(result)
 
 
+def run_train_case(config_name, device, threads, precision, queue, steps=4):
+    """Seconds per training step (forward, backward, Adam) on a default-size training crop."""
+    import torch
+
+    from revealnet_core.data.crops import CropConfig
+    from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
+    from revealnet_core.model.color import ColorViews
+    from revealnet_core.model.config import get_config
+    from revealnet_core.model.network_input import network_input
+    from revealnet_core.model.precision import resolve_precision, to_memory_format
+    from revealnet_core.model.revealnet import build_model, Targets
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    size = CropConfig().size_vox
+    tsdf, known, boxes = make_scene(size[:2], seed=1, with_boxes=True)
+    tsdf, known = tsdf[:, :, : size[2]], known[:, :, : size[2]]
+    complete = np.zeros((len(boxes), *tsdf.shape), bool)
+    for k, b in enumerate(boxes.astype(int)):
+        complete[k, b[0] : b[3], b[1] : b[4], b[2] : b[5]] = True
+    dtype = resolve_precision(precision, device)
+    model = build_model(get_config(config_name), DEFAULT_ANCHORS_VOX).to(device).train()
+    model = to_memory_format(model, dtype)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+    x = torch.from_numpy(network_input(tsdf, known))[None].to(device)
+    kf = render_views(tsdf, known, CropConfig().max_views)
+    views = ColorViews.from_keyframes(kf, (0.0, 0.0, 0.0), VOXEL_M, device)
+    targets = Targets(
+        torch.from_numpy(boxes), torch.arange(len(boxes)) % 8, torch.from_numpy(complete)
+    )
+    times = []
+    for step in range(steps + 1):  # the first step warms up
+        _sync(device)
+        t0 = time.perf_counter()
+        out = model(x, views, targets, torch.Generator().manual_seed(step), compute_dtype=dtype)
+        optimizer.zero_grad(set_to_none=True)
+        out['total'].backward()
+        optimizer.step()
+        _sync(device)
+        times.append(time.perf_counter() - t0)
+    queue.put(
+        {
+            'config': config_name,
+            'precision': precision,
+            'crop': 'x'.join(str(n) for n in size),
+            'train_step_s': float(np.median(times[1:])),
+            'loss': float(out['total'].detach()),
+            'peak_mb': _peak_mb(device),
+        }
+    )
+
+
+def run_batch_case(device, threads, precision, queue, footprint=(124, 136)):
+    """The backbone on two same-shape passes: one batch of 2 against two batches of 1."""
+    import torch
+
+    from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
+    from revealnet_core.model.config import get_config
+    from revealnet_core.model.network_input import network_input
+    from revealnet_core.model.precision import (
+        autocast,
+        memory_format,
+        resolve_precision,
+        to_memory_format,
+    )
+    from revealnet_core.model.revealnet import build_model
+
+    torch.set_num_threads(threads)
+    dtype = resolve_precision(precision, device)
+    model = to_memory_format(build_model(get_config('lite'), DEFAULT_ANCHORS_VOX), dtype)
+    model = model.to(device).eval()
+    tsdf, known = make_scene(footprint)
+    x = torch.from_numpy(network_input(tsdf, known))[None].to(device)
+    x = x.contiguous(memory_format=memory_format(dtype))
+    color = torch.zeros(1, model.config.color_feature_channels, *x.shape[2:], device=device)
+    color = color.contiguous(memory_format=memory_format(dtype))
+    result = {'precision': precision, 'scene': f'{footprint[0]}x{footprint[1]}x{HEIGHT_VOX}'}
+    with torch.no_grad(), autocast(dtype, device):
+        for name, inputs in (('sequential', [(x, color), (x, color)]), ('batched', None)):
+            best = float('inf')
+            for _ in range(2):
+                _sync(device)
+                t0 = time.perf_counter()
+                if inputs is None:
+                    model.backbone(torch.cat([x, x]), torch.cat([color, color]))
+                else:
+                    for xi, ci in inputs:
+                        model.backbone(xi, ci)
+                _sync(device)
+                best = min(best, time.perf_counter() - t0)
+            result[f'{name}_s'] = best
+    queue.put(result)
+
+
+def _run(ctx, target, args):
+    """``target(*args, queue)`` in a fresh process; its result or None."""
+    q = ctx.Queue()
+    proc = ctx.Process(target=target, args=(*args, q))
+    proc.start()
+    proc.join()
+    if proc.exitcode != 0 or q.empty():
+        print(f'{target.__name__}{args}: failed (exit code {proc.exitcode})')
+        return None
+    return q.get()
+
+
 def estimated_mb(config_name, footprint) -> float:
     """Rough peak of the paper-style dense full-resolution tensors (colour volume + F5 stage)."""
     from revealnet_core.model.config import get_config
@@ -188,6 +306,7 @@ def main(argv=None) -> int:
         default=None,
         help='skip cases whose estimated peak exceeds this (default: 60%% of RAM)',
     )
+    parser.add_argument('--no-train', action='store_true', help='skip the training step')
     args = parser.parse_args(argv)
     import torch
 
@@ -213,21 +332,40 @@ def main(argv=None) -> int:
                         f'takes minutes with {args.threads} threads (run it on a GPU)'
                     )
                     continue
-                q = ctx.Queue()
-                proc = ctx.Process(
-                    target=run_case, args=(name, fp, device, args.threads, precision, q)
-                )
-                proc.start()
-                proc.join()
-                if proc.exitcode != 0 or q.empty():
-                    print(f'{name} {fp} on {device}: failed (exit code {proc.exitcode})')
+                row = _run(ctx, run_case, (name, fp, device, args.threads, precision))
+                if row is None:
                     continue
-                row = q.get()
                 row['device'] = device
                 rows.append(row)
                 print(_format_row(row), flush=True)
+    train_rows, batch_rows = [], []
+    for device in devices:
+        for precision in args.precisions:
+            if not args.no_train:
+                row = _run(ctx, run_train_case, ('lite', device, args.threads, precision))
+                if row is not None:
+                    row['device'] = device
+                    train_rows.append(row)
+                    print(
+                        f'{device:6s} {precision:5s} lite train step on a {row["crop"]} crop: '
+                        f'{row["train_step_s"]:.2f}s (peak {row["peak_mb"]:.0f} MB)',
+                        flush=True,
+                    )
+            row = _run(ctx, run_batch_case, (device, args.threads, precision))
+            if row is not None:
+                row['device'] = device
+                batch_rows.append(row)
+                print(
+                    f'{device:6s} {precision:5s} lite backbone, two {row["scene"]} passes: '
+                    f'sequential {row["sequential_s"]:.2f}s, one batch of 2 '
+                    f'{row["batched_s"]:.2f}s',
+                    flush=True,
+                )
     print()
     print(_table(rows))
+    step = {r['precision']: r['train_step_s'] for r in train_rows if r['device'] == 'cpu'}
+    if 'fp32' in step and 'bf16' in step:
+        print(f'bf16_vs_fp32_train_step_speedup: {step["fp32"] / step["bf16"]:.2f}')
     forward = {
         r['precision']: r['forward_s']
         for r in rows

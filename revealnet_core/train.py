@@ -7,6 +7,9 @@ crops (seeded by ``(seed, rank, step)``) and gradients are averaged. Crops are s
 DataLoader worker, so the CPU is never idle waiting for data. Randomness depends only on
 ``(seed, rank, step)``, so ``resume`` continues exactly where a checkpoint left off.
 
+``TrainConfig.precision`` bf16 runs the convolutions and linear layers under autocast (weights,
+optimizer state, losses and checkpoints stay fp32, so fp32 and bf16 runs resume each other).
+
 Outputs in ``out_dir``: ``last.pt`` (every ``checkpoint_every_s`` and at exit, SIGINT / SIGTERM
 included), ``best.pt`` (lowest validation loss, with ``--val``), ``log.csv`` and ``losses.png``.
 
@@ -29,6 +32,7 @@ import numpy as np
 import torch
 
 from revealnet_core.model.config import ModelConfig
+from revealnet_core.model.precision import resolve_precision, to_memory_format
 from revealnet_core.training.callbacks import (
     Callback,
     CheckpointCallback,
@@ -319,30 +323,42 @@ def _step_seed(seed: int, rank: int, step: int) -> int:
     return (seed * 1_000_003 + rank * 7919 + step) % (2**62)
 
 
-def validation_loss(model, batches: list[dict], device) -> float:
-    """Mean total loss over fixed validation crops."""
+def validation_loss(
+    model, batches: list[dict], device, compute_dtype: torch.dtype = torch.float32
+) -> float:
+    """Mean total loss over fixed validation crops (the network in ``compute_dtype``)."""
     net = getattr(model, 'module', model)
     totals = []
     with torch.no_grad():
         for i, batch in enumerate(batches):
             x, views, targets = batch_inputs(batch, device)
-            out = net(x, views, targets, generator=torch.Generator().manual_seed(i))
+            generator = torch.Generator().manual_seed(i)
+            out = net(x, views, targets, generator=generator, compute_dtype=compute_dtype)
             totals.append(float(out['total']))
     return float(np.mean(totals)) if totals else float('nan')
 
 
 def train_step(
-    net, optimizer, scheduler, batch: dict, seed: int, device, grad_clip: float
+    net,
+    optimizer,
+    scheduler,
+    batch: dict,
+    seed: int,
+    device,
+    grad_clip: float,
+    compute_dtype: torch.dtype = torch.float32,
 ) -> dict[str, float]:
     """
     One optimisation step on one crop (a :func:`crop_to_tensors` dict): forward with the losses
-    (torch and the network's samplers seeded by ``seed``), backward, clipping of the gradients
+    (torch and the network's samplers seeded by ``seed``; convolutions and linear layers in
+    ``compute_dtype``, the fp32 weights get fp32 gradients), backward, clipping of the gradients
     to a global L2 norm of ``grad_clip`` (<= 0: none), optimizer step, scheduler step. Returns
     the network's losses as floats (``'total'`` and its terms).
     """
     torch.manual_seed(seed)
     x, views, targets = batch_inputs(batch, device)
-    out = net(x, views, targets, generator=torch.Generator().manual_seed(seed))
+    generator = torch.Generator().manual_seed(seed)
+    out = net(x, views, targets, generator=generator, compute_dtype=compute_dtype)
     optimizer.zero_grad(set_to_none=True)
     out['total'].backward()
     if grad_clip > 0:
@@ -484,7 +500,8 @@ def train(
         model_config, train_config, paths, last_path, resume, anchors_path
     )
     model_config = model.config
-    model.to(device)
+    compute_dtype = resolve_precision(train_config.precision, device)
+    model = to_memory_format(model.to(device), compute_dtype)
     saved = saved or {}
     optimizer = build_optimizer(model, train_config, model_config, saved.get('optimizer'))
     restart_lr = train_config.lr if resume else None
@@ -502,7 +519,9 @@ def train(
         'lr': train_config.learning_rate(model_config),
     }
     saver = _Saver(out_dir, model, anchors, optimizer, scheduler, train_dict)
-    evaluate = (lambda: validation_loss(net, val_batches, device)) if val_batches else None
+    evaluate = (
+        (lambda: validation_loss(net, val_batches, device, compute_dtype)) if val_batches else None
+    )
     run_callbacks = build_callbacks(
         saver, train_config, evaluate, state.step, rank, resume, progress
     )
@@ -510,7 +529,16 @@ def train(
 
     def step_fn(step_id: int, batch: dict) -> tuple[dict[str, float], float]:
         seed = _step_seed(train_config.seed, rank, step_id)
-        losses = train_step(net, optimizer, scheduler, batch, seed, device, train_config.grad_clip)
+        losses = train_step(
+            net,
+            optimizer,
+            scheduler,
+            batch,
+            seed,
+            device,
+            train_config.grad_clip,
+            compute_dtype,
+        )
         return losses, scheduler.get_last_lr()[0]
 
     with SignalStop(enabled=rank == 0 or world == 1) as stop:

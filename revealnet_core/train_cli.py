@@ -12,6 +12,7 @@ CONFIG_OPTIONS = {
     'val_every': 'val_every',
     'workers': 'num_workers',
     'seed': 'seed',
+    'precision': 'precision',
 }
 
 
@@ -83,6 +84,13 @@ def add_arguments(parser) -> None:
         help=f'DataLoader workers for crops (default {d.num_workers})',
     )
     parser.add_argument('--seed', type=int, default=None, help=f'random seed (default {d.seed})')
+    parser.add_argument(
+        '--precision',
+        default=None,
+        choices=('auto', 'fp32', 'bf16'),
+        help='bf16: convolutions in bfloat16 under autocast, fp32 master weights and losses '
+        f'(about 3x faster on CPUs with AMX); auto: bf16 where native (default {d.precision})',
+    )
     parser.add_argument(
         '--threads', type=int, default=None, help='CPU threads (default: all cores)'
     )

@@ -160,12 +160,15 @@ class RevealNet(nn.Module):
         views: ColorViews | None,
         targets: Targets,
         generator: torch.Generator | None = None,
+        compute_dtype: torch.dtype = torch.float32,
     ) -> dict[str, torch.Tensor]:
         """
         Training losses of one crop.
 
         Returns ``{'objectness', 'box', 'class', 'completion', 'proxy', 'total'}`` scalars
         (disabled parts give 0) plus ``'num_completion'`` (boxes that trained the completion).
+        ``compute_dtype`` bf16 runs the convolutions and linear layers under autocast (the
+        weights stay fp32, so do anchor matching, sampling, box encoding and the losses).
         """
         cfg = self.config
         dims = tuple(x.shape[2:])
@@ -176,10 +179,12 @@ class RevealNet(nn.Module):
             raise ValueError(
                 f'targets.complete must be ({gt.shape[0]}, {dims}), got {tuple(complete.shape)}'
             )
-        feats = self.features(x, views)
+        feats = self.features(x, views, compute_dtype)
         out = {}
         # RPN.
-        anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
+        with autocast(compute_dtype, x.device):
+            anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
+        logits, deltas = logits.float(), deltas.float()
         labels, match = match_anchors(anchors, gt, cfg.rpn_positive_iou, cfg.rpn_negative_iou)
         idx = sample_labels(labels, cfg.rpn_batch_size, 0.5, generator)
         out['objectness'] = L.objectness_loss(logits[idx], labels[idx])
@@ -205,7 +210,9 @@ class RevealNet(nn.Module):
         sel = sample_labels(
             positive.long(), cfg.cls_batch_size, cfg.cls_positive_fraction, generator
         )
-        cls_logits, cls_deltas = self.box_head(self._pool(feats, rois[sel]))
+        with autocast(compute_dtype, x.device):
+            cls_logits, cls_deltas = self.box_head(self._pool(feats, rois[sel]))
+        cls_logits, cls_deltas = cls_logits.float(), cls_deltas.float()
         cls_labels = torch.where(
             positive[sel],
             gt_cls[roi_gt[sel]] if gt.shape[0] else roi_gt[sel],
@@ -230,7 +237,9 @@ class RevealNet(nn.Module):
             prop_order = good[torch.randperm(good.numel(), generator=generator).to(x.device)]
             boxes = torch.cat([gt[gt_order], proposals[prop_order]])[: cfg.completion_max_boxes]
             which = torch.cat([gt_order, prop_gt[prop_order]])[: cfg.completion_max_boxes]
-            preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
+            with autocast(compute_dtype, x.device):
+                preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
+            preds = [(p.float(), lo) for p, lo in preds]
             targets_c = [
                 complete[
                     g,

@@ -88,3 +88,48 @@ def test_memory_format_only_touches_3d_convolutions():
             assert param.is_contiguous(memory_format=torch.channels_last_3d)
     with autocast(torch.float32):
         assert not torch.is_autocast_enabled('cpu')
+
+
+def test_bf16_training_losses_and_gradients_follow_fp32():
+    """
+    One training forward / backward of the shipped network in bf16: the losses and the fp32
+    weights' gradients. Without colour views the colour stream's input is all zeros, its
+    instance norms divide ~0 by ~0 and its gradients are noise in either precision, so the
+    gradients compared are those of the rest of the network.
+    """
+    from revealnet_core.inference import RevealNetPredictor
+    from revealnet_core.model.revealnet import Targets
+
+    model = RevealNetPredictor().model.train()
+    x = _scene()
+    complete = torch.zeros((2, *x.shape[2:]), dtype=torch.bool)
+    complete[0, 10:22, 8:20, 2:14] = True
+    complete[1, 26:34, 20:30, 2:10] = True
+    targets = Targets(
+        torch.tensor([[10.0, 8, 2, 22, 20, 14], [26, 20, 2, 34, 30, 10]]),
+        torch.tensor([1, 4]),
+        complete,
+    )
+    grads, losses = {}, {}
+    for dtype in (torch.float32, torch.bfloat16):
+        to_memory_format(model, dtype)
+        model.zero_grad(set_to_none=True)
+        out = model(x, None, targets, torch.Generator().manual_seed(3), compute_dtype=dtype)
+        out['total'].backward()
+        assert all(out[k].dtype == torch.float32 for k in ('total', 'completion', 'proxy'))
+        losses[dtype] = {k: float(v.detach()) for k, v in out.items()}
+        grads[dtype] = torch.cat(
+            [
+                p.grad.flatten()
+                for name, p in model.named_parameters()
+                if p.grad is not None and '.color.' not in name
+            ]
+        )
+        assert all(p.dtype == torch.float32 for p in model.parameters())
+    for name in ('objectness', 'class', 'completion', 'proxy', 'total'):
+        ref = losses[torch.float32][name]
+        assert losses[torch.bfloat16][name] == pytest.approx(ref, rel=0.02, abs=1e-3), name
+    assert losses[torch.bfloat16]['num_completion'] == losses[torch.float32]['num_completion']
+    a, b = grads[torch.float32], grads[torch.bfloat16]
+    assert a.shape == b.shape and torch.nn.functional.cosine_similarity(a, b, dim=0) > 0.99
+    assert not torch.is_autocast_enabled('cpu')

@@ -43,8 +43,10 @@ def data_dir(tmp_path_factory):
     return str(root)
 
 
-def _train(data_dir, out, steps, resume=False):
-    config = TrainConfig(steps=steps, num_workers=0, log_every=1, checkpoint_every_s=1e9)
+def _train(data_dir, out, steps, resume=False, precision='fp32'):
+    config = TrainConfig(
+        steps=steps, num_workers=0, log_every=1, checkpoint_every_s=1e9, precision=precision
+    )
     return train(
         get_config('lite'),
         config,
@@ -81,6 +83,32 @@ def test_resume_continues_exactly(data_dir, tmp_path):
     assert steps == [1, 2, 3, 4]
     assert os.path.getsize(tmp_path / 'b' / 'losses.png') > 1000
     assert 'optimizer' in b and b['train_config']['optimizer'] == 'adam'
+
+
+@pytest.mark.slow
+def test_bf16_training_follows_fp32_and_resumes_either_way(data_dir, tmp_path):
+    """bf16 steps on the same crops as fp32 give close losses; checkpoints stay fp32, so an fp32
+    run resumes in bf16 and a bf16 run in fp32."""
+    _train(data_dir, tmp_path / 'fp32', 2)
+    _train(data_dir, tmp_path / 'bf16', 2, precision='bf16')
+
+    def totals(run):
+        with open(tmp_path / run / 'log.csv') as f:
+            return [float(r['total']) for r in csv.DictReader(f)]
+
+    # Step 1 is the same crop from the same weights; step 2 follows slightly different updates.
+    assert totals('bf16') == pytest.approx(totals('fp32'), rel=0.03)
+    _train(data_dir, tmp_path / 'fp32', 3, resume=True, precision='bf16')
+    _train(data_dir, tmp_path / 'bf16', 3, resume=True, precision='fp32')
+    for run, precision in (('fp32', 'bf16'), ('bf16', 'fp32')):
+        state = load_checkpoint(str(tmp_path / run / 'last.pt'))
+        assert state['step'] == 3 and state['train_config']['precision'] == precision
+        assert all(
+            v.dtype == torch.float32 for v in state['model'].values() if v.is_floating_point()
+        )
+        assert len(totals(run)) == 3 and all(np.isfinite(totals(run)))
+    with pytest.raises(ValueError, match='precision must be one of'):
+        _train(data_dir, tmp_path / 'bad', 1, precision='fp16')
 
 
 @pytest.mark.slow
