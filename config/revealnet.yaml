@@ -144,6 +144,15 @@
       # this IoU are fused into one object (used with augmentations > 1). Range [0.01, 1].
       # Live (ros2 param set applies it).
       cluster_iou: 0.4
+      # Peak memory budget of the network on one scene in MiB (estimated from its voxels);
+      # a larger scene runs on overlapping windows of the floor plan whose objects are
+      # merged (none cut at a seam, none doubled). Range [64, 1e+07]. Live (ros2 param set
+      # applies it).
+      max_network_mb: 2048.0
+      # Overlap of neighbouring windows in metres (used when a scene exceeds
+      # max_network_mb): at least the largest object extent, so every object lies whole in
+      # some window. Range [0.1, 100]. Live (ros2 param set applies it).
+      window_overlap_m: 2.5
       # Detections scoring below this are dropped. A score is the class probability (times
       # the mean occupancy probability of the completed shape with mask_scoring; averaged
       # over the passes with augmentations > 1). Range [0, 1]. Live (ros2 param set applies

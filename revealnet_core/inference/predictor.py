@@ -12,6 +12,7 @@ the scene and the detections are fused (:mod:`revealnet_core.inference.tta`).
 """
 
 from dataclasses import dataclass
+import math
 import os
 
 import numpy as np
@@ -30,6 +31,13 @@ from revealnet_core.inference.tta import (
     fuse_passes,
     pass_to_scene,
     PassDetections,
+)
+from revealnet_core.inference.windows import (
+    max_pass_voxels,
+    merge_windows,
+    plan_windows,
+    Window,
+    WindowObjects,
 )
 from revealnet_core.model.color import ColorViews
 from revealnet_core.model.detection_config import DetectionConfig
@@ -89,6 +97,23 @@ class InferenceConfig:
         'this IoU are fused into one object (used with augmentations > 1).',
         low=0.01,
         high=1.0,
+        live=True,
+    )
+    max_network_mb: float = setting(
+        2048.0,
+        'Peak memory budget of the network on one scene in MiB (estimated from its voxels); a '
+        'larger scene runs on overlapping windows of the floor plan whose objects are merged '
+        '(none cut at a seam, none doubled).',
+        low=64.0,
+        high=1e7,
+        live=True,
+    )
+    window_overlap_m: float = setting(
+        2.5,
+        'Overlap of neighbouring windows in metres (used when a scene exceeds max_network_mb): '
+        'at least the largest object extent, so every object lies whole in some window.',
+        low=0.1,
+        high=100.0,
         live=True,
     )
     detection: DetectionConfig = group(DetectionConfig, prefix='')
@@ -170,10 +195,20 @@ class RevealNetPredictor:
 
         Returns:
             objects by decreasing score, ids 0..K-1.
+
+        A scene whose estimated network peak exceeds ``max_network_mb`` runs on overlapping
+        windows whose objects are merged (:mod:`revealnet_core.inference.windows`); a budget
+        too small for windows wider than twice ``window_overlap_m`` is a ValueError.
         """
-        x_np = network_input(tsdf_vox, known)
-        if tuple(grid.dims) != x_np.shape[1:]:
-            raise ValueError(f'grid dims {tuple(grid.dims)} do not match arrays {x_np.shape[1:]}')
+        tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
+        known = np.asarray(known, dtype=bool)
+        if tsdf_vox.ndim != 3 or tsdf_vox.shape != known.shape:
+            raise ValueError(
+                f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf_vox.shape} '
+                f'and {known.shape}'
+            )
+        if tuple(grid.dims) != tsdf_vox.shape:
+            raise ValueError(f'grid dims {tuple(grid.dims)} do not match arrays {tsdf_vox.shape}')
         model_vs = self.model.config.voxel_size_m
         if abs(grid.voxel_size_m - model_vs) > 0.01 * model_vs:
             raise ValueError(
@@ -181,8 +216,39 @@ class RevealNetPredictor:
             )
         if min(grid.dims) == 0:
             return []
-        known = np.asarray(known, dtype=bool)
-        tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
+        windows = self.windows(grid)
+        if len(windows) == 1:
+            return self._predict_window(tsdf_vox, known, grid, keyframes)
+        found = []
+        for window in windows:
+            lo, hi = window.lo, window.hi
+            sl = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
+            sub = Grid(
+                tuple(np.asarray(grid.origin_m, np.float64) + lo * grid.voxel_size_m),
+                grid.voxel_size_m,
+                tuple(int(n) for n in hi - lo),
+            )
+            objects = self._predict_window(tsdf_vox[sl], known[sl], sub, keyframes)
+            found.append(WindowObjects(window, objects))
+        merged = merge_windows(found, grid.origin_m, grid.voxel_size_m, grid.dims)
+        return merged[: self.config.detection.max_objects]
+
+    def windows(self, grid: Grid) -> list[Window]:
+        """
+        The windows (scene voxels) the network runs on for a scene on ``grid``: one
+        unless the estimated peak exceeds ``max_network_mb`` (:mod:`.windows`).
+        """
+        cfg = self.model.config
+        channels = (cfg.color_feature_channels if cfg.use_color else 0, cfg.f5_channels)
+        max_voxels = max_pass_voxels(self.config.max_network_mb, *channels)
+        overlap = int(math.ceil(self.config.window_overlap_m / grid.voxel_size_m))
+        return plan_windows(grid.dims, max_voxels, overlap)
+
+    def _predict_window(
+        self, tsdf_vox: np.ndarray, known: np.ndarray, grid: Grid, keyframes: Keyframes | None
+    ) -> list[CompletedObject]:
+        """:meth:`predict` on one network input (the whole scene or one window)."""
+        x_np = network_input(tsdf_vox, known)
         if keyframes is not None and len(keyframes) > 0 and self.model.config.use_color:
             keyframes = self._select_views(keyframes, tsdf_vox, known, grid)
         else:

@@ -194,6 +194,8 @@ def test_inference_settings_are_described():
         'max_views',
         'augmentations',
         'cluster_iou',
+        'max_network_mb',
+        'window_overlap_m',
     }
     assert {f.name for f, _ in settings_of(DetectionConfig)} == {
         'score_threshold',
