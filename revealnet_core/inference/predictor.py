@@ -69,11 +69,11 @@ class InferenceConfig:
     )
     device: str = setting('cpu', "Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...")
     precision: str = setting(
-        'fp32',
-        'Numeric precision of the network: fp32, bf16 (convolutions in bfloat16, '
-        'post-processing in fp32; about 3x faster on CPUs with AMX, mAP within about 2 '
-        'points of fp32), or auto = bf16 where the device has native bf16 (AVX512-BF16 / '
-        'AMX CPUs, bf16 CUDA devices), else fp32.',
+        'auto',
+        'Numeric precision of the network: auto = bf16 where the device has native bf16 '
+        '(AVX512-BF16 / AMX CPUs, bf16 CUDA devices), else fp32; bf16 (the colour encoder and '
+        'backbone in bfloat16, heads and post-processing in fp32; about 3x faster on CPUs with '
+        'AMX, test mAPs within 0.7 points of fp32); fp32.',
         choices=PRECISIONS,
     )
     max_views: int = setting(

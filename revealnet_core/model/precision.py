@@ -3,10 +3,12 @@ Numeric precision of the network: fp32, or bf16 on hardware that runs it fast.
 
 ``auto`` means bf16 where the device has native bf16 matrix units (a CPU whose oneDNN build
 reports bf16 support, i.e. AVX512-BF16 or AMX; a CUDA device with bf16), fp32 elsewhere. In bf16
-the convolutions and linear layers run under ``torch.autocast`` with ``channels_last_3d``
-tensors; everything numerically sensitive stays fp32: box decoding, NMS, the scatter and index
-operations of the colour back-projection and RoI pooling, the sigmoid and its 0.5 occupancy
-threshold, and the losses (the outputs of each autocast region are cast back to fp32).
+the 2D colour encoder and the 3D backbone (most of the network's arithmetic) run under
+``torch.autocast`` with ``channels_last_3d`` tensors and their outputs are cast back to fp32;
+the rest stays fp32: the RPN, classification and completion heads (in bf16 they moved the
+test split's mAPs by up to 2 points), box decoding, NMS, the scatter and index operations of the
+colour back-projection and RoI pooling, the sigmoid and its 0.5 occupancy threshold, the
+losses, and the weights and their gradients in training.
 """
 
 import contextlib

@@ -167,8 +167,9 @@ class RevealNet(nn.Module):
 
         Returns ``{'objectness', 'box', 'class', 'completion', 'proxy', 'total'}`` scalars
         (disabled parts give 0) plus ``'num_completion'`` (boxes that trained the completion).
-        ``compute_dtype`` bf16 runs the convolutions and linear layers under autocast (the
-        weights stay fp32, so do anchor matching, sampling, box encoding and the losses).
+        ``compute_dtype`` bf16 runs the colour encoder and the backbone under autocast
+        (:meth:`features`); the heads, anchor matching, sampling, box encoding and the losses
+        stay fp32, as in :meth:`detect`, and so do the weights.
         """
         cfg = self.config
         dims = tuple(x.shape[2:])
@@ -182,9 +183,7 @@ class RevealNet(nn.Module):
         feats = self.features(x, views, compute_dtype)
         out = {}
         # RPN.
-        with autocast(compute_dtype, x.device):
-            anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
-        logits, deltas = logits.float(), deltas.float()
+        anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
         labels, match = match_anchors(anchors, gt, cfg.rpn_positive_iou, cfg.rpn_negative_iou)
         idx = sample_labels(labels, cfg.rpn_batch_size, 0.5, generator)
         out['objectness'] = L.objectness_loss(logits[idx], labels[idx])
@@ -210,9 +209,7 @@ class RevealNet(nn.Module):
         sel = sample_labels(
             positive.long(), cfg.cls_batch_size, cfg.cls_positive_fraction, generator
         )
-        with autocast(compute_dtype, x.device):
-            cls_logits, cls_deltas = self.box_head(self._pool(feats, rois[sel]))
-        cls_logits, cls_deltas = cls_logits.float(), cls_deltas.float()
+        cls_logits, cls_deltas = self.box_head(self._pool(feats, rois[sel]))
         cls_labels = torch.where(
             positive[sel],
             gt_cls[roi_gt[sel]] if gt.shape[0] else roi_gt[sel],
@@ -237,9 +234,7 @@ class RevealNet(nn.Module):
             prop_order = good[torch.randperm(good.numel(), generator=generator).to(x.device)]
             boxes = torch.cat([gt[gt_order], proposals[prop_order]])[: cfg.completion_max_boxes]
             which = torch.cat([gt_order, prop_gt[prop_order]])[: cfg.completion_max_boxes]
-            with autocast(compute_dtype, x.device):
-                preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
-            preds = [(p.float(), lo) for p, lo in preds]
+            preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
             targets_c = [
                 complete[
                     g,
@@ -294,15 +289,15 @@ class RevealNet(nn.Module):
         stay those of the first pass): the first crop, from a regressed box, can cut off part of
         the object.
 
-        ``compute_dtype`` bf16 runs the convolutions and linear layers in bf16
-        (:mod:`revealnet_core.model.precision`); decoding, NMS and thresholds stay fp32.
+        ``compute_dtype`` bf16 runs the colour encoder and the backbone in bf16
+        (:meth:`features`, :mod:`revealnet_core.model.precision`); the heads, decoding, NMS and
+        thresholds stay fp32 (with the heads in bf16 too, the test split's mAPs moved by up to
+        2 points).
         """
         cfg = self.config
         dims = tuple(x.shape[2:])
         feats = self.features(x, views, compute_dtype)
-        with autocast(compute_dtype, x.device):
-            anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
-        logits, deltas = logits.float(), deltas.float()
+        anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])
         proposals, _ = select_proposals(
             anchors,
             logits,
@@ -312,10 +307,7 @@ class RevealNet(nn.Module):
             cfg.rpn_post_nms_test,
             cfg.rpn_nms_iou,
         )
-        pooled = self._pool(feats, proposals)
-        with autocast(compute_dtype, x.device):
-            cls_logits, cls_deltas = self.box_head(pooled)
-        cls_logits, cls_deltas = cls_logits.float(), cls_deltas.float()
+        cls_logits, cls_deltas = self.box_head(self._pool(feats, proposals))
         probs = torch.softmax(cls_logits, dim=1)[:, : cfg.num_classes]
         scores, classes = probs.max(dim=1) if probs.shape[0] else (probs[:, 0], probs[:, 0].long())
         refined = decode_deltas(cls_deltas[torch.arange(classes.numel()), classes], proposals)
@@ -337,7 +329,7 @@ class RevealNet(nn.Module):
         masks, offsets, probs = [], [], []
         if self.completion_head is not None and cfg.use_completion:
             masks, offsets, probs, maskness = self._complete(
-                feats['f5'], refined, classes, dims, config.mask_scoring, compute_dtype
+                feats['f5'], refined, classes, dims, config.mask_scoring
             )
             if config.mask_scoring and masks:
                 scores = scores * torch.stack(maskness).to(scores.dtype)
@@ -350,9 +342,7 @@ class RevealNet(nn.Module):
             if config.mask_box_weight > 0 and masks:
                 refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
                 if config.recomplete:
-                    masks, offsets, probs, _ = self._complete(
-                        feats['f5'], refined, classes, dims, compute_dtype=compute_dtype
-                    )
+                    masks, offsets, probs, _ = self._complete(feats['f5'], refined, classes, dims)
                     refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
@@ -372,17 +362,14 @@ class RevealNet(nn.Module):
         classes: torch.Tensor,
         dims,
         confidences: bool = False,
-        compute_dtype: torch.dtype = torch.float32,
     ) -> tuple[list, list, list, list]:
         """
         Masks (probability > 0.5), crop offsets, probabilities and, if asked, mean mask
-        probabilities (the head's convolutions in ``compute_dtype``, the sigmoid in fp32).
+        probabilities.
         """
         masks, offsets, probs, maskness = [], [], [], []
-        with autocast(compute_dtype, f5.device):
-            outputs = self.completion_head(f5, boxes, classes, dims)
-        for logit, lo in outputs:
-            prob = torch.sigmoid(logit.float())
+        for logit, lo in self.completion_head(f5, boxes, classes, dims):
+            prob = torch.sigmoid(logit)
             masks.append(prob > 0.5)
             offsets.append(lo)
             probs.append(prob)

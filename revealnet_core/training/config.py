@@ -40,9 +40,10 @@ class TrainConfig:
     # Replaces the model configuration's completion_iou_loss_weight (new or resumed run); None
     # keeps it. Stored in the checkpoint's configuration like every model field.
     completion_iou_loss_weight: float | None = None
-    # Compute precision: 'fp32', 'bf16' (convolutions and linear layers under autocast in
-    # channels_last_3d, fp32 master weights, optimizer and losses) or 'auto' (bf16 where the
-    # device runs it natively). Checkpoints are fp32 either way, so a run may change it on resume.
+    # Compute precision: 'fp32', 'bf16' (the colour encoder and backbone under autocast in
+    # channels_last_3d; heads, fp32 master weights, optimizer and losses in fp32) or 'auto'
+    # (bf16 where the device runs it natively). Checkpoints are fp32 either way, so a run may
+    # change it on resume. fp32 by default: the shipped weights were trained in fp32.
     precision: str = 'fp32'
 
     def optimizer_name(self, model_config: ModelConfig) -> str:
