@@ -128,11 +128,13 @@
       weights_path: ''
       # Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...
       device: 'cpu'
-      # Numeric precision of the network: auto = bf16 where the device has native bf16
-      # (AVX512-BF16 / AMX CPUs, bf16 CUDA devices), else fp32; bf16 (the colour encoder
-      # and backbone in bfloat16, heads and post-processing in fp32; about 3x faster on
-      # CPUs with AMX, test mAPs within 0.7 points of fp32); fp32.
-      precision: 'auto'
+      # Numeric precision of the network: fp32; bf16 (the colour encoder, backbone and
+      # completion head in bfloat16, the RPN, box head and post-processing in fp32; test
+      # mAPs within 0.7 points of fp32; on AMX CPUs 2.2x faster when a scene is completed
+      # again with the same shapes, but slower the first time, as oneDNN compiles kernels
+      # for every new shape); auto = bf16 where the device has native bf16 (AVX512-BF16 /
+      # AMX CPUs, bf16 CUDA devices), else fp32.
+      precision: 'fp32'
       # Most colour keyframes whose image features are back-projected into the scene per
       # completion (chosen to cover the observed surface); more views cost time and memory.
       # Range [1, 1000]. Live (ros2 param set applies it).

@@ -3,12 +3,17 @@ Numeric precision of the network: fp32, or bf16 on hardware that runs it fast.
 
 ``auto`` means bf16 where the device has native bf16 matrix units (a CPU whose oneDNN build
 reports bf16 support, i.e. AVX512-BF16 or AMX; a CUDA device with bf16), fp32 elsewhere. In bf16
-the 2D colour encoder and the 3D backbone (most of the network's arithmetic) run under
-``torch.autocast`` with ``channels_last_3d`` tensors and their outputs are cast back to fp32;
-the rest stays fp32: the RPN, classification and completion heads (in bf16 they moved the
-test split's mAPs by up to 2 points), box decoding, NMS, the scatter and index operations of the
-colour back-projection and RoI pooling, the sigmoid and its 0.5 occupancy threshold, the
-losses, and the weights and their gradients in training.
+the 2D colour encoder, the 3D backbone and the completion head (nearly all of the network's
+arithmetic) run under ``torch.autocast`` with ``channels_last_3d`` tensors and their outputs are
+cast back to fp32; the rest stays fp32: the RPN and the classification head (with every part in
+bf16 the test split's detection mAP moved by 2 points), box decoding, NMS, the scatter and index
+operations of the colour back-projection and RoI pooling, the sigmoid and its 0.5 occupancy
+threshold, the losses, and the weights and their gradients in training.
+
+On a CPU, oneDNN compiles a bf16 (AMX) kernel for every new input shape: a 9^3 convolution of a
+30^3 crop takes about 115 ms the first time and 10 ms after (fp32: 76 ms every time). bf16 pays
+off where shapes repeat (the same scene completed again, a GPU); the completion head's crops
+change with every detection.
 """
 
 import contextlib

@@ -167,9 +167,10 @@ class RevealNet(nn.Module):
 
         Returns ``{'objectness', 'box', 'class', 'completion', 'proxy', 'total'}`` scalars
         (disabled parts give 0) plus ``'num_completion'`` (boxes that trained the completion).
-        ``compute_dtype`` bf16 runs the colour encoder and the backbone under autocast
-        (:meth:`features`); the heads, anchor matching, sampling, box encoding and the losses
-        stay fp32, as in :meth:`detect`, and so do the weights.
+        ``compute_dtype`` bf16 runs the colour encoder, the backbone (:meth:`features`) and the
+        completion head under autocast; the RPN, the classification head, anchor matching,
+        sampling, box encoding and the losses stay fp32, as in :meth:`detect`, and so do the
+        weights.
         """
         cfg = self.config
         dims = tuple(x.shape[2:])
@@ -234,7 +235,9 @@ class RevealNet(nn.Module):
             prop_order = good[torch.randperm(good.numel(), generator=generator).to(x.device)]
             boxes = torch.cat([gt[gt_order], proposals[prop_order]])[: cfg.completion_max_boxes]
             which = torch.cat([gt_order, prop_gt[prop_order]])[: cfg.completion_max_boxes]
-            preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
+            with autocast(compute_dtype, x.device):
+                preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
+            preds = [(p.float(), lo) for p, lo in preds]
             targets_c = [
                 complete[
                     g,
@@ -289,10 +292,9 @@ class RevealNet(nn.Module):
         stay those of the first pass): the first crop, from a regressed box, can cut off part of
         the object.
 
-        ``compute_dtype`` bf16 runs the colour encoder and the backbone in bf16
-        (:meth:`features`, :mod:`revealnet_core.model.precision`); the heads, decoding, NMS and
-        thresholds stay fp32 (with the heads in bf16 too, the test split's mAPs moved by up to
-        2 points).
+        ``compute_dtype`` bf16 runs the colour encoder, the backbone (:meth:`features`) and the
+        completion head in bf16 (:mod:`revealnet_core.model.precision`); the RPN, the
+        classification head, decoding, NMS and thresholds stay fp32.
         """
         cfg = self.config
         dims = tuple(x.shape[2:])
@@ -329,7 +331,7 @@ class RevealNet(nn.Module):
         masks, offsets, probs = [], [], []
         if self.completion_head is not None and cfg.use_completion:
             masks, offsets, probs, maskness = self._complete(
-                feats['f5'], refined, classes, dims, config.mask_scoring
+                feats['f5'], refined, classes, dims, config.mask_scoring, compute_dtype
             )
             if config.mask_scoring and masks:
                 scores = scores * torch.stack(maskness).to(scores.dtype)
@@ -342,7 +344,9 @@ class RevealNet(nn.Module):
             if config.mask_box_weight > 0 and masks:
                 refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
                 if config.recomplete:
-                    masks, offsets, probs, _ = self._complete(feats['f5'], refined, classes, dims)
+                    masks, offsets, probs, _ = self._complete(
+                        feats['f5'], refined, classes, dims, compute_dtype=compute_dtype
+                    )
                     refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
         else:
             # 'No completion' ablation: the object is its observed surface inside the box.
@@ -362,14 +366,17 @@ class RevealNet(nn.Module):
         classes: torch.Tensor,
         dims,
         confidences: bool = False,
+        compute_dtype: torch.dtype = torch.float32,
     ) -> tuple[list, list, list, list]:
         """
         Masks (probability > 0.5), crop offsets, probabilities and, if asked, mean mask
-        probabilities.
+        probabilities (the head's convolutions in ``compute_dtype``, the sigmoid in fp32).
         """
         masks, offsets, probs, maskness = [], [], [], []
-        for logit, lo in self.completion_head(f5, boxes, classes, dims):
-            prob = torch.sigmoid(logit)
+        with autocast(compute_dtype, f5.device):
+            outputs = self.completion_head(f5, boxes, classes, dims)
+        for logit, lo in outputs:
+            prob = torch.sigmoid(logit.float())
             masks.append(prob > 0.5)
             offsets.append(lo)
             probs.append(prob)
