@@ -1,15 +1,17 @@
 """
 ``revealnet generate``: write a split of synthetic scenes, in parallel and resumable.
 
-Scenes already present in ``OUT/<split>/`` are skipped; each file is written to a temporary name
-and renamed, so an interrupted run leaves no partial scene. The output of a seed does not depend
-on the number of workers.
+Scenes already present in ``OUT/<split>/`` are skipped (whatever ``--realism`` made them: give
+each preset its own ``--out``); each file is written to a temporary name and renamed, so an
+interrupted run leaves no partial scene. The output of a seed does not depend on the number of
+workers.
 """
 
 import os
 
 
 def add_arguments(parser) -> None:
+    from revealnet_core.data.synthetic.realism import PRESET_NAMES
     from revealnet_core.data.synthetic.scene import SceneConfig
 
     scene = SceneConfig()
@@ -31,6 +33,14 @@ def add_arguments(parser) -> None:
         default=None,
         help='complete masks with solid interiors '
         f'(default: {"on" if scene.filled_gt else "off"})',
+    )
+    parser.add_argument(
+        '--realism',
+        choices=PRESET_NAMES,
+        default='clean',
+        help='sensor and pose errors: clean (none), realistic (SLAM pose drift, structured-light '
+        'depth artefacts, colour artefacts, more furniture sub-types and clutter) or drift (pose '
+        'error only) (default: clean)',
     )
 
 
@@ -106,6 +116,7 @@ def generate_split(
 
 
 def run(args) -> int:
+    from revealnet_core.data.synthetic.realism import RealismConfig
     from revealnet_core.data.synthetic.scene import SceneConfig
     from revealnet_core.settings import with_values
 
@@ -113,7 +124,12 @@ def run(args) -> int:
         print(f'--scenes must be >= 0, got {args.scenes}')
         return 2
     try:
-        config = with_values(SceneConfig(), num_frames=args.frames, filled_gt=args.filled)
+        config = with_values(
+            SceneConfig(),
+            num_frames=args.frames,
+            filled_gt=args.filled,
+            realism=RealismConfig.preset(getattr(args, 'realism', None) or 'clean'),
+        )
     except ValueError as e:
         print(e)
         return 2

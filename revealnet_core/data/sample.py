@@ -24,6 +24,10 @@ key                         dtype, shape         meaning
 ``obj_observed_fraction``   float64 (N,)         observed share of the object's surface
 ``obj_complete``            bool (sum dx*dy*dz,) the complete masks, flattened and concatenated
 ``obj_observed``            bool (sum dx*dy*dz,) the observed masks, same layout
+``realism``                 str ()               optional: sensor / pose error preset of the
+                                                 scan (``RealismConfig.preset_name``); written
+                                                 only when not ``'clean'``, read as ``'clean'``
+                                                 when absent (so clean files are unchanged)
 ==========================  ===================  =============================================
 """
 
@@ -60,6 +64,8 @@ _KEYS = {
     'obj_complete': ('b', 1),
     'obj_observed': ('b', 1),
 }
+# Optional keys: key -> (dtype kind, ndim, value when absent).
+_OPTIONAL_KEYS = {'realism': ('U', 0, 'clean')}
 
 
 @dataclass
@@ -84,6 +90,7 @@ class SceneSample:
     known: np.ndarray  # (X, Y, Z) bool
     keyframes: Keyframes
     objects: list[ObjectAnnotation]
+    realism: str = 'clean'  # realism preset of the scan ('clean', 'realistic', 'drift', 'custom')
 
     def network_input(self) -> np.ndarray:
         """``(2, X, Y, Z)`` float32, the network input (``model.network_input``)."""
@@ -173,6 +180,8 @@ def save_sample(path, sample: SceneSample) -> None:
             [o.observed.reshape(-1) for o in objs] + [np.zeros(0, bool)]
         ).astype(bool),
     }
+    if sample.realism != 'clean':
+        arrays['realism'] = np.array(str(sample.realism))
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     tmp = os.path.join(directory, f'.{os.path.basename(path)}.{os.getpid()}.tmp')
@@ -197,7 +206,7 @@ def _field(data, path: str, key: str) -> np.ndarray:
         value = data[key]
     except Exception as exc:  # zlib / zip / format errors of a damaged member
         raise ValueError(f'{path}: key {key!r} cannot be read ({exc})') from exc
-    kind, ndim = _KEYS[key]
+    kind, ndim = _KEYS[key] if key in _KEYS else _OPTIONAL_KEYS[key][:2]
     ok_kind = {'i': 'iu', 'u': 'u', 'f': 'f', 'b': 'b', 'U': 'U'}[kind]
     if value.dtype.kind not in ok_kind or value.ndim != ndim:
         raise ValueError(
@@ -225,6 +234,8 @@ def load_sample(path) -> SceneSample:
         if not hasattr(data, 'files'):
             raise ValueError(f'{path}: holds a single array, not a scene sample')
         f = {key: _field(data, path, key) for key in _KEYS}
+        for key, (_, _, absent) in _OPTIONAL_KEYS.items():
+            f[key] = _field(data, path, key) if key in data.files else np.array(absent)
     version = int(f['format_version'])
     if version != FORMAT_VERSION:
         raise ValueError(
@@ -282,4 +293,5 @@ def load_sample(path) -> SceneSample:
         f['known'].astype(bool),
         keyframes,
         objects,
+        realism=str(f['realism']),
     )

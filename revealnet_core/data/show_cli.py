@@ -86,10 +86,22 @@ def render_overview(sample, out_path: str, max_points: int = MAX_POINTS) -> None
         a.set_zlim(lo[2], max(hi[2], lo[2] + 0.5))
         a.set_box_aspect((hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]))
         a.view_init(elev=55, azim=-60)
-    fig.suptitle(f'{sample.name}: {len(sample.objects)} objects, grid {grid.dims}')
+    fig.suptitle(
+        f'{sample.name}: {len(sample.objects)} objects, grid {grid.dims}, realism {sample.realism}'
+    )
     fig.tight_layout()
     fig.savefig(out_path, dpi=90)
     plt.close(fig)
+
+
+def summary(sample) -> str:
+    """Two lines about ``sample``: name, objects and grid; the sensor and pose errors it has."""
+    from revealnet_core.data.synthetic.realism import describe_realism
+
+    return (
+        f'{sample.name}: {len(sample.objects)} objects, grid {tuple(sample.grid.dims)}\n'
+        f'realism: {describe_realism(sample.realism)}'
+    )
 
 
 def run(args) -> int:
@@ -101,6 +113,7 @@ def run(args) -> int:
         print(f'error: {exc}')
         return 1
     max_points = MAX_POINTS if args.max_points is None else args.max_points
+    print(summary(sample))
     render_overview(sample, args.out, max_points)
     print(f'wrote {args.out}')
     return 0

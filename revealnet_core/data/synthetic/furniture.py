@@ -7,6 +7,12 @@ a wall gets the yaw that turns ``+y`` towards the wall). A model is a list of co
 cylinders, spheres), each a small closed triangle mesh, so occupancy and intersection tests are
 exact per part. Dimensions are drawn from real-world ranges; thin parts (legs, poles, frames) are
 3-6 cm wide.
+
+``KINDS`` are the sub-types of the clean generator; ``VARIETY_KINDS`` adds more (twin and curved
+monitors, clawfoot tubs, tapered / pedal / swing-lid bins, corner sofas and loveseats, armchairs
+and bar chairs, open cabinets and sideboards, cube and ladder shelves, more clutter, and small
+objects for table tops). They are drawn only with ``make_object(..., variety=True)``
+(``RoomConfig.shape_variety``), so the clean generator's draws are unchanged.
 """
 
 from dataclasses import dataclass, field
@@ -106,6 +112,19 @@ def cylinder(
     )
 
 
+def hull(points, role: int = ROLE_MAIN) -> Part:
+    """Convex hull of ``points`` ``(P, 3)`` (at least four, not coplanar) as a closed part."""
+    return _from_mesh(trimesh.convex.convex_hull(np.asarray(points, np.float64)), role)
+
+
+def cylinder_y(radius: float, y0: float, y1: float, xz=(0.0, 0.0), role: int = ROLE_MAIN) -> Part:
+    """Cylinder along the y axis from ``y0`` to ``y1`` around ``xz`` (a disc facing the front)."""
+    T = np.array([[1.0, 0, 0, xz[0]], [0, 0, -1, (y0 + y1) / 2], [0, 1, 0, xz[1]], [0, 0, 0, 1]])
+    return _from_mesh(
+        trimesh.creation.cylinder(radius=radius, height=y1 - y0, sections=16, transform=T), role
+    )
+
+
 def sphere(radius: float, center, role: int = ROLE_MAIN, scale_z: float = 1.0) -> Part:
     mesh = trimesh.creation.icosphere(subdivisions=1, radius=radius)
     v = np.asarray(mesh.vertices, np.float64) * (1.0, 1.0, scale_z) + np.asarray(center)
@@ -173,6 +192,8 @@ def _legs(
 def make_display(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
     """Monitors on a stand or on an arm (for desks) and TVs on a floor stand."""
     kind = kind or str(rng.choice(['display_stand', 'display_arm', 'display_floor']))
+    if kind in VARIETY_MAKERS:
+        return VARIETY_MAKERS[kind](rng)
     parts = []
     if kind == 'display_floor':
         width = rng.uniform(0.9, 1.4)
@@ -316,6 +337,8 @@ def make_table(rng: np.random.Generator, kind: str | None = None) -> ObjectModel
 
 def make_bathtub(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
     kind = kind or str(rng.choice(['bathtub_built_in', 'bathtub_freestanding', 'bathtub_oval']))
+    if kind in VARIETY_MAKERS:
+        return VARIETY_MAKERS[kind](rng)
     length, width = rng.uniform(1.4, 1.8), rng.uniform(0.7, 0.85)
     height = rng.uniform(0.5, 0.62)
     wall = rng.uniform(0.05, 0.1)
@@ -341,6 +364,8 @@ def make_bathtub(rng: np.random.Generator, kind: str | None = None) -> ObjectMod
 
 def make_trashbin(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
     kind = kind or str(rng.choice(['trashbin_round', 'trashbin_square', 'trashbin_lidded']))
+    if kind in VARIETY_MAKERS:
+        return VARIETY_MAKERS[kind](rng)
     height = rng.uniform(0.3, 0.7)
     wall = rng.uniform(0.01, 0.025)
     parts = []
@@ -363,6 +388,8 @@ def make_trashbin(rng: np.random.Generator, kind: str | None = None) -> ObjectMo
 
 def make_sofa(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
     kind = kind or str(rng.choice(['sofa_straight', 'sofa_l_shaped', 'sofa_armless']))
+    if kind in VARIETY_MAKERS:
+        return VARIETY_MAKERS[kind](rng)
     length = rng.uniform(1.4, 2.4)
     depth = rng.uniform(0.8, 1.0)
     seat_h = rng.uniform(0.38, 0.46)
@@ -404,6 +431,8 @@ def make_sofa(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
 
 def make_chair(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
     kind = kind or str(rng.choice(['chair_four_legs', 'chair_pedestal', 'chair_sled']))
+    if kind in VARIETY_MAKERS:
+        return VARIETY_MAKERS[kind](rng)
     seat_h = rng.uniform(0.42, 0.5)
     w, d = rng.uniform(0.4, 0.55), rng.uniform(0.4, 0.55)
     seat_t = rng.uniform(0.03, 0.08)
@@ -483,6 +512,8 @@ def make_chair(rng: np.random.Generator, kind: str | None = None) -> ObjectModel
 
 def make_cabinet(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
     kind = kind or str(rng.choice(['cabinet_doors', 'cabinet_drawers', 'cabinet_mixed']))
+    if kind in VARIETY_MAKERS:
+        return VARIETY_MAKERS[kind](rng)
     w = rng.uniform(0.4, 1.6)
     d = rng.uniform(0.35, 0.6)
     h = rng.uniform(0.5, 2.0) if kind == 'cabinet_doors' else rng.uniform(0.5, 1.2)
@@ -545,6 +576,8 @@ def make_cabinet(rng: np.random.Generator, kind: str | None = None) -> ObjectMod
 
 def make_bookshelf(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
     kind = kind or str(rng.choice(['bookshelf_open', 'bookshelf_closed']))
+    if kind in VARIETY_MAKERS:
+        return VARIETY_MAKERS[kind](rng)
     w = rng.uniform(0.6, 1.2)
     d = rng.uniform(0.25, 0.4)
     h = rng.uniform(0.8, 2.0)
@@ -586,6 +619,8 @@ def make_bookshelf(rng: np.random.Generator, kind: str | None = None) -> ObjectM
 def make_clutter(rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
     """Objects that are none of the eight classes: boxes, floor lamps, potted plants."""
     kind = kind or str(rng.choice(['clutter_box', 'clutter_lamp', 'clutter_plant']))
+    if kind in VARIETY_MAKERS:
+        return VARIETY_MAKERS[kind](rng)
     parts = []
     if kind == 'clutter_box':
         size = rng.uniform([0.2, 0.2, 0.15], [0.6, 0.5, 0.5])
@@ -605,6 +640,504 @@ def make_clutter(rng: np.random.Generator, kind: str | None = None) -> ObjectMod
         r = rng.uniform(0.2, 0.45)
         parts.append(sphere(r, (0, 0, pot_h + r * 0.9), scale_z=rng.uniform(0.8, 1.5)))
     return _recentre(ObjectModel(CLUTTER, kind, parts))
+
+
+# --- shape variety (drawn only with variety=True) -----------------------------------------------
+
+
+def _screen_stand(parts: list[Part], rng) -> tuple[float, float]:
+    """A desk stand (base, neck); returns the screen's bottom z and its back y."""
+    base_w, base_d = rng.uniform(0.2, 0.32), rng.uniform(0.15, 0.24)
+    parts.append(box((base_w, base_d, 0.015), (0, 0, 0.0075), ROLE_FRAME))
+    neck_h = rng.uniform(0.08, 0.18)
+    parts.append(
+        box((0.05, 0.03, neck_h + 0.1), (0, 0.03, 0.015 + (neck_h + 0.1) / 2), ROLE_FRAME)
+    )
+    return 0.015 + neck_h, 0.015
+
+
+def make_display_dual(rng: np.random.Generator) -> ObjectModel:
+    """Two monitors on one stand, angled towards the viewer."""
+    width = rng.uniform(0.45, 0.6)
+    screen_h = width * rng.uniform(0.55, 0.65)
+    thick = rng.uniform(0.02, 0.04)
+    parts: list[Part] = []
+    z0, back_y = _screen_stand(parts, rng)
+    parts.append(box((width * 1.2, 0.03, 0.04), (0, back_y + 0.01, z0 + screen_h / 2), ROLE_FRAME))
+    a = rng.uniform(0.1, 0.35)  # outer edges turned forward (-y)
+    for sx in (-1, 1):
+        direction = np.array([sx * np.cos(a), -np.sin(a)])
+        c = np.array([sx * 0.01, back_y - thick / 2]) + direction * width / 2
+        parts.append(
+            box((width, thick, screen_h), (c[0], c[1], z0 + screen_h / 2), yaw_rad=-sx * a)
+        )
+    return _recentre(ObjectModel(0, 'display_dual', parts))
+
+
+def make_display_curved(rng: np.random.Generator) -> ObjectModel:
+    """An ultrawide monitor curved about a vertical axis in front of it, on a stand."""
+    width = rng.uniform(0.7, 1.2)
+    screen_h = width * rng.uniform(0.33, 0.45)
+    thick = rng.uniform(0.02, 0.04)
+    radius = rng.uniform(1.0, 1.8)
+    parts: list[Part] = []
+    z0, back_y = _screen_stand(parts, rng)
+    n = 6
+    span = width / radius
+    seg = 2 * radius * np.sin(span / n / 2) + thick  # chord, overlapping the neighbours
+    for i in range(n):
+        th = -span / 2 + (i + 0.5) * span / n
+        x, y = radius * np.sin(th), back_y - thick / 2 - radius * (1 - np.cos(th))
+        parts.append(box((seg, thick, screen_h), (x, y, z0 + screen_h / 2), yaw_rad=-th))
+    return _recentre(ObjectModel(0, 'display_curved', parts))
+
+
+def make_bathtub_clawfoot(rng: np.random.Generator) -> ObjectModel:
+    """A freestanding oval tub raised on four feet."""
+    length, width = rng.uniform(1.4, 1.75), rng.uniform(0.7, 0.82)
+    z0 = rng.uniform(0.1, 0.18)
+    height = z0 + rng.uniform(0.5, 0.6)
+    wall = rng.uniform(0.04, 0.07)
+    parts = _ring(length / 2 - wall / 2, width / 2 - wall / 2, z0, height, wall, 16)
+    parts.append(box((length * 0.8, width * 0.75, 0.05), (0, 0, z0 + 0.025)))
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            c = (sx * length * 0.3, sy * width * 0.28)
+            parts.append(cylinder(0.035, 0.0, z0 + 0.03, c, ROLE_FRAME, sections=8))
+    return _recentre(ObjectModel(2, 'bathtub_clawfoot', parts))
+
+
+def _tapered_ring(
+    r0: float, r1: float, z0: float, z1: float, thickness: float, segments: int
+) -> list[Part]:
+    """Thin conical wall, radius ``r0`` at ``z0`` to ``r1`` at ``z1``, of convex segments."""
+    parts = []
+    da = thickness / min(r0, r1)  # overlap neighbours so the wall is closed
+    for i in range(segments):
+        a0 = 2 * np.pi * i / segments - da
+        a1 = 2 * np.pi * (i + 1) / segments + da
+        pts = [
+            (r + dr) * np.array([np.cos(a), np.sin(a), 0.0]) + (0.0, 0.0, z)
+            for r, z in ((r0, z0), (r1, z1))
+            for a in (a0, a1)
+            for dr in (-thickness / 2, thickness / 2)
+        ]
+        parts.append(hull(pts))
+    return parts
+
+
+def make_trashbin_tapered(rng: np.random.Generator) -> ObjectModel:
+    """A round bin wider at the top."""
+    height = rng.uniform(0.3, 0.65)
+    r1 = rng.uniform(0.13, 0.22)
+    r0 = r1 * rng.uniform(0.65, 0.85)
+    wall = rng.uniform(0.01, 0.02)
+    parts = _tapered_ring(r0, r1, 0.0, height, wall, 12)
+    parts.append(cylinder(r0, 0.0, 0.02, sections=12))
+    return _recentre(ObjectModel(3, 'trashbin_tapered', parts))
+
+
+def make_trashbin_pedal(rng: np.random.Generator) -> ObjectModel:
+    """A round pedal bin: closed body, lid, pedal at the front."""
+    height = rng.uniform(0.3, 0.55)
+    r = rng.uniform(0.12, 0.18)
+    parts = [cylinder(r, 0.0, height, sections=16)]
+    parts.append(cylinder(r + 0.005, height, height + 0.025, role=ROLE_FRAME, sections=16))
+    parts.append(box((0.1, 0.07, 0.02), (0, -r - 0.02, 0.03), ROLE_FRAME))
+    return _recentre(ObjectModel(3, 'trashbin_pedal', parts))
+
+
+def make_trashbin_swing(rng: np.random.Generator) -> ObjectModel:
+    """A tall square bin with a swing-lid hood tapering to the top."""
+    w, d = rng.uniform(0.25, 0.4), rng.uniform(0.22, 0.32)
+    height = rng.uniform(0.45, 0.65)
+    hood = rng.uniform(0.1, 0.18)
+    parts = [box((w, d, height), (0, 0, height / 2))]
+    taper = rng.uniform(0.6, 0.85)
+    pts = [
+        (sx * ww / 2, sy * dd / 2, z)
+        for z, ww, dd in ((height, w, d), (height + hood, w * taper, d * taper))
+        for sx in (-1, 1)
+        for sy in (-1, 1)
+    ]
+    parts.append(hull(pts, ROLE_FRAME))
+    flap_y = -d * (1 + taper) / 4 - 0.006  # in front of the hood's slanted face
+    parts.append(
+        box((w * taper * 0.7, 0.01, hood * 0.4), (0, flap_y, height + hood * 0.5), ROLE_DETAIL)
+    )
+    return _recentre(ObjectModel(3, 'trashbin_swing', parts))
+
+
+def make_sofa_corner(rng: np.random.Generator) -> ObjectModel:
+    """A corner sofa: two seat sections at right angles, backs along both outer sides."""
+    length = rng.uniform(1.8, 2.6)  # along x, back at +y
+    side = rng.uniform(1.4, 2.0)  # the section along y, from the back to the front
+    depth = rng.uniform(0.8, 0.95)
+    seat_h = rng.uniform(0.38, 0.46)
+    back_h = rng.uniform(0.7, 0.9)
+    back_t = rng.uniform(0.15, 0.22)
+    arm_w = rng.uniform(0.1, 0.22) if rng.random() < 0.7 else 0.0
+    arm_h = rng.uniform(0.5, 0.62)
+    sx = 1 if rng.random() < 0.5 else -1  # the corner's side
+    ext = side - depth  # the corner section in front of the main one
+    xc = sx * (length / 2 - depth / 2)
+    yc = -depth / 2 - ext / 2
+    parts = [
+        # Main section along x: base, back, the arm away from the corner, seat cushion.
+        box((length, depth, seat_h - 0.1), (0, 0, (seat_h - 0.1) / 2)),
+        box((length, back_t, back_h), (0, (depth - back_t) / 2, back_h / 2)),
+        box(
+            (length - arm_w - back_t, depth - back_t, 0.1),
+            (sx * (arm_w - back_t) / 2, -back_t / 2, seat_h - 0.05),
+            ROLE_DETAIL,
+        ),
+        # Corner section along y: base, back along the outer side, seat cushion.
+        box((depth, ext, seat_h - 0.1), (xc, yc, (seat_h - 0.1) / 2)),
+        box(
+            (back_t, ext + depth - back_t, back_h),
+            (sx * (length / 2 - back_t / 2), -(ext + back_t) / 2, back_h / 2),
+        ),
+        box(
+            (depth - back_t, ext - arm_w, 0.1),
+            (xc - sx * back_t / 2, -depth / 2 - (ext - arm_w) / 2, seat_h - 0.05),
+            ROLE_DETAIL,
+        ),
+    ]
+    if arm_w > 0:
+        parts.append(box((arm_w, depth, arm_h), (-sx * (length - arm_w) / 2, 0, arm_h / 2)))
+        parts.append(box((depth, arm_w, arm_h), (xc, -depth / 2 - ext + arm_w / 2, arm_h / 2)))
+    return _recentre(ObjectModel(4, 'sofa_corner', parts))
+
+
+def make_sofa_loveseat(rng: np.random.Generator) -> ObjectModel:
+    """A short two-seat sofa with thick arms and separate seat and back cushions."""
+    length = rng.uniform(1.1, 1.5)
+    depth = rng.uniform(0.75, 0.9)
+    seat_h = rng.uniform(0.4, 0.46)
+    back_h = rng.uniform(0.75, 0.9)
+    back_t = rng.uniform(0.12, 0.2)
+    arm_w = rng.uniform(0.15, 0.3)
+    arm_h = rng.uniform(0.55, 0.68)
+    z0 = rng.uniform(0.08, 0.15) if rng.random() < 0.6 else 0.0
+    parts = []
+    if z0 > 0:
+        parts += _legs(length / 2 - 0.05, depth / 2 - 0.05, z0, 0.04, rng)
+    base_top = seat_h - 0.12
+    parts.append(box((length, depth, base_top - z0), (0, 0, (z0 + base_top) / 2)))
+    parts.append(box((length, back_t, back_h - z0), (0, (depth - back_t) / 2, (z0 + back_h) / 2)))
+    for sx in (-1, 1):
+        parts.append(
+            box((arm_w, depth, arm_h - z0), (sx * (length - arm_w) / 2, 0, (z0 + arm_h) / 2))
+        )
+    inner = length - 2 * arm_w
+    cushion_d = depth - back_t
+    for i in (-1, 1):  # two seat cushions and two back cushions
+        x = i * inner / 4
+        parts.append(
+            box(
+                (inner / 2 - 0.01, cushion_d, 0.12), (x, -back_t / 2, base_top + 0.06), ROLE_DETAIL
+            )
+        )
+        parts.append(
+            box(
+                (inner / 2 - 0.01, 0.12, back_h - seat_h - 0.05),
+                (x, depth / 2 - back_t - 0.06, (seat_h + back_h - 0.05) / 2),
+                ROLE_DETAIL,
+            )
+        )
+    return _recentre(ObjectModel(4, 'sofa_loveseat', parts))
+
+
+def make_chair_armchair(rng: np.random.Generator) -> ObjectModel:
+    """An upholstered armchair: boxy base, thick back and arms, optional short legs."""
+    w, d = rng.uniform(0.7, 0.9), rng.uniform(0.75, 0.9)
+    seat_h = rng.uniform(0.4, 0.46)
+    back_h = rng.uniform(0.8, 1.0)
+    back_t = rng.uniform(0.14, 0.22)
+    arm_w = rng.uniform(0.1, 0.18)
+    arm_h = rng.uniform(0.55, 0.65)
+    z0 = rng.uniform(0.08, 0.15) if rng.random() < 0.5 else 0.0
+    parts = []
+    if z0 > 0:
+        parts += _legs(w / 2 - 0.04, d / 2 - 0.04, z0, 0.035, rng)
+    parts.append(box((w, d, seat_h - 0.1 - z0), (0, 0, z0 + (seat_h - 0.1 - z0) / 2)))
+    parts.append(
+        box((w - 2 * arm_w, d - back_t, 0.1), (0, -back_t / 2, seat_h - 0.05), ROLE_DETAIL)
+    )
+    parts.append(box((w, back_t, back_h - z0), (0, (d - back_t) / 2, (z0 + back_h) / 2)))
+    for sx in (-1, 1):
+        parts.append(box((arm_w, d, arm_h - z0), (sx * (w - arm_w) / 2, 0, (z0 + arm_h) / 2)))
+    return _recentre(ObjectModel(5, 'chair_armchair', parts))
+
+
+def make_chair_bar(rng: np.random.Generator) -> ObjectModel:
+    """A bar chair: high seat on four legs, a footrest frame and a low back."""
+    seat_h = rng.uniform(0.62, 0.8)
+    w = rng.uniform(0.36, 0.46)
+    seat_t = rng.uniform(0.03, 0.06)
+    leg = rng.uniform(0.025, 0.04)
+    back_h = rng.uniform(0.2, 0.35)
+    parts = [box((w, w, seat_t), (0, 0, seat_h - seat_t / 2))]
+    parts += _legs(w / 2, w / 2, seat_h - seat_t, leg, rng, round_legs=bool(rng.random() < 0.5))
+    z = rng.uniform(0.22, 0.35)
+    for sy in (-1, 1):
+        parts.append(box((w - 2 * leg, 0.02, 0.02), (0, sy * (w / 2 - leg / 2), z), ROLE_FRAME))
+    for sx in (-1, 1):
+        parts.append(box((0.02, w - 2 * leg, 0.02), (sx * (w / 2 - leg / 2), 0, z), ROLE_FRAME))
+    if rng.random() < 0.8:
+        parts.append(box((w, 0.03, back_h), (0, w / 2 - 0.015, seat_h + back_h / 2)))
+    return _recentre(ObjectModel(5, 'chair_bar', parts))
+
+
+def _carcass(parts: list[Part], w: float, d: float, z0: float, z1: float, t: float) -> None:
+    """Hollow cabinet body: sides, top, bottom and back panels, open at the front (-y)."""
+    for sx in (-1, 1):
+        parts.append(box((t, d, z1 - z0), (sx * (w - t) / 2, 0, (z0 + z1) / 2)))
+    for z in (z0 + t / 2, z1 - t / 2):
+        parts.append(box((w - 2 * t, d, t), (0, 0, z)))
+    parts.append(box((w - 2 * t, t, z1 - z0 - 2 * t), (0, (d - t) / 2, (z0 + z1) / 2)))
+
+
+def make_cabinet_open(rng: np.random.Generator) -> ObjectModel:
+    """A cabinet with a door swung open, showing its shelves and what stands on them."""
+    w = rng.uniform(0.45, 1.2)
+    d = rng.uniform(0.35, 0.6)
+    h = rng.uniform(0.6, 2.0)
+    t = rng.uniform(0.018, 0.025)
+    parts: list[Part] = []
+    _carcass(parts, w, d, 0.0, h, t)
+    n_shelves = int(np.clip(round(h / rng.uniform(0.3, 0.45)) - 1, 0, 4))
+    levels = np.linspace(0.0, h, n_shelves + 2)[1:-1]
+    for z in levels:
+        parts.append(box((w - 2 * t, d - t - 0.02, t), (0, -t / 2 - 0.01, z), ROLE_FRAME))
+    floors = np.concatenate([[t], levels + t / 2])
+    for z in floors:  # a few boxes and jars inside
+        if rng.random() < 0.6:
+            bw, bh = rng.uniform(0.08, min(0.3, w / 2)), rng.uniform(0.06, 0.2)
+            x = rng.uniform(-w / 2 + t + bw / 2, w / 2 - t - bw / 2)
+            parts.append(box((bw, d * 0.5, bh), (x, 0.0, z + bh / 2), ROLE_DETAIL))
+    n_doors = 1 if w < 0.6 else 2
+    dw = w / n_doors
+    front = -d / 2
+    for i in range(n_doors):
+        sx = -1 if i == 0 else 1  # hinge side
+        hinge = np.array([sx * w / 2, front])
+        opening = rng.uniform(np.radians(30), np.radians(110)) if i == 0 else 0.0
+        if i == 1 and rng.random() < 0.5:
+            opening = rng.uniform(np.radians(20), np.radians(100))
+        direction = np.array([-sx * np.cos(opening), -np.sin(opening)])  # hinge -> free edge
+        c = hinge + direction * dw / 2 - np.array([0.0, 0.01]) * np.cos(opening)
+        parts.append(
+            box(
+                (dw - 0.006, 0.02, h - 0.01),
+                (c[0], c[1], h / 2),
+                ROLE_DETAIL,
+                yaw_rad=float(sx * opening),
+            )
+        )
+    return _recentre(ObjectModel(6, 'cabinet_open', parts))
+
+
+def make_cabinet_sideboard(rng: np.random.Generator) -> ObjectModel:
+    """A long low cabinet on legs with two to four doors."""
+    w = rng.uniform(1.2, 2.0)
+    d = rng.uniform(0.38, 0.5)
+    legs = rng.uniform(0.1, 0.25)
+    h = legs + rng.uniform(0.45, 0.65)
+    parts = _legs(w / 2 - 0.04, d / 2 - 0.04, legs, rng.uniform(0.03, 0.05), rng)
+    parts.append(box((w, d - 0.02, h - legs), (0, 0.01, (legs + h) / 2)))
+    n = int(rng.integers(2, 5))
+    dw = w / n
+    for i in range(n):
+        xc = -w / 2 + (i + 0.5) * dw
+        parts.append(
+            box(
+                (dw - 0.012, 0.02, h - legs - 0.012),
+                (xc, -d / 2 + 0.01, (legs + h) / 2),
+                ROLE_DETAIL,
+            )
+        )
+        parts.append(
+            box(
+                (0.02, 0.025, 0.1),
+                (xc + 0.35 * dw * (1 if i % 2 == 0 else -1), -d / 2 - 0.0125, (legs + h) / 2),
+                ROLE_FRAME,
+            )
+        )
+    return _recentre(ObjectModel(6, 'cabinet_sideboard', parts))
+
+
+def make_bookshelf_cube(rng: np.random.Generator) -> ObjectModel:
+    """Cube storage: a grid of square compartments, some holding bins or books."""
+    c = rng.uniform(0.3, 0.38)
+    t = rng.uniform(0.015, 0.025)
+    cols = int(rng.integers(2, 5))
+    rows = int(rng.integers(1, 5))
+    rows = min(rows, int((2.0 - t) // (c + t)))
+    d = rng.uniform(0.3, 0.4)
+    w, h = cols * (c + t) + t, rows * (c + t) + t
+    parts = []
+    for i in range(cols + 1):
+        parts.append(box((t, d, h), (-w / 2 + t / 2 + i * (c + t), 0, h / 2), ROLE_FRAME))
+    for j in range(rows + 1):
+        parts.append(box((w - 2 * t, d, t), (0, 0, t / 2 + j * (c + t)), ROLE_FRAME))
+    for i in range(cols):
+        for j in range(rows):
+            x0, z0 = -w / 2 + t + i * (c + t), t + j * (c + t)
+            u = rng.random()
+            if u < 0.35:  # a fabric bin filling the cube
+                parts.append(
+                    box(
+                        (c - 0.02, d - 0.03, c - 0.03),
+                        (x0 + c / 2, 0.0, z0 + (c - 0.03) / 2),
+                        ROLE_DETAIL,
+                    )
+                )
+            elif u < 0.7:  # a row of books
+                x = x0
+                while x < x0 + c - 0.07:
+                    bw = rng.uniform(0.02, 0.05)
+                    bh = rng.uniform(0.5, 0.9) * c
+                    parts.append(
+                        box((bw, d * 0.8, bh), (x + bw / 2, 0.0, z0 + bh / 2), ROLE_DETAIL)
+                    )
+                    x += bw + rng.uniform(0.0, 0.02)
+    return _recentre(ObjectModel(7, 'bookshelf_cube', parts))
+
+
+def make_bookshelf_ladder(rng: np.random.Generator) -> ObjectModel:
+    """A ladder shelf leaning against the wall: slanted rails, shelves shallower to the top."""
+    w = rng.uniform(0.5, 0.9)
+    h = rng.uniform(1.4, 1.9)
+    d0 = rng.uniform(0.35, 0.48)  # depth at the floor
+    rail_w, rail_t = rng.uniform(0.03, 0.05), rng.uniform(0.03, 0.045)
+    back = d0 / 2
+
+    def front_y(z):  # the rails' front edge: from -d0/2 at the floor to the wall at the top
+        return -d0 / 2 + (d0 - rail_t) * z / h
+
+    parts = []
+    for sx in (-1, 1):
+        x0, x1 = sx * (w / 2 - rail_w), sx * w / 2
+        pts = [(x, front_y(z) + dy, z) for x in (x0, x1) for z in (0.0, h) for dy in (0.0, rail_t)]
+        parts.append(hull(pts, ROLE_FRAME))
+    n = int(rng.integers(3, 6))
+    for k in range(n):
+        z = 0.15 + k * (h * 0.75 - 0.15) / max(n - 1, 1)
+        y0 = front_y(z) + rail_t * 0.5
+        dd = min(back - y0, rng.uniform(0.2, 0.4))  # to the wall at most
+        parts.append(box((w - 2 * rail_w, dd, 0.02), (0, y0 + dd / 2, z)))
+        if rng.random() < 0.6 and dd > 0.12:  # books or a box on the shelf
+            bh = rng.uniform(0.1, 0.25)
+            bw = rng.uniform(0.1, (w - 2 * rail_w) * 0.7)
+            parts.append(box((bw, dd * 0.7, bh), (0, y0 + dd / 2, z + 0.01 + bh / 2), ROLE_DETAIL))
+    return _recentre(ObjectModel(7, 'bookshelf_ladder', parts))
+
+
+def make_clutter_variety(rng: np.random.Generator, kind: str) -> ObjectModel:
+    """Clutter of the variety kinds (floor objects and small objects for table tops)."""
+    parts = []
+    if kind == 'clutter_suitcase':
+        w, d, h = rng.uniform(0.38, 0.5), rng.uniform(0.2, 0.3), rng.uniform(0.5, 0.75)
+        parts.append(box((w, d, h), (0, 0, 0.04 + h / 2)))
+        for sx in (-1, 1):
+            parts.append(
+                cylinder(0.03, 0.0, 0.06, (sx * (w / 2 - 0.05), d / 2 - 0.05), ROLE_FRAME, 8)
+            )
+        parts.append(box((0.12, 0.03, 0.03), (0, 0, 0.04 + h + 0.015), ROLE_FRAME))
+    elif kind == 'clutter_fan':
+        h = rng.uniform(0.9, 1.35)
+        r = rng.uniform(0.18, 0.25)
+        parts.append(cylinder(rng.uniform(0.15, 0.2), 0.0, 0.04, role=ROLE_FRAME))
+        parts.append(cylinder(0.015, 0.04, h - r, role=ROLE_FRAME, sections=8))
+        parts.append(cylinder_y(r, -0.06, 0.04, (0.0, h - r)))
+        parts.append(cylinder_y(0.07, 0.04, 0.14, (0.0, h - r), ROLE_FRAME))
+    elif kind == 'clutter_radiator':
+        w, d, h = rng.uniform(0.6, 1.4), rng.uniform(0.08, 0.12), rng.uniform(0.45, 0.7)
+        z0 = rng.uniform(0.1, 0.18)
+        n = int(w / 0.06)
+        for i in range(n):
+            x = -w / 2 + (i + 0.5) * w / n
+            parts.append(box((w / n * 0.6, d, h), (x, 0, z0 + h / 2)))
+        parts.append(box((w, d * 0.5, 0.03), (0, 0, z0 + 0.02), ROLE_FRAME))
+        parts.append(box((w, d * 0.5, 0.03), (0, 0, z0 + h - 0.02), ROLE_FRAME))
+        for sx in (-1, 1):
+            parts.append(
+                box((0.04, d, z0 + 0.03), (sx * (w / 2 - 0.1), 0, (z0 + 0.03) / 2), ROLE_FRAME)
+            )
+    elif kind == 'clutter_ball':
+        r = rng.uniform(0.25, 0.35)
+        parts.append(sphere(r, (0, 0, r)))
+    elif kind == 'clutter_coat_rack':
+        h = rng.uniform(1.6, 1.9)
+        parts.append(cylinder(rng.uniform(0.18, 0.25), 0.0, 0.03, role=ROLE_FRAME))
+        parts.append(cylinder(0.02, 0.03, h, role=ROLE_FRAME, sections=8))
+        for i in range(int(rng.integers(3, 6))):
+            a = 2 * np.pi * i / 5 + rng.uniform(-0.2, 0.2)
+            c = np.array([np.cos(a), np.sin(a)]) * 0.08
+            parts.append(box((0.16, 0.02, 0.02), (c[0], c[1], h - 0.08), ROLE_FRAME, yaw_rad=a))
+        if rng.random() < 0.6:  # a coat hanging from it
+            parts.append(box((0.4, 0.15, 0.7), (0.0, -0.14, h - 0.5)))
+    elif kind == 'clutter_desk_lamp':
+        base = rng.uniform(0.06, 0.1)
+        arm = rng.uniform(0.25, 0.4)
+        parts.append(cylinder(base, 0.0, 0.02, role=ROLE_FRAME, sections=12))
+        parts.append(box((0.02, 0.02, arm), (0, 0, 0.02 + arm / 2), ROLE_FRAME))
+        parts.append(box((0.02, arm * 0.7, 0.02), (0, -arm * 0.35, 0.02 + arm), ROLE_FRAME))
+        parts.append(cylinder(rng.uniform(0.05, 0.08), arm - 0.06, arm + 0.02, (0, -arm * 0.7)))
+    elif kind == 'clutter_bottle':
+        r, h = rng.uniform(0.03, 0.05), rng.uniform(0.15, 0.3)
+        parts.append(cylinder(r, 0.0, h * 0.75, sections=12))
+        parts.append(cylinder(r * 0.4, h * 0.75, h, role=ROLE_DETAIL, sections=8))
+    elif kind == 'clutter_book_stack':
+        z = 0.0
+        for _ in range(int(rng.integers(2, 6))):
+            bw, bd, bt = rng.uniform(0.15, 0.3), rng.uniform(0.12, 0.22), rng.uniform(0.025, 0.05)
+            parts.append(
+                box((bw, bd, bt), (0, 0, z + bt / 2), ROLE_DETAIL, yaw_rad=rng.uniform(-0.3, 0.3))
+            )
+            z += bt
+    else:  # clutter_small_box
+        size = rng.uniform([0.1, 0.08, 0.05], [0.35, 0.3, 0.25])
+        parts.append(box(size, (0, 0, size[2] / 2)))
+    return _recentre(ObjectModel(CLUTTER, kind, parts))
+
+
+# Floor clutter and small objects for table tops of the variety.
+FLOOR_CLUTTER_VARIETY = (
+    'clutter_suitcase',
+    'clutter_fan',
+    'clutter_radiator',
+    'clutter_ball',
+    'clutter_coat_rack',
+)
+TABLETOP_CLUTTER = (
+    'clutter_desk_lamp',
+    'clutter_bottle',
+    'clutter_book_stack',
+    'clutter_small_box',
+)
+
+VARIETY_MAKERS = {
+    'display_dual': make_display_dual,
+    'display_curved': make_display_curved,
+    'bathtub_clawfoot': make_bathtub_clawfoot,
+    'trashbin_tapered': make_trashbin_tapered,
+    'trashbin_pedal': make_trashbin_pedal,
+    'trashbin_swing': make_trashbin_swing,
+    'sofa_corner': make_sofa_corner,
+    'sofa_loveseat': make_sofa_loveseat,
+    'chair_armchair': make_chair_armchair,
+    'chair_bar': make_chair_bar,
+    'cabinet_open': make_cabinet_open,
+    'cabinet_sideboard': make_cabinet_sideboard,
+    'bookshelf_cube': make_bookshelf_cube,
+    'bookshelf_ladder': make_bookshelf_ladder,
+    **{
+        k: (lambda rng, k=k: make_clutter_variety(rng, k))
+        for k in FLOOR_CLUTTER_VARIETY + TABLETOP_CLUTTER
+    },
+}
 
 
 MAKERS = (
@@ -631,15 +1164,39 @@ KINDS = {
     CLUTTER: ('clutter_box', 'clutter_lamp', 'clutter_plant'),
 }
 
+# Sub-types drawn only with ``variety=True`` (``RoomConfig.shape_variety``).
+VARIETY_KINDS = {
+    0: ('display_dual', 'display_curved'),
+    1: (),
+    2: ('bathtub_clawfoot',),
+    3: ('trashbin_tapered', 'trashbin_pedal', 'trashbin_swing'),
+    4: ('sofa_corner', 'sofa_loveseat'),
+    5: ('chair_armchair', 'chair_bar'),
+    6: ('cabinet_open', 'cabinet_sideboard'),
+    7: ('bookshelf_cube', 'bookshelf_ladder'),
+    CLUTTER: FLOOR_CLUTTER_VARIETY + TABLETOP_CLUTTER,
+}
 
-def make_object(class_id: int, rng: np.random.Generator, kind: str | None = None) -> ObjectModel:
-    """A random model of ``class_id`` (0..7 or ``CLUTTER``), optionally of a given sub-type."""
+
+def make_object(
+    class_id: int, rng: np.random.Generator, kind: str | None = None, variety: bool = False
+) -> ObjectModel:
+    """
+    A random model of ``class_id`` (0..7 or ``CLUTTER``), optionally of a given sub-type (of
+    ``KINDS`` or ``VARIETY_KINDS``). A random sub-type comes from ``KINDS`` (the clean
+    generator's draws), or with ``variety`` from ``KINDS`` and ``VARIETY_KINDS`` together (floor
+    clutter only: no ``TABLETOP_CLUTTER``).
+    """
+    if class_id != CLUTTER and not 0 <= class_id < len(MAKERS):
+        raise ValueError(f'class_id must be in 0..{len(MAKERS) - 1} or {CLUTTER}, got {class_id}')
+    allowed = KINDS[class_id] + VARIETY_KINDS[class_id]
+    if kind is not None and kind not in allowed:
+        raise ValueError(f'kind {kind!r} is not a sub-type of class {class_id}: {allowed}')
+    if kind is None and variety:
+        extra = FLOOR_CLUTTER_VARIETY if class_id == CLUTTER else VARIETY_KINDS[class_id]
+        kind = str(rng.choice(list(KINDS[class_id] + extra)))
     if class_id == CLUTTER:
         return make_clutter(rng, kind)
-    if not 0 <= class_id < len(MAKERS):
-        raise ValueError(f'class_id must be in 0..{len(MAKERS) - 1} or {CLUTTER}, got {class_id}')
-    if kind is not None and kind not in KINDS[class_id]:
-        raise ValueError(f'kind {kind!r} is not a sub-type of class {class_id}: {KINDS[class_id]}')
     return MAKERS[class_id](rng, kind)
 
 

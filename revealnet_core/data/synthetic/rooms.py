@@ -6,6 +6,10 @@ stand outside it (``wall_thickness_m`` thick) and there is no ceiling. Floor obj
 against walls (their back to the wall), in corners or free standing with any yaw; their
 footprints (yawed rectangles) stay ``margin_m`` apart, inside the room and out of door zones.
 Displays may stand on tables and cabinets. Chairs may be grouped around a table.
+
+``shape_variety`` (off by default, so the clean rooms are unchanged) draws the furniture
+sub-types of ``furniture.VARIETY_KINDS`` too, up to ``variety_extra_clutter`` more floor clutter
+and up to ``variety_tabletop_clutter`` small objects standing on tables, cabinets and shelves.
 """
 
 from dataclasses import dataclass, field
@@ -28,6 +32,9 @@ class RoomConfig:
     max_clutter: int = 3  # extra non-class objects
     margin_m: float = 0.03  # minimum gap between footprints
     max_object_height_m: float = 2.0
+    shape_variety: bool = False  # more sub-types and clutter (module docstring)
+    variety_extra_clutter: int = 3  # with shape_variety: more floor clutter, at most
+    variety_tabletop_clutter: int = 4  # with shape_variety: small objects on supports, at most
 
 
 # Class weights per room type (display, table, bathtub, trashbin, sofa, chair, cabinet, shelf).
@@ -180,7 +187,8 @@ def make_room(
     weights /= weights.sum()
     area_cap = int(np.clip(W * D / 1.5, config.min_objects, config.max_objects))
     n_target = int(rng.integers(config.min_objects, area_cap + 1))
-    n_clutter = int(rng.integers(0, config.max_clutter + 1))
+    extra = config.variety_extra_clutter if config.shape_variety else 0
+    n_clutter = int(rng.integers(0, config.max_clutter + extra + 1))
     n_class, attempts = 0, 0
     while n_class < n_target and attempts < 4 * n_target + 10:
         attempts += 1
@@ -189,7 +197,7 @@ def make_room(
             n_class += 1
             continue
         kind = 'display_floor' if class_id == 0 else None
-        model = furniture.make_object(class_id, rng, kind)
+        model = furniture.make_object(class_id, rng, kind, variety=config.shape_variety)
         index = _place_on_floor(rng, room, config, model)
         if index is None:
             continue
@@ -197,7 +205,11 @@ def make_room(
         if class_id == 1 and rng.random() < 0.5 and n_class < n_target:
             n_class += _chairs_around(rng, room, config, index, n_target - n_class)
     for _ in range(n_clutter):
-        _place_on_floor(rng, room, config, furniture.make_object(CLUTTER, rng))
+        clutter = furniture.make_object(CLUTTER, rng, variety=config.shape_variety)
+        _place_on_floor(rng, room, config, clutter)
+    if config.shape_variety:
+        for _ in range(int(rng.integers(0, config.variety_tabletop_clutter + 1))):
+            _place_clutter_on_support(rng, room)
     return room
 
 
@@ -268,13 +280,17 @@ def _place_on_support(rng, room: Room, config: RoomConfig) -> bool:
         and not o.carries
         and o.model.class_id in (1, 6)
         and 0.4 < o.model.top_z_m < 1.2
-        and o.model.kind != 'table_round_legs'
+        and o.model.kind not in ('table_round_legs', 'cabinet_open')  # open: door in front
     ]
     if not candidates:
         return False
     parent_index = int(candidates[int(rng.integers(len(candidates)))])
     parent = room.objects[parent_index]
-    kind = 'display_stand' if rng.random() < 0.6 else 'display_arm'
+    if config.shape_variety:
+        kinds = ['display_stand', 'display_arm', 'display_dual', 'display_curved']
+        kind = str(rng.choice(kinds, p=[0.4, 0.3, 0.15, 0.15]))
+    else:
+        kind = 'display_stand' if rng.random() < 0.6 else 'display_arm'
     model = furniture.make_object(0, rng, kind)
     lo, hi = model.bounds_m
     half = (hi[:2] - lo[:2]) / 2
@@ -293,6 +309,54 @@ def _place_on_support(rng, room: Room, config: RoomConfig) -> bool:
         supported_by=parent_index,
     )
     return True
+
+
+def _place_clutter_on_support(rng, room: Room, tries: int = 10) -> bool:
+    """
+    Put a small object (``furniture.TABLETOP_CLUTTER``) on a table, cabinet or shelf top, clear
+    of what already stands there.
+    """
+    candidates = [
+        i
+        for i, o in enumerate(room.objects)
+        if o.supported_by < 0
+        and o.model.class_id in (1, 6, 7)
+        and 0.3 < o.model.top_z_m < 1.3
+        # Not on the rails' ends of a ladder shelf or above an open cabinet's door.
+        and o.model.kind not in ('bookshelf_ladder', 'cabinet_open')
+    ]
+    if not candidates:
+        return False
+    parent_index = int(candidates[int(rng.integers(len(candidates)))])
+    parent = room.objects[parent_index]
+    kind = str(rng.choice(list(furniture.TABLETOP_CLUTTER)))
+    model = furniture.make_object(CLUTTER, rng, kind)
+    lo, hi = model.bounds_m
+    half = (hi[:2] - lo[:2]) / 2
+    room_half = parent.footprint.half * (0.7 if 'round' in parent.model.kind else 1.0)
+    slack = room_half - half - 0.02
+    if np.any(slack < 0):
+        return False
+    c, s = np.cos(parent.footprint.yaw_rad), np.sin(parent.footprint.yaw_rad)
+    for _ in range(tries):
+        local = rng.uniform(-slack, slack)
+        yaw = parent.footprint.yaw_rad + rng.uniform(-np.pi, np.pi)
+        fp = Footprint(parent.footprint.center + np.array([[c, -s], [s, c]]) @ local, half, yaw)
+        # Rotated, the footprint may reach out of the top: keep its corners on the parent.
+        corners = fp.corners()
+        if 'round' in parent.model.kind:
+            r = float(parent.footprint.half.min()) - 0.01
+            on_top = np.linalg.norm(corners - parent.footprint.center, axis=1).max() <= r
+        else:
+            on_top = parent.footprint.contains(corners, -0.01).all()
+        if not on_top:
+            continue
+        if any(footprints_overlap(fp, room.objects[j].footprint, 0.02) for j in parent.carries):
+            continue
+        top = parent.model.top_z_m + 0.002
+        _add(room, model, yaw, (fp.center[0], fp.center[1], top), supported_by=parent_index)
+        return True
+    return False
 
 
 def _chairs_around(rng, room: Room, config: RoomConfig, table_index: int, budget: int) -> int:

@@ -1,8 +1,18 @@
 """
 Synthetic scans: a furnished room, a scanning trajectory, RGB-D frames, TSDF fusion, ground truth.
 
-``generate_scene(seed)`` is deterministic: the room, trajectory, colours and sensor noise each
-draw from their own child of ``np.random.SeedSequence(seed)``, and the fusion is elementwise.
+``generate_scene(seed)`` is deterministic: the room, trajectory, colours, sensor noise and the
+realism effects each draw from their own child of ``np.random.SeedSequence(seed)``, and the
+fusion is elementwise.
+
+``SceneConfig.realism`` (``realism.RealismConfig``, default off) adds SLAM-like pose error (the
+frames are rendered with the true poses but fused and stored as keyframes with the erroneous
+ones; the ground truth stays in the true world frame), structured-light depth artefacts, colour
+artefacts and more furniture sub-types and clutter. With it off the output is bit-identical to
+the generator without it. Shape variety changes the room's draws (a realistic scene of a seed is
+another room than the clean scene of that seed); pose error alone keeps the room. With pose
+error, ``observed`` below still takes the true hit points but needs the fused volume's known
+voxels, so it can lose a few voxels where the drift moved the fused surface.
 
 Ground truth per object of the eight classes that the scan saw (at least
 ``min_observed_fraction`` of its surface; clutter is rendered but never annotated):
@@ -27,6 +37,7 @@ import trimesh
 from revealnet_core.data.sample import ObjectAnnotation, paste_mask, SceneSample
 from revealnet_core.data.synthetic import sensor
 from revealnet_core.data.synthetic.furniture import CLUTTER, merge_parts
+from revealnet_core.data.synthetic.realism import RealismConfig, ScanEffects
 from revealnet_core.data.synthetic.rooms import make_room, Room, RoomConfig
 from revealnet_core.data.synthetic.sensor import SensorConfig
 from revealnet_core.data.synthetic.trajectory import make_trajectory, TrajectoryConfig
@@ -60,6 +71,7 @@ class SceneConfig:
     room: RoomConfig = field(default_factory=RoomConfig)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
+    realism: RealismConfig = field(default_factory=RealismConfig.off)  # sensor and pose errors
 
     def __post_init__(self):
         if self.render_width < 8 or self.render_height < 8:
@@ -72,6 +84,12 @@ class SceneConfig:
                 f'num_frames and max_keyframes must be >= 1, got {self.num_frames}, '
                 f'{self.keyframes.max_keyframes}'
             )
+
+    def room_config(self) -> RoomConfig:
+        """``room`` with ``shape_variety`` on where ``realism.shape_variety`` asks for it."""
+        if self.realism.shape_variety and not self.room.shape_variety:
+            return replace(self.room, shape_variety=True)
+        return self.room
 
     def intrinsics(self) -> np.ndarray:
         f = self.focal_scale * self.render_width
@@ -116,15 +134,20 @@ def build_scene_mesh(room: Room, rng: np.random.Generator) -> SceneMesh:
 
 
 def _scene_rngs(seed: int) -> list[np.random.Generator]:
-    """The independent generators (room, trajectory, colour, noise) of scene ``seed``."""
-    return [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(4)]
+    """
+    The independent generators (room, trajectory, colour, noise, realism) of scene ``seed``.
+
+    The first four are those of the generator before realism existed (``spawn(5)[:4]`` equals
+    ``spawn(4)``), so the clean scenes are unchanged.
+    """
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(5)]
 
 
 def scene_room(
     seed: int, config: SceneConfig = SceneConfig(), room_type: str | None = None
 ) -> Room:
     """The furnished room of scene ``seed``, without scanning it (cheap)."""
-    return make_room(_scene_rngs(seed)[0], config.room, room_type=room_type)
+    return make_room(_scene_rngs(seed)[0], config.room_config(), room_type=room_type)
 
 
 def generate_scene(
@@ -142,14 +165,15 @@ def generate_scene(
     ``room_type`` fixes the room type (default: drawn from the seed). ``trajectory(rng, room,
     num_frames) -> (N, 4, 4)`` replaces the default scanning path, and ``on_frame(color_rgb,
     depth_m, K, T_world_cam)`` receives every rendered frame (noisy depth, render resolution),
-    e.g. to record the scan as a bag.
+    e.g. to record the scan as a bag; its pose is the one the frame is fused with (with
+    ``config.realism.pose_error``, the erroneous SLAM-like pose).
     """
     from revealnet_core.fusion import KeyframeStore, TSDFVolume
 
     if seed < 0:
         raise ValueError(f'seed must be >= 0, got {seed}')
-    rng_room, rng_traj, rng_color, rng_noise = _scene_rngs(seed)
-    room = make_room(rng_room, config.room, room_type=room_type)
+    rng_room, rng_traj, rng_color, rng_noise, rng_realism = _scene_rngs(seed)
+    room = make_room(rng_room, config.room_config(), room_type=room_type)
     grid = scene_grid(room, config)
     scene = build_scene_mesh(room, rng_color)
     light = sensor.random_light(rng_color)
@@ -158,6 +182,15 @@ def generate_scene(
     )
     K = config.intrinsics()
     H, W = config.render_height, config.render_width
+    effects = ScanEffects(
+        config.realism,
+        rng_realism,
+        poses,
+        K,
+        scene.face_color,
+        scene.face_owner,
+        np.array([o.model.class_id for o in room.objects], np.int64),
+    )
 
     volume = TSDFVolume(
         replace(
@@ -177,16 +210,20 @@ def generate_scene(
     grid_lattice = np.rint(np.asarray(grid.origin_m) / v).astype(np.int64)
     dims = np.asarray(grid.dims, np.int64)
     hit_keys = []  # object * (X * Y * Z) + flat scene-grid index of voxels hit on that object
-    for T in poses:
-        depth, face, dirs = renderer.render(T)
+    for i, (T, T_fused) in enumerate(zip(poses, effects.fused_poses)):
+        depth, face, dirs = renderer.render(T)  # the true pose
         cos = sensor.incidence_cos(face_normals, face, dirs)
-        depth_noisy = sensor.noisy_depth(depth, cos, rng_noise, config.sensor)
+        depth_noisy = sensor.noisy_depth(
+            effects.depth_before_noise(depth), cos, rng_noise, config.sensor
+        )
+        depth_noisy = effects.depth_after_noise(depth_noisy, depth, face, cos)
         color = sensor.shade(scene.face_color, face_lambert, face, cos, rng_noise, config.sensor)
-        volume.integrate(depth_noisy, K, T, color=None)
+        color = effects.color(color, i)
+        volume.integrate(depth_noisy, K, T_fused, color=None)
         if on_frame is not None:
-            on_frame(color, depth_noisy, K, T)
-        store.add(color, depth_noisy, K, T)
-        # Observed object surface: noise-free hit points of the valid pixels.
+            on_frame(color, depth_noisy, K, T_fused)
+        store.add(color, depth_noisy, K, T_fused)
+        # Observed object surface: noise-free hit points (true pose) of the valid pixels.
         flat = face.reshape(-1)
         sel = np.flatnonzero((depth_noisy.reshape(-1) > 0) & (flat >= 0))
         owner = scene.face_owner[flat[sel]]
@@ -236,4 +273,5 @@ def generate_scene(
         crop.known.astype(bool),
         store.keyframes(),
         objects,
+        realism=config.realism.preset_name(),
     )
