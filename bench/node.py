@@ -37,6 +37,7 @@ from harness import (
 import numpy as np
 
 from revealnet_core.fusion.tsdf import TSDFConfig
+from revealnet_core.inference.predictor import InferenceConfig
 
 
 def main(argv=None) -> int:
@@ -65,7 +66,10 @@ def main(argv=None) -> int:
         help='run the network in a thread of the node (network_process false), as before',
     )
     parser.add_argument(
-        '--precision', default='auto', help='inference.precision of the node (auto, fp32, bf16)'
+        '--precision',
+        default=InferenceConfig().precision,
+        choices=('auto', 'fp32', 'bf16'),
+        help='inference.precision of the node (default: the node default, %(default)s)',
     )
     args = parser.parse_args(argv)
 

@@ -29,11 +29,12 @@ import torch
 from revealnet_core.geometry.boxes import box_iou
 from revealnet_core.objects import CompletedObject
 
-# Peak bytes per input voxel of one pass, per full-resolution feature channel (colour volume and
-# F5 stage). Measured with bench/rooms.py: lite (16 colour + 16 F5 channels) peaks at 360-420
-# bytes per voxel above the loaded model in fp32 on scenes of 0.2-2.5 M voxels, plus ~60 MB.
-_BYTES_PER_VOXEL_CHANNEL = 12.0
-_FIXED_MB = 100.0
+# Peak bytes per input voxel of a completion, per full-resolution feature channel (colour volume
+# and F5 stage), and a fixed part. Fitted to bench/rooms.py (lite: 16 colour + 16 F5 channels,
+# 8 passes, 20 keyframes, fp32): the process's peak RSS grew by 389, 1137 and 2333 MB above the
+# loaded model on rooms of 0.55, 2.18 and 4.92 M voxels, i.e. about 470 bytes per voxel.
+_BYTES_PER_VOXEL_CHANNEL = 15.0
+_FIXED_MB = 150.0
 
 
 def estimated_pass_mb(dims, color_channels: int, f5_channels: int) -> float:
