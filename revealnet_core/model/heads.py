@@ -4,6 +4,7 @@ Second-stage heads: classification MLP with per-class box refinement, and instan
 
 import torch
 from torch import nn
+import torch.nn.functional as F
 
 from revealnet_core.model.backbone import conv_norm_relu
 
@@ -88,7 +89,12 @@ class CompletionHead(nn.Module):
         self.layers = nn.Sequential(*layers)
 
     def forward(
-        self, f5: torch.Tensor, boxes_vox: torch.Tensor, classes: torch.Tensor, dims=None
+        self,
+        f5: torch.Tensor,
+        boxes_vox: torch.Tensor,
+        classes: torch.Tensor,
+        dims=None,
+        shape_multiple: int = 1,
     ) -> list[tuple[torch.Tensor, list]]:
         """
         Occupancy logits of each box's class channel.
@@ -98,6 +104,9 @@ class CompletionHead(nn.Module):
             boxes_vox: ``(N, 6)`` boxes in voxels.
             classes: ``(N,)`` class channel to read for each box.
             dims: ``(X, Y, Z)`` of the unpadded input the crops must stay in (default: F5's).
+            shape_multiple: run each crop zero-padded to a multiple of this per axis, with the
+                same result (:meth:`_padded_layers`): fewer distinct shapes, so kernels compiled
+                per shape (oneDNN's bf16 ones) are reused.
 
         Returns:
             per box ``(logits (dx, dy, dz), lo)`` with ``lo`` the crop's voxel offset.
@@ -107,5 +116,34 @@ class CompletionHead(nn.Module):
         for box, cls in zip(boxes_vox, classes.tolist()):
             lo, hi = box_crop_bounds(box, dims, margin=self.margin_vox)
             crop = f5[:, :, lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
-            out.append((self.layers(crop)[0, cls], lo))
+            if shape_multiple > 1:
+                logits = self._padded_layers(crop, shape_multiple)
+            else:
+                logits = self.layers(crop)
+            out.append((logits[0, cls], lo))
         return out
+
+    def _padded_layers(self, crop: torch.Tensor, multiple: int) -> torch.Tensor:
+        """
+        ``self.layers(crop)`` computed on ``crop`` zero-padded at its upper ends to a multiple of
+        ``multiple`` voxels per axis: after every layer the padding is set back to zero and the
+        instance norms take their statistics over the crop alone, so every convolution sees
+        what the unpadded one sees (its own zero padding beyond the crop).
+        """
+        size = tuple(crop.shape[2:])
+        pad = [(-n) % multiple for n in size]
+        if not any(pad):
+            return self.layers(crop)
+        x = F.pad(crop, (0, pad[2], 0, pad[1], 0, pad[0]))
+        inside = (slice(None), slice(None), *(slice(0, n) for n in size))
+        valid = torch.zeros((1, 1, *x.shape[2:]), dtype=torch.bool, device=x.device)
+        valid[inside] = True
+        for conv, norm, relu in self.layers[:-1]:
+            x = conv(x)
+            stats = x[inside].float()
+            mean = stats.mean(dim=(2, 3, 4), keepdim=True)
+            var = stats.var(dim=(2, 3, 4), unbiased=False, keepdim=True)
+            scale = torch.rsqrt(var + norm.eps) * norm.weight.view(1, -1, 1, 1, 1)
+            shift = norm.bias.view(1, -1, 1, 1, 1) - mean * scale
+            x = relu(x * scale.to(x.dtype) + shift.to(x.dtype)) * valid
+        return self.layers[-1](x)[inside]

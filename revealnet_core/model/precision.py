@@ -12,8 +12,9 @@ threshold, the losses, and the weights and their gradients in training.
 
 On a CPU, oneDNN compiles a bf16 (AMX) kernel for every new input shape: a 9^3 convolution of a
 30^3 crop takes about 115 ms the first time and 10 ms after (fp32: 76 ms every time). bf16 pays
-off where shapes repeat (the same scene completed again, a GPU); the completion head's crops
-change with every detection.
+off where shapes repeat: the completion head's crops, which change with every detection, are
+therefore zero-padded to a multiple of 8 voxels for bf16 on a CPU, with the same result
+(``CompletionHead._padded_layers``), so their kernels are compiled once and reused.
 """
 
 import contextlib
@@ -56,6 +57,21 @@ def autocast(dtype: torch.dtype, device: torch.device | str = 'cpu'):
     return torch.autocast(device_type=torch.device(device).type, dtype=dtype)
 
 
+# Crop sizes are padded to a multiple of this for bf16 on a CPU (see kernel_shape_multiple).
+CPU_BF16_SHAPE_MULTIPLE = 8
+
+
+def kernel_shape_multiple(dtype: torch.dtype, device: torch.device | str = 'cpu') -> int:
+    """
+    The multiple to pad variable-size inputs to (the completion head's crops): 8 for bf16 on a
+    CPU, where oneDNN compiles a kernel for every new shape (about 100 ms for a 9^3
+    convolution), so that the compiled kernels are reused; 1 (no padding) elsewhere.
+    """
+    if dtype != torch.float32 and torch.device(device).type == 'cpu':
+        return CPU_BF16_SHAPE_MULTIPLE
+    return 1
+
+
 def memory_format(dtype: torch.dtype) -> torch.memory_format:
     """``channels_last_3d`` for bf16 (what oneDNN's fast kernels use), else contiguous."""
     return torch.channels_last_3d if dtype != torch.float32 else torch.contiguous_format
@@ -75,6 +91,8 @@ __all__ = [
     'PRECISIONS',
     'autocast',
     'bf16_supported',
+    'CPU_BF16_SHAPE_MULTIPLE',
+    'kernel_shape_multiple',
     'memory_format',
     'resolve_precision',
     'to_memory_format',

@@ -23,7 +23,7 @@ from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, s
 from revealnet_core.model.config import ModelConfig
 from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.heads import box_crop_bounds, ClassificationHead, CompletionHead
-from revealnet_core.model.precision import autocast, memory_format
+from revealnet_core.model.precision import autocast, kernel_shape_multiple, memory_format
 from revealnet_core.model.roi import roi_pool_3d
 from revealnet_core.model.rpn import (
     decode_deltas,
@@ -235,8 +235,9 @@ class RevealNet(nn.Module):
             prop_order = good[torch.randperm(good.numel(), generator=generator).to(x.device)]
             boxes = torch.cat([gt[gt_order], proposals[prop_order]])[: cfg.completion_max_boxes]
             which = torch.cat([gt_order, prop_gt[prop_order]])[: cfg.completion_max_boxes]
+            multiple = kernel_shape_multiple(compute_dtype, x.device)
             with autocast(compute_dtype, x.device):
-                preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims)
+                preds = self.completion_head(feats['f5'], boxes, gt_cls[which], dims, multiple)
             preds = [(p.float(), lo) for p, lo in preds]
             targets_c = [
                 complete[
@@ -373,8 +374,9 @@ class RevealNet(nn.Module):
         probabilities (the head's convolutions in ``compute_dtype``, the sigmoid in fp32).
         """
         masks, offsets, probs, maskness = [], [], [], []
+        multiple = kernel_shape_multiple(compute_dtype, f5.device)
         with autocast(compute_dtype, f5.device):
-            outputs = self.completion_head(f5, boxes, classes, dims)
+            outputs = self.completion_head(f5, boxes, classes, dims, multiple)
         for logit, lo in outputs:
             prob = torch.sigmoid(logit.float())
             masks.append(prob > 0.5)

@@ -133,3 +133,28 @@ def test_bf16_training_losses_and_gradients_follow_fp32():
     a, b = grads[torch.float32], grads[torch.bfloat16]
     assert a.shape == b.shape and torch.nn.functional.cosine_similarity(a, b, dim=0) > 0.99
     assert not torch.is_autocast_enabled('cpu')
+
+
+def test_padded_completion_crops_give_the_unpadded_result():
+    """Crops zero-padded to a multiple of 8 (fewer shapes for oneDNN's bf16 kernels) give the
+    same logits: padding re-zeroed after each layer, instance norms over the crop alone."""
+    from revealnet_core.model.precision import kernel_shape_multiple
+
+    head = untrained_predictor().model.completion_head
+    f5 = torch.randn(
+        1, head.layers[0][0].in_channels, 40, 34, 26, generator=torch.Generator().manual_seed(0)
+    )
+    boxes = torch.tensor(
+        [[3.2, 4.1, 0.5, 20.7, 31.0, 17.3], [20, 10, 5, 38, 33, 25.0], [0, 0, 0, 6, 6, 6.0]]
+    )
+    classes = torch.tensor([1, 4, 2])
+    with torch.no_grad():
+        plain = head(f5, boxes, classes, (40, 34, 26))
+        padded = head(f5, boxes, classes, (40, 34, 26), shape_multiple=8)
+    assert [lo for _, lo in plain] == [lo for _, lo in padded]
+    for (a, _), (b, _) in zip(plain, padded):
+        assert a.shape == b.shape
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4)
+    assert kernel_shape_multiple(torch.bfloat16, 'cpu') == 8
+    assert kernel_shape_multiple(torch.float32, 'cpu') == 1
+    assert kernel_shape_multiple(torch.bfloat16, 'cuda') == 1
