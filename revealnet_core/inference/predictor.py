@@ -106,7 +106,7 @@ class InferenceConfig:
         'Peak memory budget of the network on one scene in MiB (estimated from its voxels); a '
         'larger scene runs on overlapping windows of the floor plan whose objects are merged '
         '(none cut at a seam, none doubled).',
-        low=64.0,
+        low=256.0,
         high=1e7,
         live=True,
     )
