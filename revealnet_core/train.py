@@ -7,8 +7,9 @@ crops (seeded by ``(seed, rank, step)``) and gradients are averaged. Crops are s
 DataLoader worker, so the CPU is never idle waiting for data. Randomness depends only on
 ``(seed, rank, step)``, so ``resume`` continues exactly where a checkpoint left off.
 
-``TrainConfig.precision`` bf16 runs the convolutions and linear layers under autocast (weights,
-optimizer state, losses and checkpoints stay fp32, so fp32 and bf16 runs resume each other).
+``TrainConfig.precision`` bf16 runs the colour encoder, backbone and completion head under
+autocast (weights, optimizer state, losses and checkpoints stay fp32, so fp32 and bf16 runs
+resume each other; :mod:`revealnet_core.model.precision`).
 
 Outputs in ``out_dir``: ``last.pt`` (every ``checkpoint_every_s`` and at exit, SIGINT / SIGTERM
 included), ``best.pt`` (lowest validation loss, with ``--val``), ``log.csv`` and ``losses.png``.
@@ -350,7 +351,7 @@ def train_step(
 ) -> dict[str, float]:
     """
     One optimisation step on one crop (a :func:`crop_to_tensors` dict): forward with the losses
-    (torch and the network's samplers seeded by ``seed``; convolutions and linear layers in
+    (torch and the network's samplers seeded by ``seed``; the bf16 parts of the network in
     ``compute_dtype``, the fp32 weights get fp32 gradients), backward, clipping of the gradients
     to a global L2 norm of ``grad_clip`` (<= 0: none), optimizer step, scheduler step. Returns
     the network's losses as floats (``'total'`` and its terms).

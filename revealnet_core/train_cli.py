@@ -88,8 +88,9 @@ def add_arguments(parser) -> None:
         '--precision',
         default=None,
         choices=('auto', 'fp32', 'bf16'),
-        help='bf16: convolutions in bfloat16 under autocast, fp32 master weights and losses '
-        f'(about 3x faster on CPUs with AMX); auto: bf16 where native (default {d.precision})',
+        help='bf16: the colour encoder, backbone and completion head in bfloat16 under '
+        'autocast, fp32 master weights and losses (1.7x faster per step on the AMX development '
+        f'CPU); auto: bf16 where native (default {d.precision})',
     )
     parser.add_argument(
         '--threads', type=int, default=None, help='CPU threads (default: all cores)'
