@@ -41,7 +41,7 @@ from revealnet_core.inference.windows import (
 )
 from revealnet_core.model.color import ColorViews
 from revealnet_core.model.detection_config import DetectionConfig
-from revealnet_core.model.network_input import network_input
+from revealnet_core.model.network_input import network_input, scene_arrays
 from revealnet_core.model.precision import PRECISIONS, resolve_precision, to_memory_format
 from revealnet_core.objects import CompletedObject, Keyframes
 from revealnet_core.settings import group, setting, validate
@@ -201,13 +201,7 @@ class RevealNetPredictor:
         windows whose objects are merged (:mod:`revealnet_core.inference.windows`); a budget
         too small for windows wider than twice ``window_overlap_m`` is a ValueError.
         """
-        tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
-        known = np.asarray(known, dtype=bool)
-        if tsdf_vox.ndim != 3 or tsdf_vox.shape != known.shape:
-            raise ValueError(
-                f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf_vox.shape} '
-                f'and {known.shape}'
-            )
+        tsdf_vox, known = scene_arrays(tsdf_vox, known)
         if tuple(grid.dims) != tsdf_vox.shape:
             raise ValueError(f'grid dims {tuple(grid.dims)} do not match arrays {tsdf_vox.shape}')
         model_vs = self.model.config.voxel_size_m

@@ -37,16 +37,19 @@ _BYTES_PER_VOXEL_CHANNEL = 15.0
 _FIXED_MB = 150.0
 
 
+def _bytes_per_voxel(color_channels: int, f5_channels: int) -> float:
+    return _BYTES_PER_VOXEL_CHANNEL * (color_channels + f5_channels)
+
+
 def estimated_pass_mb(dims, color_channels: int, f5_channels: int) -> float:
     """Estimated peak MiB of one network pass on a scene of ``dims`` ``(X, Y, Z)`` voxels."""
     voxels = float(np.prod([int(d) for d in dims]))
-    per_voxel = _BYTES_PER_VOXEL_CHANNEL * (color_channels + f5_channels)
-    return _FIXED_MB + voxels * per_voxel / 2**20
+    return _FIXED_MB + voxels * _bytes_per_voxel(color_channels, f5_channels) / 2**20
 
 
 def max_pass_voxels(budget_mb: float, color_channels: int, f5_channels: int) -> int:
     """The most input voxels whose :func:`estimated_pass_mb` stays within ``budget_mb`` (>= 1)."""
-    per_voxel = _BYTES_PER_VOXEL_CHANNEL * (color_channels + f5_channels)
+    per_voxel = _bytes_per_voxel(color_channels, f5_channels)
     return max(1, int((budget_mb - _FIXED_MB) * 2**20 / per_voxel))
 
 
@@ -177,7 +180,7 @@ def merge_windows(
     candidates.sort(key=lambda c: (-c[0], -c[1]))
     kept: list[tuple[int, CompletedObject]] = []
     for _, _, w, obj in candidates:
-        box = torch.from_numpy(np.concatenate([obj.box_min_m, obj.box_max_m])[None])
+        box = _box(obj)
         duplicate = any(
             kw != w
             and other.class_id == obj.class_id

@@ -11,8 +11,8 @@ import numpy as np
 TSDF_CLIP_VOX = 3.0  # the fusion's default truncation (3 voxels), as in the paper
 
 
-def network_input(tsdf_vox: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """``(2, X, Y, Z)`` float32 from a TSDF ``(X, Y, Z)`` in voxel units and its known flags."""
+def scene_arrays(tsdf_vox: np.ndarray, known: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(tsdf_vox float32, known bool)``, both ``(X, Y, Z)``; ValueError when they are not."""
     tsdf_vox = np.asarray(tsdf_vox, dtype=np.float32)
     known = np.asarray(known, dtype=bool)
     if tsdf_vox.ndim != 3 or tsdf_vox.shape != known.shape:
@@ -20,5 +20,11 @@ def network_input(tsdf_vox: np.ndarray, known: np.ndarray) -> np.ndarray:
             f'tsdf_vox and known must be the same (X, Y, Z), got {tsdf_vox.shape} '
             f'and {known.shape}'
         )
+    return tsdf_vox, known
+
+
+def network_input(tsdf_vox: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """``(2, X, Y, Z)`` float32 from a TSDF ``(X, Y, Z)`` in voxel units and its known flags."""
+    tsdf_vox, known = scene_arrays(tsdf_vox, known)
     tsdf = np.where(known, np.clip(tsdf_vox, -TSDF_CLIP_VOX, TSDF_CLIP_VOX), -TSDF_CLIP_VOX)
     return np.stack([tsdf, known.astype(np.float32)]).astype(np.float32)

@@ -15,8 +15,6 @@ import sys
 import pytest
 import torch
 
-from revealnet_core.data.sample import save_sample
-from revealnet_core.data.synthetic.scene import generate_scene, SCAN_KEYFRAMES, SceneConfig
 from revealnet_core.model.checkpoint import load_checkpoint
 from revealnet_core.model.config import get_config
 from revealnet_core.train import (
@@ -33,20 +31,6 @@ sys.path.insert(0, HERE)
 from ddp_train import CONFIG, CROPS  # noqa: E402
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope='module')
-def data_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp('scenes')
-    config = SceneConfig(
-        render_width=160,
-        render_height=120,
-        num_frames=16,
-        keyframes=replace(SCAN_KEYFRAMES, max_keyframes=8),
-    )
-    for seed in (1, 2):
-        save_sample(str(root / f'scene_{seed}.npz'), generate_scene(seed, config))
-    return str(root)
 
 
 def _torchrun(data_dir, out, steps, resume=False, nproc=2):

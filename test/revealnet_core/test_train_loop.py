@@ -1,7 +1,6 @@
 """The training loop: exact resume, checkpoints, log, plot, and the train / anchors commands."""
 
 import csv
-from dataclasses import replace
 import json
 import os
 import signal
@@ -12,8 +11,6 @@ import pytest
 import torch
 
 from revealnet_core.data.crops import CropConfig
-from revealnet_core.data.sample import save_sample
-from revealnet_core.data.synthetic.scene import generate_scene, SCAN_KEYFRAMES, SceneConfig
 from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
 from revealnet_core.model.config import get_config
 from revealnet_core.train import (
@@ -27,20 +24,6 @@ from revealnet_core.training.callbacks import Callback, CheckpointCallback, Trai
 from revealnet_ros.cli import main as cli_main
 
 CROPS = CropConfig(size_vox=(32, 32, 24), max_views=2)
-
-
-@pytest.fixture(scope='module')
-def data_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp('scenes')
-    config = SceneConfig(
-        render_width=160,
-        render_height=120,
-        num_frames=16,
-        keyframes=replace(SCAN_KEYFRAMES, max_keyframes=8),
-    )
-    for seed in (1, 2):
-        save_sample(str(root / f'scene_{seed}.npz'), generate_scene(seed, config))
-    return str(root)
 
 
 def _train(data_dir, out, steps, resume=False, precision='fp32'):
