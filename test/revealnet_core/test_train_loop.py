@@ -229,13 +229,18 @@ def test_the_shipped_checkpoint_resumes_its_rate():
         pytest.skip('no shipped training checkpoint')
     state = load_checkpoint(path)
     model, _ = model_from_checkpoint(state)
-    for lr, decay, rates in ((None, 100_000, [1e-5, 1e-5]), (3e-5, 17020, [3e-6, 3e-6])):
+    step = state['step']
+    saved_lr = state['scheduler']['_last_lr'][0]
+    assert step > 0 and saved_lr > 0
+    # Without --lr the saved rate goes on (no decay in the next 2 steps at a 100k period); a
+    # warm restart at 3e-5 with a decay at the very next step gives 3e-6 from then on.
+    for lr, decay, rates in ((None, 100_000, [saved_lr] * 2), (3e-5, step + 1, [3e-6] * 2)):
         config = TrainConfig(lr=lr, lr_decay_steps=decay)
         optimizer = build_optimizer(model, config, model.config, state['optimizer'])
         scheduler = build_scheduler(optimizer, config, state['scheduler'], restart_lr=lr)
-        assert scheduler.last_epoch == state['step'] == 17019
-        assert _lr_after(scheduler) == (lr or 1e-5)
-        assert _steps(optimizer, scheduler, 2) == pytest.approx(rates)  # steps 17020, 17021
+        assert scheduler.last_epoch == step
+        assert _lr_after(scheduler) == pytest.approx(lr or saved_lr)
+        assert _steps(optimizer, scheduler, 2) == pytest.approx(rates)  # steps + 1, + 2
 
 
 # ----------------------------------------------------------------------------- callbacks
