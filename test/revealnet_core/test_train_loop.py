@@ -232,9 +232,9 @@ def test_the_shipped_checkpoint_resumes_its_rate():
     step = state['step']
     saved_lr = state['scheduler']['_last_lr'][0]
     assert step > 0 and saved_lr > 0
-    # Without --lr the saved rate goes on (no decay in the next 2 steps at a 100k period); a
+    # Without --lr the saved rate goes on (a 10^9-step period: no decay in the next 2 steps); a
     # warm restart at 3e-5 with a decay at the very next step gives 3e-6 from then on.
-    for lr, decay, rates in ((None, 100_000, [saved_lr] * 2), (3e-5, step + 1, [3e-6] * 2)):
+    for lr, decay, rates in ((None, 10**9, [saved_lr] * 2), (3e-5, step + 1, [3e-6] * 2)):
         config = TrainConfig(lr=lr, lr_decay_steps=decay)
         optimizer = build_optimizer(model, config, model.config, state['optimizer'])
         scheduler = build_scheduler(optimizer, config, state['scheduler'], restart_lr=lr)
