@@ -55,11 +55,14 @@ class Footprint:
     half: np.ndarray
     yaw_rad: float
 
-    def corners(self) -> np.ndarray:
+    def to_world(self, local_xy: np.ndarray) -> np.ndarray:
+        """Points ``(..., 2)`` in the rectangle's frame (m, yawed about its centre) -> world."""
         c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
         R = np.array([[c, -s], [s, c]])
-        local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * self.half
-        return local @ R.T + self.center
+        return np.asarray(local_xy) @ R.T + self.center
+
+    def corners(self) -> np.ndarray:
+        return self.to_world(np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * self.half)
 
     def axes(self) -> np.ndarray:
         c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
@@ -271,6 +274,24 @@ def _place_on_floor(
     return None
 
 
+def _slack_on_top(
+    parent: PlacedObject, model: ObjectModel
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """
+    ``(half, slack)`` of ``model`` standing on ``parent``'s top: the half extents ``(2,)`` of its
+    xy bounds and how far ``(2,)`` its centre may move from the top's centre (m, in the parent's
+    frame) keeping 2 cm from the edges (a round top counts 70 % of its half extents); None where
+    it does not fit.
+    """
+    lo, hi = model.bounds_m
+    half = (hi[:2] - lo[:2]) / 2
+    room_half = parent.footprint.half * (0.7 if 'round' in parent.model.kind else 1.0)
+    slack = room_half - half - 0.02
+    if np.any(slack < 0):
+        return None
+    return half, slack
+
+
 def _place_on_support(rng, room: Room, config: RoomConfig) -> bool:
     """Put a monitor on a free desk, table or low cabinet, facing the same way."""
     candidates = [
@@ -292,15 +313,12 @@ def _place_on_support(rng, room: Room, config: RoomConfig) -> bool:
     else:
         kind = 'display_stand' if rng.random() < 0.6 else 'display_arm'
     model = furniture.make_object(0, rng, kind)
-    lo, hi = model.bounds_m
-    half = (hi[:2] - lo[:2]) / 2
-    room_half = parent.footprint.half * (0.7 if 'round' in parent.model.kind else 1.0)
-    slack = room_half - half - 0.02
-    if np.any(slack < 0):
+    fit = _slack_on_top(parent, model)
+    if fit is None:
         return False
+    slack = fit[1]
     local = np.array([rng.uniform(-slack[0], slack[0]), rng.uniform(0.0, slack[1])])
-    c, s = np.cos(parent.footprint.yaw_rad), np.sin(parent.footprint.yaw_rad)
-    pos = parent.footprint.center + np.array([[c, -s], [s, c]]) @ local
+    pos = parent.footprint.to_world(local)
     _add(
         room,
         model,
@@ -331,17 +349,14 @@ def _place_clutter_on_support(rng, room: Room, tries: int = 10) -> bool:
     parent = room.objects[parent_index]
     kind = str(rng.choice(list(furniture.TABLETOP_CLUTTER)))
     model = furniture.make_object(CLUTTER, rng, kind)
-    lo, hi = model.bounds_m
-    half = (hi[:2] - lo[:2]) / 2
-    room_half = parent.footprint.half * (0.7 if 'round' in parent.model.kind else 1.0)
-    slack = room_half - half - 0.02
-    if np.any(slack < 0):
+    fit = _slack_on_top(parent, model)
+    if fit is None:
         return False
-    c, s = np.cos(parent.footprint.yaw_rad), np.sin(parent.footprint.yaw_rad)
+    half, slack = fit
     for _ in range(tries):
         local = rng.uniform(-slack, slack)
         yaw = parent.footprint.yaw_rad + rng.uniform(-np.pi, np.pi)
-        fp = Footprint(parent.footprint.center + np.array([[c, -s], [s, c]]) @ local, half, yaw)
+        fp = Footprint(parent.footprint.to_world(local), half, yaw)
         # Rotated, the footprint may reach out of the top: keep its corners on the parent.
         corners = fp.corners()
         if 'round' in parent.model.kind:
