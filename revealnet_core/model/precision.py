@@ -15,6 +15,13 @@ On a CPU, oneDNN compiles a bf16 (AMX) kernel for every new input shape: a 9^3 c
 off where shapes repeat: the completion head's crops, which change with every detection, are
 therefore zero-padded to a multiple of 8 voxels for bf16 on a CPU, with the same result
 (``CompletionHead._padded_layers``), so their kernels are compiled once and reused.
+
+fp32 on a CPU without AVX-512 (AVX2 x86 such as many AMD and older Intel CPUs, ARM) also runs in
+``channels_last_3d``: there oneDNN has no fast fp32 kernel for the completion head's 16 -> 8
+channel 9^3 convolution in the default (NCDHW) layout and falls back to reference code, 4.5 s
+for a 22 x 33 x 26 crop against 32 ms in ``channels_last_3d`` (2-core AMD EPYC, AVX2). On
+AVX-512 CPUs fp32 keeps the default layout (76 ms for such a convolution), so their results are
+unchanged.
 """
 
 import contextlib
@@ -72,14 +79,33 @@ def kernel_shape_multiple(dtype: torch.dtype, device: torch.device | str = 'cpu'
     return 1
 
 
-def memory_format(dtype: torch.dtype) -> torch.memory_format:
-    """``channels_last_3d`` for bf16 (what oneDNN's fast kernels use), else contiguous."""
-    return torch.channels_last_3d if dtype != torch.float32 else torch.contiguous_format
+def cpu_fp32_prefers_channels_last(capability: str | None = None) -> bool:
+    """
+    Whether fp32 3D convolutions on this CPU should run in ``channels_last_3d`` (module
+    docstring): every CPU but those whose torch CPU capability is AVX-512. ``capability``
+    overrides ``torch.backends.cpu.get_cpu_capability()`` (tests).
+    """
+    if capability is None:
+        capability = torch.backends.cpu.get_cpu_capability()
+    return not str(capability).upper().startswith('AVX512')
+
+
+def memory_format(dtype: torch.dtype, device: torch.device | str = 'cpu') -> torch.memory_format:
+    """
+    ``channels_last_3d`` for bf16 (what oneDNN's fast kernels use) and for fp32 on a CPU
+    without AVX-512 (:func:`cpu_fp32_prefers_channels_last`), else contiguous.
+    """
+    if dtype != torch.float32:
+        return torch.channels_last_3d
+    if torch.device(device).type == 'cpu' and cpu_fp32_prefers_channels_last():
+        return torch.channels_last_3d
+    return torch.contiguous_format
 
 
 def to_memory_format(model: torch.nn.Module, dtype: torch.dtype) -> torch.nn.Module:
     """Store ``model``'s 5D weights (3D convolutions) in :func:`memory_format` of ``dtype``."""
-    fmt = memory_format(dtype)
+    param = next(model.parameters(), None)
+    fmt = memory_format(dtype, param.device if param is not None else 'cpu')
     with torch.no_grad():
         for param in model.parameters():
             if param.ndim == 5:
@@ -92,6 +118,7 @@ __all__ = [
     'autocast',
     'bf16_supported',
     'CPU_BF16_SHAPE_MULTIPLE',
+    'cpu_fp32_prefers_channels_last',
     'kernel_shape_multiple',
     'memory_format',
     'resolve_precision',

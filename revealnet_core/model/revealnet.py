@@ -127,7 +127,7 @@ class RevealNet(nn.Module):
         inputs = torch.cat([geo, known], dim=1)
         if not amp:
             return self.backbone(inputs, color)
-        fmt = memory_format(compute_dtype)
+        fmt = memory_format(compute_dtype, inputs.device)
         if color is not None:
             color = color.contiguous(memory_format=fmt)
         with autocast(compute_dtype, x.device):

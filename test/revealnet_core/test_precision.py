@@ -158,3 +158,58 @@ def test_padded_completion_crops_give_the_unpadded_result():
     assert kernel_shape_multiple(torch.bfloat16, 'cpu') == 8
     assert kernel_shape_multiple(torch.float32, 'cpu') == 1
     assert kernel_shape_multiple(torch.bfloat16, 'cuda') == 1
+
+
+def test_fp32_layout_follows_the_cpu():
+    """channels_last_3d for fp32 on CPUs without AVX-512 (oneDNN falls back to reference
+    kernels there in the default layout), the default layout on AVX-512 CPUs and on CUDA."""
+    from revealnet_core.model.precision import cpu_fp32_prefers_channels_last, memory_format
+
+    assert not cpu_fp32_prefers_channels_last('AVX512')
+    assert cpu_fp32_prefers_channels_last('AVX2')
+    assert cpu_fp32_prefers_channels_last('DEFAULT')
+    assert cpu_fp32_prefers_channels_last('SVE256')
+    here = cpu_fp32_prefers_channels_last()
+    fmt = torch.channels_last_3d if here else torch.contiguous_format
+    assert memory_format(torch.float32, 'cpu') == fmt
+    assert memory_format(torch.float32, 'cuda') == torch.contiguous_format
+    assert memory_format(torch.bfloat16, 'cpu') == torch.channels_last_3d
+
+
+def test_split_layout_completion_head_has_the_plain_values_and_gradients(monkeypatch):
+    """The completion head with channels_last_3d fp32 weights in training runs each conv through
+    _ChannelsLastConv3d (forward channels_last, backward default layout): same logits and
+    gradients as plain convolutions."""
+    head = untrained_predictor().model.completion_head
+    g = torch.Generator().manual_seed(1)
+    f5 = torch.randn(1, head.layers[0][0].in_channels, 30, 26, 20, generator=g)
+    boxes = torch.tensor([[2.2, 3.1, 0.5, 14.7, 21.0, 13.3], [12, 6, 4, 29, 25, 19.0]])
+    classes = torch.tensor([1, 4])
+
+    def run(model):
+        x = f5.clone().requires_grad_()
+        out = model(x, boxes, classes, (30, 26, 20))
+        loss = sum(
+            (logits.sigmoid() * torch.arange(logits.numel()).view_as(logits)).mean()
+            for logits, _ in out
+        )
+        loss.backward()
+        grads = [p.grad.clone() for p in model.parameters()]
+        model.zero_grad(set_to_none=True)
+        return [logits.detach() for logits, _ in out], x.grad, grads
+
+    from revealnet_core.model import heads
+
+    plain = run(head)
+    to_memory_format(head, torch.bfloat16)  # channels_last_3d weights, still fp32
+    assert head.layers[0][0].weight.dtype == torch.float32
+    calls = []
+    conv = heads._conv
+    monkeypatch.setattr(heads, '_conv', lambda *a: calls.append(a[2]) or conv(*a))
+    split = run(head)
+    assert calls and all(calls)  # every convolution took the split path
+    for a, b in zip(plain[0], split[0]):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(split[1], plain[1], rtol=1e-4, atol=1e-6)
+    for a, b in zip(plain[2], split[2]):
+        torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-5)
