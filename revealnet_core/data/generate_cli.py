@@ -12,7 +12,7 @@ import os
 
 def add_arguments(parser) -> None:
     from revealnet_core.data.synthetic.realism import PRESET_NAMES
-    from revealnet_core.data.synthetic.scene import SceneConfig
+    from revealnet_core.data.synthetic.scene import GROUND_TRUTH_FRAMES, SceneConfig
 
     scene = SceneConfig()
     parser.add_argument('--split', required=True, choices=('train', 'val', 'test'))
@@ -41,6 +41,14 @@ def add_arguments(parser) -> None:
         help='sensor and pose errors: clean (none), realistic (SLAM pose drift, structured-light '
         'depth artefacts, colour artefacts, more furniture sub-types and clutter) or drift (pose '
         'error only) (default: clean)',
+    )
+    parser.add_argument(
+        '--ground-truth-frame',
+        choices=GROUND_TRUTH_FRAMES,
+        default=scene.ground_truth_frame,
+        help="under pose error, annotate the objects in the scan's reconstruction (map: each "
+        'object aligned to where the drifted poses fused it, as ScanNet annotates its meshes) '
+        f'or in the true world frame (world) (default: {scene.ground_truth_frame})',
     )
 
 
@@ -128,6 +136,7 @@ def run(args) -> int:
             SceneConfig(),
             num_frames=args.frames,
             filled_gt=args.filled,
+            ground_truth_frame=getattr(args, 'ground_truth_frame', None),
             realism=RealismConfig.preset(getattr(args, 'realism', None) or 'clean'),
         )
     except ValueError as e:

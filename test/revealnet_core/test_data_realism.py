@@ -17,10 +17,27 @@ from revealnet_core.data.synthetic.rooms import make_room, RoomConfig
 from revealnet_core.data.synthetic.scene import generate_scene, SceneConfig
 
 SMALL = SceneConfig(render_width=160, render_height=120, num_frames=12)
-# sha256 of tsdf bytes + known bytes + every object's box (float64), and of the keyframes
-# (images, depths, K, poses), of generate_scene(3, SMALL), recorded before realism existed.
+# sha256 of tsdf bytes + known bytes + every object's box (float64), and of the keyframes'
+# depths, K and poses, of generate_scene(3, SMALL), recorded before realism existed.
 CLEAN_DIGEST = '0c16d72e8e5d1cca6fa3b740f5c5ea5f7c2e65c562dd466330990572a0fc280b'
-CLEAN_KEYFRAMES_DIGEST = '75c372d719e52c668657a1c10a0a6f48ad05984c8878e6aec830a769d3b2597c'
+CLEAN_KEYFRAMES_DIGEST = '3ff427824ba110ed2f651e043c34f719f64b5a860889dedc50f59b507f83cbe8'
+# Mean RGB of each keyframe image of that scene. The colours are compared with a tolerance, not
+# by digest: numpy's sin / cos (the light direction) differ in the last bit between CPUs with and
+# without AVX-512, which moves a few pixels across a rounding boundary.
+CLEAN_KEYFRAME_MEAN_RGB = [
+    [106.89, 102.84, 95.15],
+    [111.75, 103.91, 96.62],
+    [126.13, 119.29, 109.77],
+    [122.76, 120.86, 110.95],
+    [123.17, 121.61, 119.18],
+    [123.86, 120.66, 125.63],
+    [124.92, 121.64, 127.37],
+    [137.44, 136.89, 129.54],
+    [147.08, 146.48, 133.32],
+    [136.59, 135.88, 123.47],
+    [115.27, 111.47, 101.81],
+    [110.51, 105.28, 97.57],
+]
 # Every depth effect off but the scale error (to test the effects one by one).
 NO_DEPTH_EFFECTS = dict(
     flying_pixel_probability=0.0,
@@ -39,7 +56,7 @@ def _digests(sample) -> tuple[str, str]:
         h.update(np.asarray(o.box_m, np.float64).tobytes())
     k = hashlib.sha256()
     kf = sample.keyframes
-    for a in (kf.images, kf.depths_m, kf.K, kf.T_world_cam):
+    for a in (kf.depths_m, kf.K, kf.T_world_cam):
         k.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest(), k.hexdigest()
 
@@ -70,6 +87,9 @@ def test_realism_off_is_the_clean_generator_bit_for_bit(tmp_path):
         )
     sample = generate_scene(3, SMALL)
     assert _digests(sample) == (CLEAN_DIGEST, CLEAN_KEYFRAMES_DIGEST)
+    images = sample.keyframes.images
+    mean_rgb = images.reshape(len(images), -1, 3).mean(axis=1)
+    np.testing.assert_allclose(mean_rgb, CLEAN_KEYFRAME_MEAN_RGB, atol=0.02)
     off = generate_scene(3, replace(SMALL, realism=RealismConfig.off()))
     _assert_same_scene(sample, off)
     assert SceneConfig().realism == RealismConfig.off() == RealismConfig()
@@ -105,6 +125,11 @@ def test_presets_names_and_cli():
     assert parser.parse_args(base + ['--realism', 'drift']).realism == 'drift'
     with pytest.raises(SystemExit):
         parser.parse_args(base + ['--realism', 'noisy'])
+    assert parser.parse_args(base).ground_truth_frame == 'map'
+    world = parser.parse_args(base + ['--ground-truth-frame', 'world'])
+    assert world.ground_truth_frame == 'world'
+    with pytest.raises(ValueError, match='ground_truth_frame'):
+        SceneConfig(ground_truth_frame='camera')
     assert 'realism: drift (pose error)' in show_cli.summary(
         replace(generate_scene(3, replace(SMALL, num_frames=2)), realism='drift')
     )
@@ -367,13 +392,13 @@ def test_perturbed_poses_are_rigid_with_world_frame_errors():
         assert angle == pytest.approx(np.linalg.norm(r))
 
 
-def test_drift_scene_fuses_with_the_erroneous_poses_and_keeps_the_ground_truth():
+def test_drift_scene_fuses_with_the_erroneous_poses_and_world_frame_keeps_the_ground_truth():
     true_poses, fused_poses = [], []
     every = replace(SMALL, min_observed_fraction=0.0)  # all objects, however little seen
     clean = generate_scene(3, every, on_frame=lambda c, d, K, T: true_poses.append(T))
     drift = generate_scene(
         3,
-        replace(every, realism=RealismConfig.drift_only()),
+        replace(every, realism=RealismConfig.drift_only(), ground_truth_frame='world'),
         on_frame=lambda c, d, K, T: fused_poses.append(T),
     )
     assert drift.realism == 'drift'
@@ -387,8 +412,9 @@ def test_drift_scene_fuses_with_the_erroneous_poses_and_keeps_the_ground_truth()
         assert len(match) == 1
         assert match[0] == 0 or not np.allclose(true_poses[match[0]], T, atol=1e-6)
     assert not np.array_equal(drift.tsdf_vox, clean.tsdf_vox)
-    # The ground truth is the true world's. (What was observed is a property of the scan: it
-    # needs the fused volume's known voxels, so it moves a little with the drift.)
+    # With ground_truth_frame='world' the ground truth is the true world's. (What was observed
+    # is a property of the scan: it needs the fused volume's known voxels, so it moves a little
+    # with the drift.)
     assert drift.grid == clean.grid and len(drift.objects) == len(clean.objects)
     for a, b in zip(drift.objects, clean.objects):
         assert a.class_id == b.class_id
@@ -399,6 +425,76 @@ def test_drift_scene_fuses_with_the_erroneous_poses_and_keeps_the_ground_truth()
 
 
 # --- a realistic scene --------------------------------------------------------------------------
+
+
+def _mean_abs_tsdf_on_objects(sample) -> float:
+    """Mean |TSDF| (voxels) over the known voxels of all complete masks: 0 on the surface."""
+    from revealnet_core.data.sample import paste_mask
+
+    values = []
+    for o in sample.objects:
+        inside = paste_mask(o.complete, o.offset_vox, sample.tsdf_vox.shape) & sample.known
+        values.append(np.abs(sample.tsdf_vox[inside]))
+    return float(np.concatenate(values).mean())
+
+
+def test_map_frame_ground_truth_lies_on_the_drifted_reconstruction():
+    # Larger drift than the default, so the offset is several voxels.
+    drift = RealismConfig(pose_error=True, drift_translation_m=0.08, drift_rotation_deg=3.0)
+    every = replace(SMALL, min_observed_fraction=0.0, realism=drift)
+    world = generate_scene(5, replace(every, ground_truth_frame='world'))
+    in_map = generate_scene(5, every)  # the default frame
+    assert SceneConfig().ground_truth_frame == 'map'
+    # The scan is the same; only the annotations moved, each by a small rigid motion.
+    np.testing.assert_array_equal(world.tsdf_vox, in_map.tsdf_vox)
+    assert len(world.objects) == len(in_map.objects) > 0
+    shifts = []
+    for a, b in zip(world.objects, in_map.objects):
+        assert a.class_id == b.class_id
+        size_a, size_b = a.box_m[3:] - a.box_m[:3], b.box_m[3:] - b.box_m[:3]
+        np.testing.assert_allclose(size_a, size_b, atol=0.1)  # rigid: the size stays
+        shifts.append(np.abs(b.box_m - a.box_m).max())
+    assert 0 < max(shifts) < 0.5
+    # The map-frame objects sit on the fused surface: closer to the TSDF's zero crossing, and
+    # more of each object counts as observed.
+    assert _mean_abs_tsdf_on_objects(in_map) < 0.9 * _mean_abs_tsdf_on_objects(world)
+    assert sum(o.observed_fraction for o in in_map.objects) > sum(
+        o.observed_fraction for o in world.objects
+    )
+    # Without pose error the frames agree bit for bit.
+    clean = replace(SMALL, min_observed_fraction=0.0)
+    a = generate_scene(5, clean)
+    b = generate_scene(5, replace(clean, ground_truth_frame='world'))
+    for x, y in zip(a.objects, b.objects):
+        np.testing.assert_array_equal(x.complete, y.complete)
+        np.testing.assert_array_equal(x.box_m, y.box_m)
+
+
+def test_map_alignment_recovers_a_rigid_motion():
+    from scipy.spatial.transform import Rotation as R
+
+    from revealnet_core.data.synthetic.scene import MapAlignment
+
+    rng = np.random.default_rng(0)
+    E = np.eye(4)
+    E[:3, :3] = R.from_rotvec([0.01, -0.02, 0.03]).as_matrix()
+    E[:3, 3] = [0.05, -0.02, 0.01]
+    p = rng.uniform(-1, 1, (500, 3)) + [3.0, 2.0, 0.5]
+    owner = np.repeat([0, 1], 250)
+    q = p.copy()
+    q[owner == 0] = p[owner == 0] @ E[:3, :3].T + E[:3, 3]
+    a = MapAlignment(3)
+    a.add(owner[:100], p[:100], q[:100])  # accumulates over calls (frames)
+    a.add(owner[100:], p[100:], q[100:])
+    np.testing.assert_allclose(a.transform(0), E, atol=1e-9)
+    np.testing.assert_allclose(a.transform(1), np.eye(4), atol=1e-9)
+    np.testing.assert_array_equal(a.transform(2), np.eye(4))  # never seen
+    line = MapAlignment(1)  # points on a line: translation only
+    x = np.outer(np.linspace(0, 1, 20), [1.0, 0.0, 0.0])
+    line.add(np.zeros(20, np.int64), x, x + [0.0, 0.1, 0.0])
+    T = line.transform(0)
+    np.testing.assert_allclose(T[:3, :3], np.eye(3))
+    np.testing.assert_allclose(T[:3, 3], [0.0, 0.1, 0.0], atol=1e-12)
 
 
 def test_realistic_scene_is_deterministic_and_has_the_artefacts():

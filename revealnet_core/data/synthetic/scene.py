@@ -7,12 +7,23 @@ fusion is elementwise.
 
 ``SceneConfig.realism`` (``realism.RealismConfig``, default off) adds SLAM-like pose error (the
 frames are rendered with the true poses but fused and stored as keyframes with the erroneous
-ones; the ground truth stays in the true world frame), structured-light depth artefacts, colour
-artefacts and more furniture sub-types and clutter. With it off the output is bit-identical to
+ones), structured-light depth artefacts, colour artefacts and more furniture sub-types and
+clutter. With it off the output is bit-identical to
 the generator without it. Shape variety changes the room's draws (a realistic scene of a seed is
 another room than the clean scene of that seed); pose error alone keeps the room. With pose
-error, ``observed`` below still takes the true hit points but needs the fused volume's known
-voxels, so it can lose a few voxels where the drift moved the fused surface.
+error, ``SceneConfig.ground_truth_frame`` says where the ground truth lies:
+
+- ``'map'`` (default): in the scan's reconstruction, as ScanNet / Scan2CAD annotate objects on
+  the fused mesh. Each object is moved by its alignment to the reconstruction: the rigid
+  transform that best maps (least squares, Kabsch) the true hit points on the object to where
+  the erroneous poses fused them (``T_fused @ inv(T_true)`` of each frame that saw them). A robot
+  plans in its SLAM map, where the fused surface is, so this is the target a network can learn
+  from a drifted scan.
+- ``'world'``: the true world frame (the drift stays visible as an offset between the fused
+  surface and the ground truth).
+
+Without pose error both are the same. ``observed`` takes the hit points in the same frame and
+needs the fused volume's known voxels.
 
 Ground truth per object of the eight classes that the scan saw (at least
 ``min_observed_fraction`` of its surface; clutter is rendered but never annotated):
@@ -50,6 +61,8 @@ from revealnet_core.geometry.grid import Grid
 # carries its keyframes to the network).
 SCAN_KEYFRAMES = KeyframeConfig(max_keyframes=40, min_translation_m=0.15, min_rotation_deg=8.0)
 
+GROUND_TRUTH_FRAMES = ('map', 'world')
+
 
 @dataclass(frozen=True)
 class SceneConfig:
@@ -68,6 +81,9 @@ class SceneConfig:
     height_voxels: int = 48  # scene grid Z (48 * 4.69 cm = 2.25 m)
     margin_voxels: int = 2  # around the walls in x and y
     filled_gt: bool = False  # complete masks with solid interiors
+    # Frame of the ground truth under pose error: 'map' (aligned per object to the
+    # reconstruction) or 'world' (the true frame); see the module docstring.
+    ground_truth_frame: str = 'map'
     room: RoomConfig = field(default_factory=RoomConfig)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
@@ -78,6 +94,11 @@ class SceneConfig:
             raise ValueError(
                 f'render size must be at least 8 x 8, got {self.render_width} x '
                 f'{self.render_height}'
+            )
+        if self.ground_truth_frame not in GROUND_TRUTH_FRAMES:
+            raise ValueError(
+                f'ground_truth_frame must be one of {GROUND_TRUTH_FRAMES}, got '
+                f'{self.ground_truth_frame!r}'
             )
         if self.num_frames < 1 or self.keyframes.max_keyframes < 1:
             raise ValueError(
@@ -131,6 +152,43 @@ def build_scene_mesh(room: Room, rng: np.random.Generator) -> SceneMesh:
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     part_color = np.concatenate(colors)
     return SceneMesh(mesh, np.asarray(owner, np.int64)[part_of_face], part_color[part_of_face])
+
+
+class MapAlignment:
+    """
+    Per-object least-squares rigid alignment of true points to their fused (map) positions.
+
+    ``add(owner, p, q)`` accumulates pairs (true point ``p`` ``(N, 3)``, map point ``q``
+    ``(N, 3)``, metres, of object ``owner`` ``(N,)``); ``transform(i)`` is object ``i``'s
+    ``(4, 4)`` map <- world transform (Kabsch; identity without points, translation only when
+    the points lie on a line).
+    """
+
+    def __init__(self, num_objects: int):
+        self.count = np.zeros(num_objects)
+        self.sum_p = np.zeros((num_objects, 3))
+        self.sum_q = np.zeros((num_objects, 3))
+        self.sum_pq = np.zeros((num_objects, 3, 3))
+
+    def add(self, owner: np.ndarray, p: np.ndarray, q: np.ndarray) -> None:
+        np.add.at(self.count, owner, 1.0)
+        np.add.at(self.sum_p, owner, p)
+        np.add.at(self.sum_q, owner, q)
+        np.add.at(self.sum_pq, owner, p[:, :, None] * q[:, None, :])
+
+    def transform(self, i: int) -> np.ndarray:
+        T = np.eye(4)
+        n = self.count[i]
+        if n == 0:
+            return T
+        mp, mq = self.sum_p[i] / n, self.sum_q[i] / n
+        H = self.sum_pq[i] / n - np.outer(mp, mq)  # cross-covariance
+        U, S, Vt = np.linalg.svd(H)
+        if n >= 3 and S[1] > 1e-6 * max(S[0], 1e-12):
+            D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+            T[:3, :3] = Vt.T @ D @ U.T
+        T[:3, 3] = mq - T[:3, :3] @ mp
+        return T
 
 
 def _scene_rngs(seed: int) -> list[np.random.Generator]:
@@ -210,6 +268,8 @@ def generate_scene(
     grid_lattice = np.rint(np.asarray(grid.origin_m) / v).astype(np.int64)
     dims = np.asarray(grid.dims, np.int64)
     hit_keys = []  # object * (X * Y * Z) + flat scene-grid index of voxels hit on that object
+    to_map = config.realism.pose_error and config.ground_truth_frame == 'map'
+    alignment = MapAlignment(n_objects)
     for i, (T, T_fused) in enumerate(zip(poses, effects.fused_poses)):
         depth, face, dirs = renderer.render(T)  # the true pose
         cos = sensor.incidence_cos(face_normals, face, dirs)
@@ -230,6 +290,10 @@ def generate_scene(
         sel, owner = sel[owner >= 0], owner[owner >= 0]
         if len(sel):
             points = T[:3, 3] + dirs[sel] * depth.reshape(-1)[sel, None].astype(np.float64)
+            if to_map:  # where this frame's erroneous pose fused them
+                E = T_fused @ np.linalg.inv(T)
+                true_points, points = points, points @ E[:3, :3].T + E[:3, 3]
+                alignment.add(owner, true_points, points)
             idx = np.floor(points / v).astype(np.int64) - grid_lattice
             inside = np.all((idx >= 0) & (idx < dims), axis=1)
             key = np.ravel_multi_index(tuple(idx[inside].T), tuple(dims))
@@ -243,6 +307,9 @@ def generate_scene(
         if placed.model.class_id == CLUTTER:
             continue
         vertices, faces, _ = merge_parts(placed.model.parts)
+        if to_map:
+            A = alignment.transform(i)
+            vertices = vertices @ A[:3, :3].T + A[:3, 3]
         offset, complete = voxelize_mesh(vertices, faces, v, filled=config.filled_gt)
         observed = np.zeros_like(complete)
         local_offset = offset - grid_lattice
