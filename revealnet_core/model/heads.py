@@ -7,12 +7,14 @@ from torch import nn
 import torch.nn.functional as F
 
 from revealnet_core.model.backbone import conv_norm_relu
+from revealnet_core.model.precision import cpu_fp32_prefers_channels_last
 
 
 class _ChannelsLastConv3d(torch.autograd.Function):
     """
     A stride-1 3D convolution computed in ``channels_last_3d`` whose backward runs in the
-    default layout: on CPUs without AVX-512, oneDNN's fp32 kernels for the completion head's
+    default layout, for fp32 on CPUs without AVX-512 (``precision``'s
+    ``cpu_fp32_prefers_channels_last``). There, oneDNN's fp32 kernels for the completion head's
     large kernels are fast forward in ``channels_last_3d`` only (4.5 s -> 32 ms for a 9^3
     convolution of a 22 x 33 x 26 crop) and backward in the default layout only (12-17 s ->
     0.5-0.9 s for crops less than about 28 voxels long in x); which kernel it picks depends on
@@ -46,10 +48,8 @@ class _ChannelsLastConv3d(torch.autograd.Function):
         return grad_x, grad_w, grad_b if ctx.has_bias else None, None
 
 
-def _conv(conv: nn.Conv3d, x: torch.Tensor, split_layouts: bool) -> torch.Tensor:
-    """``conv(x)``, through :class:`_ChannelsLastConv3d` where ``split_layouts``."""
-    if not split_layouts:
-        return conv(x)
+def _conv_split_layouts(conv: nn.Conv3d, x: torch.Tensor) -> torch.Tensor:
+    """``conv(x)`` (stride 1) through :class:`_ChannelsLastConv3d`."""
     return _ChannelsLastConv3d.apply(x, conv.weight, conv.bias, conv.padding)
 
 
@@ -156,30 +156,19 @@ class CompletionHead(nn.Module):
             per box ``(logits (dx, dy, dz), lo)`` with ``lo`` the crop's voxel offset.
         """
         dims = tuple(f5.shape[2:]) if dims is None else tuple(dims)
-        # Each crop in the layout of the weights (``precision.to_memory_format``): a slice of
-        # F5 can have strides that are neither layout, and oneDNN then takes its slow reference
-        # kernels (a 9^3 backward: 10 s instead of 0.7 s on an AVX2 CPU).
         weight = self.layers[0][0].weight
-        fmt = (
-            torch.channels_last_3d
-            if weight.is_contiguous(memory_format=torch.channels_last_3d)
-            and not weight.is_contiguous()
-            else torch.contiguous_format
-        )
-        # fp32 training with channels_last_3d weights (a CPU without AVX-512): each direction in
-        # the layout oneDNN is fast in (_ChannelsLastConv3d).
+        # fp32 on a CPU without AVX-512: each direction in the layout oneDNN is fast in
+        # (_ChannelsLastConv3d), whatever the layout of the weights.
         split = (
-            fmt == torch.channels_last_3d
+            f5.device.type == 'cpu'
             and weight.dtype == torch.float32
-            and torch.is_grad_enabled()
-            and not torch.is_autocast_enabled(f5.device.type)
+            and not torch.is_autocast_enabled('cpu')
+            and cpu_fp32_prefers_channels_last()
         )
         out = []
         for box, cls in zip(boxes_vox, classes.tolist()):
             lo, hi = box_crop_bounds(box, dims, margin=self.margin_vox)
-            crop = f5[:, :, lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]].contiguous(
-                memory_format=fmt
-            )
+            crop = f5[:, :, lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
             if shape_multiple > 1:
                 logits = self._padded_layers(crop, shape_multiple)
             elif split:
@@ -192,8 +181,8 @@ class CompletionHead(nn.Module):
     def _layers_split(self, x: torch.Tensor) -> torch.Tensor:
         """``self.layers(x)`` with every convolution through :class:`_ChannelsLastConv3d`."""
         for conv, norm, relu in self.layers[:-1]:
-            x = relu(norm(_conv(conv, x, True)))
-        return _conv(self.layers[-1], x, True)
+            x = relu(norm(_conv_split_layouts(conv, x)))
+        return _conv_split_layouts(self.layers[-1], x)
 
     def _padded_layers(self, crop: torch.Tensor, multiple: int) -> torch.Tensor:
         """

@@ -177,16 +177,23 @@ def test_fp32_layout_follows_the_cpu():
 
 
 def test_split_layout_completion_head_has_the_plain_values_and_gradients(monkeypatch):
-    """The completion head with channels_last_3d fp32 weights in training runs each conv through
-    _ChannelsLastConv3d (forward channels_last, backward default layout): same logits and
-    gradients as plain convolutions."""
+    """In fp32 on a CPU without AVX-512 the completion head runs each conv through
+    _ChannelsLastConv3d (forward channels_last, backward default layout), whatever the weights'
+    layout: same logits and gradients as plain convolutions."""
+    from revealnet_core.model import heads
+
     head = untrained_predictor().model.completion_head
     g = torch.Generator().manual_seed(1)
     f5 = torch.randn(1, head.layers[0][0].in_channels, 30, 26, 20, generator=g)
     boxes = torch.tensor([[2.2, 3.1, 0.5, 14.7, 21.0, 13.3], [12, 6, 4, 29, 25, 19.0]])
     classes = torch.tensor([1, 4])
+    calls = []
+    conv = heads._conv_split_layouts
+    monkeypatch.setattr(heads, '_conv_split_layouts', lambda *a: calls.append(a) or conv(*a))
 
-    def run(model):
+    def run(model, split):
+        monkeypatch.setattr(heads, 'cpu_fp32_prefers_channels_last', lambda: split)
+        calls.clear()
         x = f5.clone().requires_grad_()
         out = model(x, boxes, classes, (30, 26, 20))
         loss = sum(
@@ -196,20 +203,19 @@ def test_split_layout_completion_head_has_the_plain_values_and_gradients(monkeyp
         loss.backward()
         grads = [p.grad.clone() for p in model.parameters()]
         model.zero_grad(set_to_none=True)
+        assert len(calls) == (2 * len(model.layers) if split else 0)  # every conv, both boxes
         return [logits.detach() for logits, _ in out], x.grad, grads
 
-    from revealnet_core.model import heads
-
-    plain = run(head)
-    to_memory_format(head, torch.bfloat16)  # channels_last_3d weights, still fp32
-    assert head.layers[0][0].weight.dtype == torch.float32
-    calls = []
-    conv = heads._conv
-    monkeypatch.setattr(heads, '_conv', lambda *a: calls.append(a[2]) or conv(*a))
-    split = run(head)
-    assert calls and all(calls)  # every convolution took the split path
-    for a, b in zip(plain[0], split[0]):
-        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(split[1], plain[1], rtol=1e-4, atol=1e-6)
-    for a, b in zip(plain[2], split[2]):
-        torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-5)
+    plain = run(head, False)
+    for weights in ('default', 'channels_last_3d'):
+        if weights == 'channels_last_3d':
+            to_memory_format(head, torch.bfloat16)  # channels_last_3d weights, still fp32
+            assert head.layers[0][0].weight.dtype == torch.float32
+        split = run(head, True)
+        for a, b in zip(plain[0], split[0]):
+            torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(split[1], plain[1], rtol=1e-4, atol=1e-6)
+        # fp32 sums in another order; the biases before an instance norm have ~0 gradients
+        scale = max(float(a.abs().max()) for a in plain[2])
+        for a, b in zip(plain[2], split[2]):
+            torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4 * scale)
