@@ -7,14 +7,14 @@ from torch import nn
 import torch.nn.functional as F
 
 from revealnet_core.model.backbone import conv_norm_relu
-from revealnet_core.model.precision import cpu_fp32_prefers_channels_last
+from revealnet_core.model.precision import memory_format
 
 
 class _ChannelsLastConv3d(torch.autograd.Function):
     """
     A stride-1 3D convolution computed in ``channels_last_3d`` whose backward runs in the
-    default layout, for fp32 on CPUs without AVX-512 (``precision``'s
-    ``cpu_fp32_prefers_channels_last``). There, oneDNN's fp32 kernels for the completion head's
+    default layout, for fp32 where ``precision.memory_format`` picks ``channels_last_3d`` (CPUs
+    without AVX-512). There, oneDNN's fp32 kernels for the completion head's
     large kernels are fast forward in ``channels_last_3d`` only (4.5 s -> 32 ms for a 9^3
     convolution of a 22 x 33 x 26 crop) and backward in the default layout only (12-17 s ->
     0.5-0.9 s for crops less than about 28 voxels long in x); which kernel it picks depends on
@@ -157,13 +157,13 @@ class CompletionHead(nn.Module):
         """
         dims = tuple(f5.shape[2:]) if dims is None else tuple(dims)
         weight = self.layers[0][0].weight
-        # fp32 on a CPU without AVX-512: each direction in the layout oneDNN is fast in
-        # (_ChannelsLastConv3d), whatever the layout of the weights.
+        # fp32 where precision.memory_format picks channels_last_3d (a CPU without AVX-512):
+        # each direction in the layout oneDNN is fast in (_ChannelsLastConv3d), whatever the
+        # layout of the weights.
         split = (
-            f5.device.type == 'cpu'
-            and weight.dtype == torch.float32
-            and not torch.is_autocast_enabled('cpu')
-            and cpu_fp32_prefers_channels_last()
+            weight.dtype == torch.float32
+            and not torch.is_autocast_enabled(f5.device.type)
+            and memory_format(torch.float32, f5.device) == torch.channels_last_3d
         )
         out = []
         for box, cls in zip(boxes_vox, classes.tolist()):

@@ -180,7 +180,7 @@ def test_split_layout_completion_head_has_the_plain_values_and_gradients(monkeyp
     """In fp32 on a CPU without AVX-512 the completion head runs each conv through
     _ChannelsLastConv3d (forward channels_last, backward default layout), whatever the weights'
     layout: same logits and gradients as plain convolutions."""
-    from revealnet_core.model import heads
+    from revealnet_core.model import heads, precision
 
     head = untrained_predictor().model.completion_head
     g = torch.Generator().manual_seed(1)
@@ -192,7 +192,7 @@ def test_split_layout_completion_head_has_the_plain_values_and_gradients(monkeyp
     monkeypatch.setattr(heads, '_conv_split_layouts', lambda *a: calls.append(a) or conv(*a))
 
     def run(model, split):
-        monkeypatch.setattr(heads, 'cpu_fp32_prefers_channels_last', lambda: split)
+        monkeypatch.setattr(precision, 'cpu_fp32_prefers_channels_last', lambda: split)
         calls.clear()
         x = f5.clone().requires_grad_()
         out = model(x, boxes, classes, (30, 26, 20))
