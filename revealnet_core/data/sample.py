@@ -28,6 +28,12 @@ key                         dtype, shape         meaning
                                                  scan (``RealismConfig.preset_name``); written
                                                  only when not ``'clean'``, read as ``'clean'``
                                                  when absent (so clean files are unchanged)
+``ground_truth_frame``      str ()               optional: frame of the annotations,
+                                                 ``'world'`` (the true world) or ``'map'`` (where
+                                                 the scan's poses fused the objects); written
+                                                 with ``realism``; absent: ``'world'`` for a
+                                                 clean file, ``'unknown'`` otherwise (a file
+                                                 from before the key)
 ==========================  ===================  =============================================
 """
 
@@ -65,7 +71,7 @@ _KEYS = {
     'obj_observed': ('b', 1),
 }
 # Optional keys: key -> (dtype kind, ndim, value when absent).
-_OPTIONAL_KEYS = {'realism': ('U', 0, 'clean')}
+_OPTIONAL_KEYS = {'realism': ('U', 0, 'clean'), 'ground_truth_frame': ('U', 0, '')}
 
 
 @dataclass
@@ -91,6 +97,9 @@ class SceneSample:
     keyframes: Keyframes
     objects: list[ObjectAnnotation]
     realism: str = 'clean'  # realism preset of the scan ('clean', 'realistic', 'drift', 'custom')
+    # Frame of the annotations: 'world' (true), 'map' (where the poses fused the objects; the
+    # same as 'world' without pose error) or 'unknown' (a realistic file from before the key).
+    ground_truth_frame: str = 'world'
 
     def network_input(self) -> np.ndarray:
         """``(2, X, Y, Z)`` float32, the network input (``model.network_input``)."""
@@ -180,8 +189,9 @@ def save_sample(path, sample: SceneSample) -> None:
             [o.observed.reshape(-1) for o in objs] + [np.zeros(0, bool)]
         ).astype(bool),
     }
-    if sample.realism != 'clean':
+    if sample.realism != 'clean' or sample.ground_truth_frame != 'world':
         arrays['realism'] = np.array(str(sample.realism))
+        arrays['ground_truth_frame'] = np.array(str(sample.ground_truth_frame))
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     tmp = os.path.join(directory, f'.{os.path.basename(path)}.{os.getpid()}.tmp')
@@ -294,4 +304,6 @@ def load_sample(path) -> SceneSample:
         keyframes,
         objects,
         realism=str(f['realism']),
+        ground_truth_frame=str(f['ground_truth_frame'])
+        or ('world' if str(f['realism']) == 'clean' else 'unknown'),
     )

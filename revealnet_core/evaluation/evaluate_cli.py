@@ -11,6 +11,7 @@ subfolders when several checkpoints are compared). The last printed line is
 """
 
 import argparse
+from collections import Counter
 from dataclasses import replace
 import json
 import math
@@ -224,9 +225,14 @@ def write_report(
     out_dir: str,
     weights: Mapping[str, str | None] | None = None,
     data_dir: str = '',
+    scans: Mapping[tuple[str, str], int] | None = None,
 ) -> str:
     """
     Write ``metrics.json``, ``report.md`` and the PNGs under ``out_dir``; return the report text.
+
+    ``scans`` (``{(realism, ground_truth_frame): count}``, from ``_load_samples``) adds a line
+    saying what scans the numbers are on: the same weights score very differently on clean and
+    realistic scans, and on world- and map-frame ground truth.
 
     The text is the markdown tables followed by the line ``completion_map50: <percent>`` of the
     first label (``nan`` when there is no ground truth).
@@ -251,6 +257,8 @@ def write_report(
         f'mAP@{iou:g} (%)',
         '',
     ]
+    if scans:
+        lines += [f'Scans: {describe_scans(scans)}.', '']
     per_task = {
         task: {label: accumulators[label].task_ap(task) for label in labels} for task in TASKS
     }
@@ -276,6 +284,10 @@ def write_report(
         'data': data_dir,
         'num_scenes': first.num_scenes,
         'iou_threshold': iou,
+        'scans': [
+            {'realism': realism, 'ground_truth_frame': frame, 'count': n}
+            for (realism, frame), n in sorted((scans or {}).items())
+        ],
         'units': 'percent',
         'results': {},
     }
@@ -326,13 +338,27 @@ class SceneLoadError(RuntimeError):
     """A scene file could not be read (the message names it)."""
 
 
-def _load_samples(paths: Sequence[str], load_fn: Callable):
+def _load_samples(paths: Sequence[str], load_fn: Callable, scans: Counter | None = None):
+    """Load each scene; count ``(realism, ground_truth_frame)`` of each in ``scans``."""
     for path in paths:
         try:
             sample = load_fn(path)
         except (OSError, ValueError, KeyError, EOFError) as e:
             raise SceneLoadError(f'cannot read scene {path}: {e}') from e
+        if scans is not None:
+            scans[(sample.realism, sample.ground_truth_frame)] += 1
         yield sample
+
+
+def describe_scans(scans: Mapping[tuple[str, str], int]) -> str:
+    """``'40 realistic, ground truth in the map frame'``: what kind of scans were evaluated."""
+    from revealnet_core.data.show_cli import ground_truth
+
+    parts = []
+    for (realism, frame), n in sorted(scans.items()):
+        plain = realism == 'clean' and frame == 'world'
+        parts.append(f'{n} {realism}' + ('' if plain else f', {ground_truth(frame)}'))
+    return '; '.join(parts)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -383,10 +409,11 @@ def run(args: argparse.Namespace) -> int:
             predictors[label] = RevealNetPredictor(replace(inference, weights_path=path))
         except (OSError, ValueError, RuntimeError, KeyError) as e:
             return fail(f'cannot load weights {path or "(shipped default)"}: {e}')
+    scans = Counter()
     try:
         accumulators, stats = evaluate_predictors(
             predictors,
-            _load_samples(paths, load_sample),
+            _load_samples(paths, load_sample, scans),
             config,
             progress=not args.no_progress,
             total=len(paths),
@@ -394,7 +421,12 @@ def run(args: argparse.Namespace) -> int:
     except SceneLoadError as e:
         return fail(str(e))
     text = write_report(
-        accumulators, stats, out_dir, weights=dict(zip(labels, weights)), data_dir=data_dir
+        accumulators,
+        stats,
+        out_dir,
+        weights=dict(zip(labels, weights)),
+        data_dir=data_dir,
+        scans=scans,
     )
     print(f'wrote {os.path.join(out_dir, "metrics.json")} and the PR curves to {out_dir}')
     print(text)

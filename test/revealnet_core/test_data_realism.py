@@ -96,10 +96,17 @@ def test_realism_off_is_the_clean_generator_bit_for_bit(tmp_path):
     # A clean sample file has no realism key (its bytes are as before) and reads as clean.
     save_sample(tmp_path / 'clean.npz', sample)
     with np.load(tmp_path / 'clean.npz') as data:
-        assert 'realism' not in data.files
+        assert 'realism' not in data.files and 'ground_truth_frame' not in data.files
     assert sample.realism == 'clean' and load_sample(tmp_path / 'clean.npz').realism == 'clean'
-    save_sample(tmp_path / 'drift.npz', replace(sample, realism='drift'))
-    assert load_sample(tmp_path / 'drift.npz').realism == 'drift'
+    assert load_sample(tmp_path / 'clean.npz').ground_truth_frame == 'world'
+    save_sample(tmp_path / 'drift.npz', replace(sample, realism='drift', ground_truth_frame='map'))
+    drift = load_sample(tmp_path / 'drift.npz')
+    assert (drift.realism, drift.ground_truth_frame) == ('drift', 'map')
+    # A realistic file written before the frame was recorded: its frame is not known.
+    with np.load(tmp_path / 'drift.npz') as data:
+        arrays = {k: data[k] for k in data.files if k != 'ground_truth_frame'}
+    np.savez_compressed(tmp_path / 'old_drift.npz', **arrays)
+    assert load_sample(tmp_path / 'old_drift.npz').ground_truth_frame == 'unknown'
 
 
 def test_presets_names_and_cli():
@@ -130,9 +137,11 @@ def test_presets_names_and_cli():
     assert world.ground_truth_frame == 'world'
     with pytest.raises(ValueError, match='ground_truth_frame'):
         SceneConfig(ground_truth_frame='camera')
-    assert 'realism: drift (pose error)' in show_cli.summary(
-        replace(generate_scene(3, replace(SMALL, num_frames=2)), realism='drift')
+    small = generate_scene(3, replace(SMALL, num_frames=2))
+    assert 'realism: drift (pose error); ground truth in the map frame' in show_cli.summary(
+        replace(small, realism='drift', ground_truth_frame='map')
     )
+    assert show_cli.summary(small).endswith('realism: clean (no sensor or pose errors)')
     assert realism.describe_realism('clean') == 'clean (no sensor or pose errors)'
 
 
@@ -401,7 +410,7 @@ def test_drift_scene_fuses_with_the_erroneous_poses_and_world_frame_keeps_the_gr
         replace(every, realism=RealismConfig.drift_only(), ground_truth_frame='world'),
         on_frame=lambda c, d, K, T: fused_poses.append(T),
     )
-    assert drift.realism == 'drift'
+    assert (drift.realism, drift.ground_truth_frame) == ('drift', 'world')
     true_poses, fused_poses = np.stack(true_poses), np.stack(fused_poses)
     np.testing.assert_array_equal(true_poses[0], fused_poses[0])
     err = np.linalg.norm(fused_poses[:, :3, 3] - true_poses[:, :3, 3], axis=1)
@@ -445,6 +454,7 @@ def test_map_frame_ground_truth_lies_on_the_drifted_reconstruction():
     world = generate_scene(5, replace(every, ground_truth_frame='world'))
     in_map = generate_scene(5, every)  # the default frame
     assert SceneConfig().ground_truth_frame == 'map'
+    assert (in_map.ground_truth_frame, world.ground_truth_frame) == ('map', 'world')
     # The scan is the same; only the annotations moved, each by a small rigid motion.
     np.testing.assert_array_equal(world.tsdf_vox, in_map.tsdf_vox)
     assert len(world.objects) == len(in_map.objects) > 0
@@ -465,6 +475,7 @@ def test_map_frame_ground_truth_lies_on_the_drifted_reconstruction():
     clean = replace(SMALL, min_observed_fraction=0.0)
     a = generate_scene(5, clean)
     b = generate_scene(5, replace(clean, ground_truth_frame='world'))
+    assert a.ground_truth_frame == b.ground_truth_frame == 'world'  # no pose error: one frame
     for x, y in zip(a.objects, b.objects):
         np.testing.assert_array_equal(x.complete, y.complete)
         np.testing.assert_array_equal(x.box_m, y.box_m)

@@ -110,9 +110,11 @@ def test_evaluate_predictors_and_report(tmp_path):
     assert accumulators['chairs only'].task_ap('detection')['mAP'] == 0.5
     assert accumulators['chairs only'].task_ap('segmentation')['table'] == 0.0
 
-    text = write_report(accumulators, stats, str(tmp_path), data_dir='data/test')
+    scans = {('realistic', 'map'): 1, ('clean', 'world'): 1}
+    text = write_report(accumulators, stats, str(tmp_path), data_dir='data/test', scans=scans)
     lines = text.splitlines()
     assert lines[-1] == 'completion_map50: 100.00'
+    assert 'Scans: 1 clean; 1 realistic, ground truth in the map frame.' in lines
     assert '| oracle | - | 100.00 | - | - | - | 100.00 | - | - | 100.00 |' in lines
     assert '| chairs only | - | 0.00 | - | - | - | 100.00 | - | - | 50.00 |' in lines
     assert '| chairs only | 50.00 | 50.00 | 50.00 |' in lines
@@ -121,6 +123,10 @@ def test_evaluate_predictors_and_report(tmp_path):
     metrics = json.loads((tmp_path / 'metrics.json').read_text())
     assert metrics['completion_map50'] == 100.0
     assert metrics['num_scenes'] == 2
+    assert metrics['scans'] == [
+        {'realism': 'clean', 'ground_truth_frame': 'world', 'count': 1},
+        {'realism': 'realistic', 'ground_truth_frame': 'map', 'count': 1},
+    ]
     chairs = metrics['results']['chairs only']
     assert chairs['detection']['mAP'] == 50.0
     assert chairs['detection']['display'] is None
@@ -138,6 +144,7 @@ def test_report_single_label_and_no_ground_truth(tmp_path):
     accumulators, stats = evaluate_predictors({'x': OraclePredictor(empty, [])}, empty)
     text = write_report(accumulators, stats, str(tmp_path))
     assert text.splitlines()[-1] == 'completion_map50: nan'
+    assert not any(line.startswith('Scans:') for line in text.splitlines())
     assert json.loads((tmp_path / 'metrics.json').read_text())['completion_map50'] is None
     assert (tmp_path / 'pr_completion.png').is_file()
     assert math.isnan(accumulators['x'].task_ap('detection')['mAP'])

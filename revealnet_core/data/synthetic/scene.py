@@ -341,4 +341,5 @@ def generate_scene(
         store.keyframes(),
         objects,
         realism=config.realism.preset_name(),
+        ground_truth_frame='map' if to_map else 'world',
     )
