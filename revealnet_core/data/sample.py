@@ -246,6 +246,9 @@ def load_sample(path) -> SceneSample:
         f = {key: _field(data, path, key) for key in _KEYS}
         for key, (_, _, absent) in _OPTIONAL_KEYS.items():
             f[key] = _field(data, path, key) if key in data.files else np.array(absent)
+    frame = str(f['ground_truth_frame'])
+    if frame not in ('', 'world', 'map', 'unknown'):
+        raise ValueError(f"{path}: key 'ground_truth_frame' is {frame!r}, not 'world' or 'map'")
     version = int(f['format_version'])
     if version != FORMAT_VERSION:
         raise ValueError(
@@ -304,6 +307,5 @@ def load_sample(path) -> SceneSample:
         keyframes,
         objects,
         realism=str(f['realism']),
-        ground_truth_frame=str(f['ground_truth_frame'])
-        or ('world' if str(f['realism']) == 'clean' else 'unknown'),
+        ground_truth_frame=frame or ('world' if str(f['realism']) == 'clean' else 'unknown'),
     )

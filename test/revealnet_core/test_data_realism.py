@@ -107,6 +107,9 @@ def test_realism_off_is_the_clean_generator_bit_for_bit(tmp_path):
         arrays = {k: data[k] for k in data.files if k != 'ground_truth_frame'}
     np.savez_compressed(tmp_path / 'old_drift.npz', **arrays)
     assert load_sample(tmp_path / 'old_drift.npz').ground_truth_frame == 'unknown'
+    np.savez_compressed(tmp_path / 'bad.npz', **arrays, ground_truth_frame=np.array('camera'))
+    with pytest.raises(ValueError, match="bad.npz: key 'ground_truth_frame' is 'camera'"):
+        load_sample(tmp_path / 'bad.npz')
 
 
 def test_presets_names_and_cli():
