@@ -129,10 +129,11 @@
       # Torch device the network runs on: 'cpu', 'cuda', 'cuda:0', ...
       device: 'cpu'
       # Numeric precision of the network: fp32; bf16 (the colour encoder, backbone and
-      # completion head in bfloat16, the RPN, box head and post-processing in fp32; test
-      # mAPs within 0.8 points of fp32; on AMX CPUs 1.2-1.9x faster, most when the scene
-      # was completed before, as oneDNN compiles kernels per new shape); auto = bf16 where
-      # the device has native bf16 (AVX512-BF16 / AMX CPUs, bf16 CUDA devices), else fp32.
+      # completion head in bfloat16, the RPN, box head and post-processing in fp32; clean
+      # test mAPs within 0.8 points of fp32 with the 20,909-step weights; on AMX CPUs
+      # 1.2-1.9x faster, most when the scene was completed before, as oneDNN compiles
+      # kernels per new shape); auto = bf16 where the device has native bf16 (AVX512-BF16 /
+      # AMX CPUs, bf16 CUDA devices), else fp32.
       precision: 'fp32'
       # Most colour keyframes whose image features are back-projected into the scene per
       # completion (chosen to cover the observed surface); more views cost time and memory.

@@ -71,9 +71,10 @@ class InferenceConfig:
     precision: str = setting(
         'fp32',
         'Numeric precision of the network: fp32; bf16 (the colour encoder, backbone and '
-        'completion head in bfloat16, the RPN, box head and post-processing in fp32; test mAPs '
-        'within 0.8 points of fp32; on AMX CPUs 1.2-1.9x faster, most when the scene was '
-        'completed before, as oneDNN compiles kernels per new shape); auto = bf16 where the '
+        'completion head in bfloat16, the RPN, box head and post-processing in fp32; clean test '
+        'mAPs within 0.8 points of fp32 with the 20,909-step weights; on AMX CPUs 1.2-1.9x '
+        'faster, most when the scene was completed before, as oneDNN compiles kernels per new '
+        'shape); auto = bf16 where the '
         'device has native bf16 (AVX512-BF16 / AMX CPUs, bf16 CUDA devices), else fp32.',
         choices=PRECISIONS,
     )
