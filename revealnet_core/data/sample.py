@@ -106,6 +106,15 @@ class SceneSample:
         return network_input(self.tsdf_vox, self.known)
 
 
+def describe_ground_truth(realism: str, frame: str) -> str:
+    """``'ground truth in the map frame'`` or ``'... frame unknown'``; ``''`` for a clean scan."""
+    if realism == 'clean' and frame == 'world':
+        return ''
+    if frame == 'unknown':
+        return 'ground truth frame unknown'
+    return f'ground truth in the {frame} frame'
+
+
 def paste_mask(mask: np.ndarray, offset_vox, dims) -> np.ndarray:
     """
     Place a local mask into a full grid.

@@ -96,21 +96,15 @@ def render_overview(sample, out_path: str, max_points: int = MAX_POINTS) -> None
 
 def summary(sample) -> str:
     """Two lines about ``sample``: name, objects and grid; the sensor and pose errors it has."""
+    from revealnet_core.data.sample import describe_ground_truth
     from revealnet_core.data.synthetic.realism import describe_realism
 
-    frame = sample.ground_truth_frame
-    where = '' if sample.realism == 'clean' and frame == 'world' else f'; {ground_truth(frame)}'
+    where = describe_ground_truth(sample.realism, sample.ground_truth_frame)
+    where = f'; {where}' if where else ''
     return (
         f'{sample.name}: {len(sample.objects)} objects, grid {tuple(sample.grid.dims)}\n'
         f'realism: {describe_realism(sample.realism)}{where}'
     )
-
-
-def ground_truth(frame: str) -> str:
-    """``'ground truth in the map frame'``, ... for ``SceneSample.ground_truth_frame``."""
-    if frame == 'unknown':
-        return 'ground truth frame unknown'
-    return f'ground truth in the {frame} frame'
 
 
 def run(args) -> int:

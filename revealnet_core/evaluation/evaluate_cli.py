@@ -352,12 +352,12 @@ def _load_samples(paths: Sequence[str], load_fn: Callable, scans: Counter | None
 
 def describe_scans(scans: Mapping[tuple[str, str], int]) -> str:
     """``'40 realistic, ground truth in the map frame'``: what kind of scans were evaluated."""
-    from revealnet_core.data.show_cli import ground_truth
+    from revealnet_core.data.sample import describe_ground_truth
 
     parts = []
     for (realism, frame), n in sorted(scans.items()):
-        plain = realism == 'clean' and frame == 'world'
-        parts.append(f'{n} {realism}' + ('' if plain else f', {ground_truth(frame)}'))
+        where = describe_ground_truth(realism, frame)
+        parts.append(f'{n} {realism}' + (f', {where}' if where else ''))
     return '; '.join(parts)
 
 
