@@ -486,9 +486,7 @@ class RevealNetNode(Node):
         """Count the tf stage's drops; hand its ready frames with their pose to the
         synchroniser (``_input_lock`` held)."""
         update.report(self._drop)
-        for ready in update.ready:
-            self._sync.add_pose(ready.stamp_ns, ready.T_world_cam)
-            self._queue_synced(self._sync.add_depth(ready.stamp_ns, ready.item))
+        self._queue_synced(update.to_synchronizer(self._sync))
 
     def _on_color(self, msg) -> None:
         rgb = self._decoded('color', self._decode_color, msg)

@@ -492,11 +492,7 @@ class Replayer:
         if self.world_frame is None and self.tf_poses.world_frame and self.pose_source == 'tf':
             self.world_frame = self.tf_poses.world_frame
             log.info('world frame %r (from the tf tree)', self.world_frame)
-        frames = []
-        for stamp, depth, T_world_cam in update.ready:
-            frames += self.sync.add_pose(stamp, T_world_cam)
-            frames += self.sync.add_depth(stamp, depth)
-        return self._synced(frames)
+        return self._synced(update.to_synchronizer(self.sync))
 
     def _synced(self, frames: list) -> list:
         """Count the synchroniser's new drops under the session's causes; pass ``frames`` on."""

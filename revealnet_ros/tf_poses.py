@@ -9,8 +9,9 @@ transform ``world_frame <- header.frame_id`` is known at its stamp (tf2's ``Mess
 ready frame comes out as :class:`PoseFrame` ``(stamp_ns, item, T_world_cam)``: ``T_world_cam``
 (4, 4) float64 maps points of the depth image's frame (the optical frame: x right, y down, z
 forward, metres) into ``world_frame``. The caller hands it on to the ``FrameSynchronizer``
-(``sync.add_pose(stamp, T)`` then ``sync.add_depth(stamp, item)``), so colour pairing is unchanged
-and the pose used is exactly the one at the depth stamp.
+(``TFPoseUpdate.to_synchronizer``: ``sync.add_pose(stamp, T)`` then ``sync.add_depth(stamp,
+item)``, keeping the frames both complete), so colour pairing is unchanged and the pose used is
+exactly the one at the depth stamp.
 
 Rules, with ``now`` = the stream time, the newest stamp seen on a depth frame or a dynamic
 (``/tf``) transform (``/tf_static`` stamps are not times), and ``wait = TFPoseConfig.tf_wait_s``:
@@ -121,6 +122,18 @@ class TFPoseUpdate:
             drop(d.cause, d.text, 1)
         for err in self.errors:
             drop('bad_transform', f'tf transform refused ({err.cause}): {err}', 1)
+
+    def to_synchronizer(self, sync) -> list:
+        """
+        Hand the ready frames to ``sync`` (a ``FrameSynchronizer``): each pose, then its depth
+        frame. Returns every ``SyncedFrame`` they completed; a pose can also complete an earlier
+        frame (one whose wait for colour ran out), so neither call's frames may be ignored.
+        """
+        synced = []
+        for stamp_ns, item, T_world_cam in self.ready:
+            synced += sync.add_pose(stamp_ns, T_world_cam)
+            synced += sync.add_depth(stamp_ns, item)
+        return synced
 
 
 class _Waiting:

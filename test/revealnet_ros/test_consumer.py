@@ -141,8 +141,8 @@ def _hidden_surface(mesh: trimesh.Trimesh, frames, n: int = 3000) -> np.ndarray:
     return points[~seen]
 
 
-def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, scene_geometry):
-    player, node = robot
+def _mount_camera(player: TFPlayer) -> None:
+    """Wait for the node's subscriptions and latch the camera extrinsics on /tf_static."""
     player.wait_for(
         lambda: all(
             player.publishers[k].get_subscription_count() > 0
@@ -151,15 +151,19 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
         30,
         'the node to subscribe',
     )
-    stamp = STAMP0_NS
     player.publishers['tf_static'].publish(
         player.TFMessage(
             transforms=[
-                player.transform('base_link', 'camera_link', T_BASE_LINK, stamp),
-                player.transform('camera_link', OPTICAL, T_LINK_OPTICAL, stamp),
+                player.transform('base_link', 'camera_link', T_BASE_LINK, STAMP0_NS),
+                player.transform('camera_link', OPTICAL, T_LINK_OPTICAL, STAMP0_NS),
             ]
         )
     )
+
+
+def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, scene_geometry):
+    player, node = robot
+    _mount_camera(player)
     T_base_optical = T_BASE_LINK @ T_LINK_OPTICAL
     K = scene_frames[0]['K']
     height, width = scene_frames[0]['depth_m'].shape
@@ -190,21 +194,26 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
 
     first, _ = player.call('complete', timeout_s=120)
     assert first.success, first.message
-    adds = player.wait_for(
-        lambda: [m for m in player.messages('collision') if operation_of(m) == ADD],
-        30,
-        f'CollisionObjects (ADD) after {first.message[:300]}',
-    )
     detections = player.wait_for(lambda: player.messages('detections'), 30, 'a Detection3DArray')[
         -1
     ]
+    listed = objects_from_detection3d_array(detections)
+    # one CollisionObject per detection, published one after another (each mesh takes a while)
+    adds = player.wait_for(
+        lambda: (
+            (a := [m for m in player.messages('collision') if operation_of(m) == ADD])
+            and len(a) >= len(listed)
+            and a
+        ),
+        30,
+        f'{len(listed)} CollisionObjects (ADD) after {first.message[:300]}',
+    )
     ids = sorted(int(m.id.split('/')[1]) for m in adds)
     assert ids and all(m.id.startswith('revealnet/') for m in adds)
     assert all(m.header.frame_id == 'map' for m in adds)
     newest_stamp = STAMP0_NS + (len(scene_frames) - 1) * STEP_NS
     stamp_of = detections.header.stamp
     assert stamp_of.sec * 10**9 + stamp_of.nanosec == newest_stamp  # the data's time, not now()
-    listed = objects_from_detection3d_array(detections)
     assert sorted(d['id'] for d in listed) == ids  # the detections are the collision objects
     assert player.messages('label_info')[-1].class_map  # class names latched
 
@@ -240,9 +249,13 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
     reset, _ = player.call('reset')
     assert reset.success
     removes = player.wait_for(
-        lambda: [m for m in player.messages('collision') if operation_of(m) == REMOVE],
+        lambda: (
+            (r := [m for m in player.messages('collision') if operation_of(m) == REMOVE])
+            and len(r) >= len(ids)
+            and r
+        ),
         30,
-        'REMOVE after ~/reset',
+        f'{len(ids)} REMOVEs after ~/reset',
     )
     assert sorted(int(m.id.split('/')[1]) for m in removes) == ids
     assert 'Traceback' not in node.log()
@@ -250,6 +263,7 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
 
 def test_bad_tf_is_counted_and_nothing_is_fused_wrongly(robot, scene_frames):
     player, node = robot
+    _mount_camera(player)  # also when this test runs alone
     frame = scene_frames[3]
     K = frame['K']
     height, width = frame['depth_m'].shape
@@ -270,6 +284,9 @@ def test_bad_tf_is_counted_and_nothing_is_fused_wrongly(robot, scene_frames):
         player.publishers['color_info'].publish(
             camera_info_from_intrinsics(K, width, height, frame_id=frame_id, stamp_ns=stamp_ns)
         )
+        # colour too: once colour has streamed, a depth-only frame waits for it (stream time)
+        color = image_from_array(frame['color'], 'rgb8', frame_id, stamp_ns)
+        player.publishers['color'].publish(color)
         depth = image_from_depth_m(frame['depth_m'], '16UC1', frame_id, stamp_ns)
         player.publishers['depth'].publish(depth)
 

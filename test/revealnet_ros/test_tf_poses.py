@@ -278,12 +278,27 @@ def test_ready_frames_feed_the_synchronizer_which_pairs_colour_as_before():
     synced = sync.add_color(T0 + 5_000_000, 'rgb')
     for stamp in (T0, T0 + 100_000_000):
         source.add_tf(_robot(stamp), static=False)
-    for stamp, item, T_world_cam in source.add_depth(T0, 'cam', 'depth').ready:
-        synced += sync.add_pose(stamp, T_world_cam)
-        synced += sync.add_depth(stamp, item)
+    synced += source.add_depth(T0, 'cam', 'depth').to_synchronizer(sync)
     (frame,) = synced
     assert frame.color == 'rgb' and frame.depth == 'depth' and frame.pose_stamp_ns == T0
     np.testing.assert_allclose(frame.T_world_cam, T_MAP_CAM, atol=1e-12)
+
+
+def test_a_pose_that_ends_a_colour_wait_hands_on_the_waiting_frame():
+    # colour streamed, then stalls: depth frames wait color_timeout_s (0.2 s) of stream time;
+    # the pose of a later frame moves stream time past it and completes the earlier frame
+    source, sync = _source(), FrameSynchronizer()
+    _static_camera(source)
+    sync.add_color(T0 - S, 'old rgb')
+    step = 100_000_000
+    synced = []
+    for k in range(5):
+        stamp = T0 + k * step
+        source.add_tf(_robot(stamp), static=False)
+        synced += source.add_depth(stamp, 'cam', f'd{k}').to_synchronizer(sync)
+    # d0 ends its wait at d3's pose (0.3 s > 0.2 s), d1 at d4's; d2..d4 still wait
+    assert [f.depth for f in synced] == ['d0', 'd1'] and all(f.color is None for f in synced)
+    assert sync.pending == 3 and not sync.drops
 
 
 def test_config_settings_and_checks():
