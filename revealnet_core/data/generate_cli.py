@@ -11,8 +11,9 @@ import os
 
 
 def add_arguments(parser) -> None:
+    from revealnet_core.data.sample import GROUND_TRUTH_FRAMES
     from revealnet_core.data.synthetic.realism import PRESET_NAMES
-    from revealnet_core.data.synthetic.scene import GROUND_TRUTH_FRAMES, SceneConfig
+    from revealnet_core.data.synthetic.scene import SceneConfig
 
     scene = SceneConfig()
     parser.add_argument('--split', required=True, choices=('train', 'val', 'test'))

@@ -106,6 +106,11 @@ class SceneSample:
         return network_input(self.tsdf_vox, self.known)
 
 
+# Frames a scan's annotations can be in (``SceneSample.ground_truth_frame``, the generator's
+# ``SceneConfig.ground_truth_frame``); a file may also read as 'unknown' (see above).
+GROUND_TRUTH_FRAMES = ('map', 'world')
+
+
 def describe_ground_truth(realism: str, frame: str) -> str:
     """``'ground truth in the map frame'`` or ``'... frame unknown'``; ``''`` for a clean scan."""
     if realism == 'clean' and frame == 'world':
@@ -256,8 +261,10 @@ def load_sample(path) -> SceneSample:
         for key, (_, _, absent) in _OPTIONAL_KEYS.items():
             f[key] = _field(data, path, key) if key in data.files else np.array(absent)
     frame = str(f['ground_truth_frame'])
-    if frame not in ('', 'world', 'map', 'unknown'):
-        raise ValueError(f"{path}: key 'ground_truth_frame' is {frame!r}, not 'world' or 'map'")
+    if frame not in ('', 'unknown', *GROUND_TRUTH_FRAMES):
+        raise ValueError(
+            f"{path}: key 'ground_truth_frame' is {frame!r}, not one of {GROUND_TRUTH_FRAMES}"
+        )
     version = int(f['format_version'])
     if version != FORMAT_VERSION:
         raise ValueError(

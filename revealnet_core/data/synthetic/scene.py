@@ -45,7 +45,12 @@ from functools import partial
 import numpy as np
 import trimesh
 
-from revealnet_core.data.sample import ObjectAnnotation, paste_mask, SceneSample
+from revealnet_core.data.sample import (
+    GROUND_TRUTH_FRAMES,
+    ObjectAnnotation,
+    paste_mask,
+    SceneSample,
+)
 from revealnet_core.data.synthetic import sensor
 from revealnet_core.data.synthetic.furniture import CLUTTER, merge_parts
 from revealnet_core.data.synthetic.realism import RealismConfig, ScanEffects
@@ -60,8 +65,6 @@ from revealnet_core.geometry.grid import Grid
 # Keyframes kept in a sample: denser than the node's store (a scan is short and every sample
 # carries its keyframes to the network).
 SCAN_KEYFRAMES = KeyframeConfig(max_keyframes=40, min_translation_m=0.15, min_rotation_deg=8.0)
-
-GROUND_TRUTH_FRAMES = ('map', 'world')
 
 
 @dataclass(frozen=True)
