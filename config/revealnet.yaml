@@ -108,6 +108,10 @@
     # Synchronised frames waiting for fusion; when full the oldest frame is dropped. Range
     # [1, 1000].
     queue_size: 15
+    # When no image, pose or /tf has arrived for this long (wall time, s), depth frames still
+    # waiting for colour, a pose or a transform are resolved with what has arrived, as at the
+    # end of a bag (the stream stopped). 0 = never. Range [0, 3600].
+    stream_idle_flush_s: 1.0
     # Reliability of the input subscriptions: best_effort (sensor data) or reliable.
     input_qos_reliability: 'best_effort'
     # History depth of the input subscriptions. Range [1, 1000].

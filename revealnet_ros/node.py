@@ -232,6 +232,7 @@ class RevealNetNode(Node):
         self._last_snapshot = None
         self._tracebacks_logged: set[tuple[str, str]] = set()
         self._unreadable_volume: str | None = None  # why volume_path failed to load
+        self._last_input_s = time.monotonic()  # newest image / pose / tf arrival (wall time)
 
         warm_up_fusion(cfg.session)
         self.session = ScanSession(cfg.session, warn=self.get_logger().warning)
@@ -349,6 +350,11 @@ class RevealNetNode(Node):
         self.create_timer(
             1.0 / cfg.diagnostics_rate_hz, guard(self.publish_diagnostics, 'diagnostics timer')
         )
+        if cfg.stream_idle_flush_s > 0:
+            self.create_timer(
+                min(0.25, cfg.stream_idle_flush_s / 2),
+                guard(self._flush_if_idle, 'idle flush timer'),
+            )
 
         self._threads = [
             threading.Thread(target=self._fusion_loop, name='revealnet-fusion', daemon=True),
@@ -458,6 +464,7 @@ class RevealNetNode(Node):
 
     def _decoded(self, stream: str, decode, msg):
         """Count a ``stream`` image and decode it; None (dropped, counted) on failure."""
+        self._last_input_s = time.monotonic()
         self.session.received(stream)
         try:
             return decode(msg)
@@ -479,6 +486,8 @@ class RevealNetNode(Node):
                 self._queue_synced(self._sync.add_depth(image.stamp_ns, image))
 
     def _on_tf(self, msg, static: bool) -> None:
+        if not static:
+            self._last_input_s = time.monotonic()
         with self._input_lock:
             self._with_tf_poses(self._tf.add_tf(msg, static))
 
@@ -495,6 +504,7 @@ class RevealNetNode(Node):
                 self._queue_synced(self._sync.add_color(header_stamp_ns(msg), rgb))
 
     def _on_pose(self, msg) -> None:
+        self._last_input_s = time.monotonic()
         self.session.received('pose')
         frame_id = msg.header.frame_id
         if frame_id and frame_id.lstrip('/') != self.config.world_frame:
@@ -521,6 +531,21 @@ class RevealNetNode(Node):
                 self._drop('pose_frame_mismatch', str(e))
                 return
             self._queue_synced(self._sync.add_pose(stamp_ns, T))
+
+    def _flush_if_idle(self) -> None:
+        """
+        Once no input has arrived for ``stream_idle_flush_s``, resolve the depth frames still
+        waiting (stream time stopped, so their colour / pose / tf waits would never run out):
+        the tf stage's last lookup, then the synchroniser's, as at the end of a bag.
+        """
+        if time.monotonic() - self._last_input_s < self.config.stream_idle_flush_s:
+            return
+        with self._input_lock:
+            if not (self._sync.pending or self._tf.pending):
+                return
+            if self.config.pose_source == 'tf':
+                self._with_tf_poses(self._tf.flush())
+            self._queue_synced(self._sync.flush())
 
     def _queue_synced(self, frames: list[SyncedFrame]) -> None:
         """Count new synchroniser drops and queue its frames for fusion (``_input_lock`` held)."""

@@ -87,6 +87,14 @@ class NodeConfig:
         low=1,
         high=1000,
     )
+    stream_idle_flush_s: float = setting(
+        1.0,
+        'When no image, pose or /tf has arrived for this long (wall time, s), depth frames still '
+        'waiting for colour, a pose or a transform are resolved with what has arrived, as at '
+        'the end of a bag (the stream stopped). 0 = never.',
+        low=0.0,
+        high=3600.0,
+    )
     input_qos_reliability: str = setting(
         'best_effort',
         'Reliability of the input subscriptions: best_effort (sensor data) or reliable.',

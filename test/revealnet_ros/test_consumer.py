@@ -284,12 +284,20 @@ def test_bad_tf_is_counted_and_nothing_is_fused_wrongly(robot, scene_frames):
         player.publishers['color_info'].publish(
             camera_info_from_intrinsics(K, width, height, frame_id=frame_id, stamp_ns=stamp_ns)
         )
-        # colour too: once colour has streamed, a depth-only frame waits for it (stream time)
-        color = image_from_array(frame['color'], 'rgb8', frame_id, stamp_ns)
-        player.publishers['color'].publish(color)
         depth = image_from_depth_m(frame['depth_m'], '16UC1', frame_id, stamp_ns)
         player.publishers['depth'].publish(depth)
 
+    # colour streamed, then stalls: each depth frame waits for colour (0.2 s of stream time);
+    # a later frame's pose ends the wait, and once the input goes quiet the node resolves the
+    # last ones (stream_idle_flush_s)
+    player.publishers['color'].publish(
+        image_from_array(frame['color'], 'rgb8', OPTICAL, stamp - STEP_NS)
+    )
+    player.wait_for(
+        lambda: int(player.diagnostics()['color_received']) > int(before['color_received']),
+        10,
+        'the colour image',
+    )
     for k in range(2):
         publish_frame(stamp + k * STEP_NS)  # the tree: map -> odom -> base_link -> ... optical
     bad_stamp = stamp + STEP_NS + STEP_NS // 2
