@@ -161,6 +161,20 @@ def _mount_camera(player: TFPlayer) -> None:
     )
 
 
+def _wait_for_operations(player: TFPlayer, operation, n: int, what: str) -> list:
+    """The CollisionObjects of ``operation`` received, once there are at least ``n`` (one per
+    object: the node publishes them one after another)."""
+    return player.wait_for(
+        lambda: (
+            (found := [m for m in player.messages('collision') if operation_of(m) == operation])
+            and len(found) >= n
+            and found
+        ),
+        30,
+        f'{n} {what}',
+    )
+
+
 def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, scene_geometry):
     player, node = robot
     _mount_camera(player)
@@ -198,15 +212,9 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
         -1
     ]
     listed = objects_from_detection3d_array(detections)
-    # one CollisionObject per detection, published one after another (each mesh takes a while)
-    adds = player.wait_for(
-        lambda: (
-            (a := [m for m in player.messages('collision') if operation_of(m) == ADD])
-            and len(a) >= len(listed)
-            and a
-        ),
-        30,
-        f'{len(listed)} CollisionObjects (ADD) after {first.message[:300]}',
+    # one CollisionObject per detection
+    adds = _wait_for_operations(
+        player, ADD, len(listed), f'CollisionObjects (ADD) after {first.message[:300]}'
     )
     ids = sorted(int(m.id.split('/')[1]) for m in adds)
     assert ids and all(m.id.startswith('revealnet/') for m in adds)
@@ -248,15 +256,7 @@ def test_poses_from_tf_give_collision_objects_for_moveit(robot, scene_frames, sc
 
     reset, _ = player.call('reset')
     assert reset.success
-    removes = player.wait_for(
-        lambda: (
-            (r := [m for m in player.messages('collision') if operation_of(m) == REMOVE])
-            and len(r) >= len(ids)
-            and r
-        ),
-        30,
-        f'{len(ids)} REMOVEs after ~/reset',
-    )
+    removes = _wait_for_operations(player, REMOVE, len(ids), 'REMOVEs after ~/reset')
     assert sorted(int(m.id.split('/')[1]) for m in removes) == ids
     assert 'Traceback' not in node.log()
 
