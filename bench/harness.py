@@ -20,6 +20,15 @@ from revealnet_core.data.synthetic.trajectory import look_at  # noqa: E402
 READY_LINE = b'revealnet ready'
 
 
+def add_stream_arguments(parser, duration_s: float) -> None:
+    """The streamed camera's options: duration, rate, image size and views per turn."""
+    parser.add_argument('--duration-s', type=float, default=duration_s)
+    parser.add_argument('--rate-hz', type=float, default=30.0)
+    parser.add_argument('--width', type=int, default=640)
+    parser.add_argument('--height', type=int, default=480)
+    parser.add_argument('--views', type=int, default=150, help='views in one camera turn')
+
+
 def room_mesh():
     """Floor, four walls and six pieces of furniture; returns (mesh, per-face RGB uint8)."""
     import trimesh

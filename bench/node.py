@@ -26,6 +26,7 @@ import threading
 import time
 
 from harness import (
+    add_stream_arguments,
     cpu_s,
     node_command,
     render_views,
@@ -42,11 +43,7 @@ from revealnet_core.inference.predictor import InferenceConfig
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--duration-s', type=float, default=60.0)
-    parser.add_argument('--rate-hz', type=float, default=30.0)
-    parser.add_argument('--width', type=int, default=640)
-    parser.add_argument('--height', type=int, default=480)
-    parser.add_argument('--views', type=int, default=150, help='views in one camera turn')
+    add_stream_arguments(parser, duration_s=60.0)
     parser.add_argument('--voxel-size-m', type=float, default=TSDFConfig().voxel_size_m)
     parser.add_argument('--integrate-stride-px', type=int, default=1)
     parser.add_argument(

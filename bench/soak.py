@@ -32,6 +32,7 @@ import threading
 import time
 
 from harness import (
+    add_stream_arguments,
     node_command,
     render_views,
     ros_environment,
@@ -375,11 +376,7 @@ class Stream:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--duration-s', type=float, default=600.0)
-    parser.add_argument('--rate-hz', type=float, default=30.0)
-    parser.add_argument('--width', type=int, default=640)
-    parser.add_argument('--height', type=int, default=480)
-    parser.add_argument('--views', type=int, default=150, help='views in one camera turn')
+    add_stream_arguments(parser, duration_s=600.0)
     parser.add_argument('--fault-rate', type=float, default=0.05, help='share of faulty frames')
     parser.add_argument('--event-rate', type=float, default=0.004, help='share of events')
     parser.add_argument(
