@@ -121,3 +121,47 @@ def export_weights(src: str, dst: str) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(dst)), exist_ok=True)
     with atomic_write(dst) as f:
         torch.save(state, f)
+
+
+def average_weights(sources: list[str], dst: str, fractions: list[float] | None = None) -> None:
+    """
+    Write the weighted mean of the model weights of ``sources`` (checkpoints of one configuration
+    and anchors, e.g. two points of one fine-tuning run; Wortsman et al. 2022, "Robust
+    fine-tuning of zero-shot models", interpolate the weights before and after fine-tuning).
+
+    ``fractions`` (default equal) must be non-negative and sum to 1. Everything but the floating
+    point weights (step, optimizer, scheduler, RNG, integer buffers) comes from the last source:
+    when that is a training checkpoint, the result resumes from its step with averaged weights.
+
+    Raises:
+        ValueError: fewer than two sources, bad fractions, or sources of different
+            configurations, anchors or tensor names / shapes (names the file).
+    """
+    if len(sources) < 2:
+        raise ValueError(f'averaging needs at least two checkpoints, got {len(sources)}')
+    fractions = [1.0 / len(sources)] * len(sources) if fractions is None else list(fractions)
+    if len(fractions) != len(sources):
+        raise ValueError(f'{len(fractions)} fractions for {len(sources)} checkpoints')
+    if min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-6:
+        raise ValueError(f'fractions must be >= 0 and sum to 1, got {fractions}')
+    states = [load_checkpoint(path) for path in sources]
+    last = states[-1]
+    for path, state in zip(sources, states):
+        if state['config'] != last['config']:
+            raise ValueError(f'{path}: model configuration differs from {sources[-1]}')
+        if not torch.equal(state['anchors_vox'], last['anchors_vox']):
+            raise ValueError(f'{path}: anchors differ from {sources[-1]}')
+        shapes = {k: tuple(v.shape) for k, v in state['model'].items()}
+        if shapes != {k: tuple(v.shape) for k, v in last['model'].items()}:
+            raise ValueError(f'{path}: weight names or shapes differ from {sources[-1]}')
+    averaged = {}
+    for name, tensor in last['model'].items():
+        if tensor.is_floating_point():
+            total = sum(f * s['model'][name].double() for f, s in zip(fractions, states))
+            averaged[name] = total.to(tensor.dtype)
+        else:
+            averaged[name] = tensor
+    state = dict(last, model=averaged)
+    os.makedirs(os.path.dirname(os.path.abspath(dst)), exist_ok=True)
+    with atomic_write(dst) as f:
+        torch.save(state, f)

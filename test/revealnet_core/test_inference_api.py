@@ -17,6 +17,7 @@ from revealnet_core.inference import (
 )
 from revealnet_core.model.anchors import DEFAULT_ANCHORS_VOX
 from revealnet_core.model.checkpoint import (
+    average_weights,
     export_weights,
     load_checkpoint,
     model_from_checkpoint,
@@ -61,6 +62,36 @@ def test_checkpoint_round_trip(tmp_path):
     export_weights(path, small)
     assert 'optimizer' not in load_checkpoint(small)
     assert os.path.getsize(small) < 25e6 and os.path.getsize(small) < os.path.getsize(path)
+
+
+def test_average_weights_is_the_weighted_mean_and_keeps_the_last_training_state(tmp_path):
+    torch.manual_seed(0)
+    config = get_config('lite', use_proxy_loss=False)
+    first = build_model(config, DEFAULT_ANCHORS_VOX)
+    second = build_model(config, DEFAULT_ANCHORS_VOX)
+    opt = torch.optim.Adam(second.parameters(), lr=1e-3)
+    a, b = str(tmp_path / 'a.pt'), str(tmp_path / 'b.pt')
+    save_checkpoint(a, first, DEFAULT_ANCHORS_VOX, step=10)
+    save_checkpoint(b, second, DEFAULT_ANCHORS_VOX, opt, step=20)
+    out = str(tmp_path / 'mean.pt')
+    average_weights([a, b], out, [0.25, 0.75])
+    state = load_checkpoint(out)
+    assert state['step'] == 20 and 'optimizer' in state
+    averaged, _ = model_from_checkpoint(state)
+    wa, wb, wm = first.state_dict(), second.state_dict(), averaged.state_dict()
+    floats = [n for n, t in wm.items() if t.is_floating_point()]
+    assert floats and any(not torch.equal(wa[n], wb[n]) for n in floats)
+    for name in floats:
+        torch.testing.assert_close(wm[name], 0.25 * wa[name] + 0.75 * wb[name])
+    with pytest.raises(ValueError, match='sum to 1'):
+        average_weights([a, b], out, [0.5, 0.6])
+    with pytest.raises(ValueError, match='at least two'):
+        average_weights([a], out)
+    other = build_model(get_config('lite', use_proxy_loss=True), DEFAULT_ANCHORS_VOX)
+    c = str(tmp_path / 'other_config.pt')
+    save_checkpoint(c, other, DEFAULT_ANCHORS_VOX)
+    with pytest.raises(ValueError, match='other_config.pt: model configuration differs'):
+        average_weights([c, b], out)
 
 
 def test_bad_weights_files_name_the_path(tmp_path):
