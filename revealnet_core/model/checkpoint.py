@@ -22,6 +22,13 @@ FORMAT = 'revealnet-checkpoint'
 VERSION = 1
 
 
+def _write_state(path: str, state: dict) -> None:
+    """``torch.save`` ``state`` to ``path`` whole or not at all, creating its folder."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with atomic_write(path) as f:
+        torch.save(state, f)
+
+
 def save_checkpoint(
     path: str,
     model: RevealNet,
@@ -54,9 +61,7 @@ def save_checkpoint(
         state['scheduler'] = scheduler.state_dict()
     if extra:
         state['extra'] = dict(extra)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with atomic_write(path) as f:
-        torch.save(state, f)
+    _write_state(path, state)
 
 
 def load_checkpoint(path: str, map_location='cpu') -> dict:
@@ -118,9 +123,7 @@ def export_weights(src: str, dst: str) -> None:
     state = load_checkpoint(src)
     for key in ('optimizer', 'scheduler', 'rng'):
         state.pop(key, None)
-    os.makedirs(os.path.dirname(os.path.abspath(dst)), exist_ok=True)
-    with atomic_write(dst) as f:
-        torch.save(state, f)
+    _write_state(dst, state)
 
 
 def average_weights(sources: list[str], dst: str, fractions: list[float] | None = None) -> None:
@@ -161,7 +164,4 @@ def average_weights(sources: list[str], dst: str, fractions: list[float] | None 
             averaged[name] = total.to(tensor.dtype)
         else:
             averaged[name] = tensor
-    state = dict(last, model=averaged)
-    os.makedirs(os.path.dirname(os.path.abspath(dst)), exist_ok=True)
-    with atomic_write(dst) as f:
-        torch.save(state, f)
+    _write_state(dst, dict(last, model=averaged))
