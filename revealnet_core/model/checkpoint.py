@@ -149,13 +149,13 @@ def average_weights(sources: list[str], dst: str, fractions: list[float] | None 
         raise ValueError(f'fractions must be >= 0 and sum to 1, got {fractions}')
     states = [load_checkpoint(path) for path in sources]
     last = states[-1]
+    last_shapes = {k: tuple(v.shape) for k, v in last['model'].items()}
     for path, state in zip(sources, states):
         if state['config'] != last['config']:
             raise ValueError(f'{path}: model configuration differs from {sources[-1]}')
         if not torch.equal(state['anchors_vox'], last['anchors_vox']):
             raise ValueError(f'{path}: anchors differ from {sources[-1]}')
-        shapes = {k: tuple(v.shape) for k, v in state['model'].items()}
-        if shapes != {k: tuple(v.shape) for k, v in last['model'].items()}:
+        if {k: tuple(v.shape) for k, v in state['model'].items()} != last_shapes:
             raise ValueError(f'{path}: weight names or shapes differ from {sources[-1]}')
     averaged = {}
     for name, tensor in last['model'].items():
