@@ -15,7 +15,7 @@ SUBCOMMANDS = {
         'revealnet_ros.demo_cli',
         'the main job: scan a synthetic room from one side, replay it and complete its objects',
     ),
-    'train': ('revealnet_core.train_cli', 'train RevealNet on generated scenes'),
+    'train': ('revealnet_core.training.train_cli', 'train RevealNet on generated scenes'),
     'anchors': ('revealnet_core.model.anchors_cli', 'k-means anchor sizes of a training split'),
     'evaluate': (
         'revealnet_core.evaluation.evaluate_cli',

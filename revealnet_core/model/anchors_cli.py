@@ -37,7 +37,7 @@ def run(args) -> int:
         split_anchors,
     )
     from revealnet_core.model.config import LITE
-    from revealnet_core.train import scene_paths
+    from revealnet_core.training.data import scene_paths
 
     sizes = box_sizes_from_samples(scene_paths(args.data))
     given = {'k': args.k, 'seed': args.seed}

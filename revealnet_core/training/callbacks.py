@@ -1,5 +1,6 @@
 """
-What happens around the steps of :func:`revealnet_core.train.train`: callbacks and stop request.
+What happens around the steps of :func:`revealnet_core.training.loop.train`: callbacks and stop
+request.
 
 After every step the loop fills a :class:`TrainState` and hands it to each :class:`Callback`'s
 ``on_step`` in turn; when it ends (last step, stop request, non-finite loss or an exception)

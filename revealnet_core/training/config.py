@@ -2,7 +2,7 @@
 :class:`TrainConfig`: every training setting and its default, in one frozen dataclass.
 
 No torch import here, so that ``revealnet train --help`` can show the defaults without loading
-the network. Re-exported by :mod:`revealnet_core.train`.
+the network.
 """
 
 from dataclasses import dataclass

@@ -11,7 +11,8 @@ import sys
 
 from revealnet_core.data.crops import CropConfig
 from revealnet_core.model.config import get_config
-from revealnet_core.train import train, TrainConfig
+from revealnet_core.training.config import TrainConfig
+from revealnet_core.training.loop import train
 
 CROPS = CropConfig(size_vox=(32, 32, 24), max_views=2)
 CONFIG = TrainConfig(

@@ -17,13 +17,9 @@ import torch
 
 from revealnet_core.model.checkpoint import load_checkpoint
 from revealnet_core.model.config import get_config
-from revealnet_core.train import (
-    _step_seed,
-    batch_inputs,
-    build_data,
-    load_or_build_model,
-    scene_paths,
-)
+from revealnet_core.training.builders import load_or_build_model
+from revealnet_core.training.data import batch_inputs, build_data, scene_paths
+from revealnet_core.training.loop import _step_seed
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))

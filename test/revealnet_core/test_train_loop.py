@@ -13,14 +13,10 @@ import torch
 from revealnet_core.data.crops import CropConfig
 from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
 from revealnet_core.model.config import get_config
-from revealnet_core.train import (
-    build_optimizer,
-    build_scheduler,
-    LOG_FIELDS,
-    train,
-    TrainConfig,
-)
-from revealnet_core.training.callbacks import Callback, CheckpointCallback, TrainState
+from revealnet_core.training.builders import build_optimizer, build_scheduler
+from revealnet_core.training.callbacks import Callback, CheckpointCallback, LOG_FIELDS, TrainState
+from revealnet_core.training.config import TrainConfig
+from revealnet_core.training.loop import train
 from revealnet_ros.cli import main as cli_main
 
 CROPS = CropConfig(size_vox=(32, 32, 24), max_views=2)
@@ -326,7 +322,7 @@ def test_a_stop_request_saves_last_pt(data_dir, tmp_path):
 
 
 def test_train_options_default_to_the_config():
-    from revealnet_core.train_cli import train_config_from_args
+    from revealnet_core.training.train_cli import train_config_from_args
     from revealnet_ros.cli import build_parser
 
     parser = build_parser()

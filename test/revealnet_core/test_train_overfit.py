@@ -13,7 +13,7 @@ from revealnet_core.evaluation.metrics import average_precision, greedy_match
 from revealnet_core.model.config import get_config
 from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.revealnet import build_model
-from revealnet_core.train import batch_inputs, crop_to_tensors
+from revealnet_core.training.data import batch_inputs, crop_to_tensors
 
 pytestmark = pytest.mark.slow
 

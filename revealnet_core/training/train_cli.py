@@ -1,4 +1,6 @@
-"""``revealnet train``: train RevealNet on generated scenes (see :mod:`revealnet_core.train`)."""
+"""
+``revealnet train``: train RevealNet on generated scenes (see :mod:`revealnet_core.training.loop`).
+"""
 
 # Options that set a TrainConfig field: option dest -> field. They default to None, "the
 # config's default", so TrainConfig stays the only place a default is written.
@@ -114,7 +116,7 @@ def train_config_from_args(args):
 
 def run(args) -> int:
     from revealnet_core.model.config import get_config
-    from revealnet_core.train import train
+    from revealnet_core.training.loop import train
 
     model_config = get_config(
         args.config,

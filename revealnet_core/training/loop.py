@@ -1,5 +1,5 @@
 """
-Training of RevealNet on random crops of generated (or real) scenes.
+The training loop of RevealNet on random crops of generated (or real) scenes.
 
 One crop per step and process; several processes (``torchrun``) train with DDP and no code
 change: the process group is initialised when ``WORLD_SIZE`` is set, every rank draws its own
@@ -14,19 +14,19 @@ resume each other; :mod:`revealnet_core.model.precision`).
 Outputs in ``out_dir``: ``last.pt`` (every ``checkpoint_every_s`` and at exit, SIGINT / SIGTERM
 included), ``best.pt`` (lowest validation loss, with ``--val``), ``log.csv`` and ``losses.png``.
 
-Structure: builders (:func:`load_or_build_model`, :func:`build_optimizer`,
-:func:`build_scheduler`, :func:`build_data`, :func:`build_validation`, :func:`build_callbacks`),
-one optimisation step (:func:`train_step`) and the loop in :func:`train`; what happens around
-the steps is in :mod:`revealnet_core.training.callbacks`, the settings in
+Structure: the builders of the model, optimizer and scheduler are in
+:mod:`revealnet_core.training.builders`, those of the crops in
+:mod:`revealnet_core.training.data`; here one optimisation step (:func:`train_step`), the loop
+(:func:`run_loop`), the callbacks of a run (:func:`build_callbacks`) and :func:`train`, which
+puts them together. What happens around the steps is in
+:mod:`revealnet_core.training.callbacks`, the settings in
 :class:`~revealnet_core.training.config.TrainConfig`.
 """
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
-import glob
+from dataclasses import asdict, dataclass
 import math
 import os
-import signal
 import time
 
 import numpy as np
@@ -34,11 +34,15 @@ import torch
 
 from revealnet_core.model.config import ModelConfig
 from revealnet_core.model.precision import resolve_precision, to_memory_format
+from revealnet_core.training.builders import (
+    build_optimizer,
+    build_scheduler,
+    load_or_build_model,
+)
 from revealnet_core.training.callbacks import (
     Callback,
     CheckpointCallback,
     CsvLogCallback,
-    LOG_FIELDS,
     plot_losses,
     ProgressCallback,
     SignalStop,
@@ -46,248 +50,9 @@ from revealnet_core.training.callbacks import (
     ValidationCallback,
 )
 from revealnet_core.training.config import TrainConfig
-
-__all__ = [
-    'LOG_FIELDS',
-    'TrainConfig',
-    'batch_inputs',
-    'build_callbacks',
-    'build_data',
-    'build_optimizer',
-    'build_scheduler',
-    'build_validation',
-    'crop_to_tensors',
-    'CropStream',
-    'load_or_build_model',
-    'run_loop',
-    'plot_losses',
-    'scene_paths',
-    'train',
-    'train_step',
-    'validation_loss',
-]
+from revealnet_core.training.data import batch_inputs, build_data, build_validation, scene_paths
 
 
-# ----------------------------------------------------------------------------- data
-def crop_to_tensors(crop) -> dict:
-    """A ``TrainingCrop`` as plain tensors (what the DataLoader worker hands over)."""
-    kf = crop.keyframes
-    return {
-        'x': torch.from_numpy(np.ascontiguousarray(crop.input, dtype=np.float32))[None],
-        'origin_m': torch.tensor(crop.grid.origin_m, dtype=torch.float64),
-        'voxel_size_m': float(crop.grid.voxel_size_m),
-        'images': torch.from_numpy(np.ascontiguousarray(kf.images)).permute(0, 3, 1, 2),
-        'depths_m': torch.from_numpy(np.ascontiguousarray(kf.depths_m, dtype=np.float32)),
-        'K': torch.from_numpy(np.ascontiguousarray(kf.K, dtype=np.float32)),
-        'T_world_cam': torch.from_numpy(np.ascontiguousarray(kf.T_world_cam, dtype=np.float64)),
-        'boxes_vox': torch.from_numpy(np.asarray(crop.boxes_vox, dtype=np.float32).reshape(-1, 6)),
-        'classes': torch.from_numpy(np.asarray(crop.classes, dtype=np.int64).reshape(-1)),
-        'complete': torch.from_numpy(np.ascontiguousarray(crop.complete, dtype=bool)),
-    }
-
-
-def batch_inputs(batch: dict, device):
-    """``(x, views, targets)`` on ``device`` from :func:`crop_to_tensors` output."""
-    from revealnet_core.model.color import ColorViews
-    from revealnet_core.model.revealnet import Targets
-
-    views = ColorViews(
-        images=batch['images'].to(device).float() / 255.0,
-        depths_m=batch['depths_m'].to(device),
-        K=batch['K'].to(device),
-        T_world_cam=batch['T_world_cam'].to(device),
-        origin_m=tuple(float(v) for v in batch['origin_m']),
-        voxel_size_m=float(batch['voxel_size_m']),
-    )
-    targets = Targets(
-        batch['boxes_vox'].to(device), batch['classes'].to(device), batch['complete'].to(device)
-    )
-    return batch['x'].to(device), views, targets
-
-
-class CropStream(torch.utils.data.IterableDataset):
-    """Crops for steps ``start..stop-1`` in order; the crop of a step depends on its seed only."""
-
-    def __init__(
-        self, sample_paths: list[str], crop_config, seed: int, rank: int, start: int, stop: int
-    ):
-        super().__init__()
-        self.sample_paths = list(sample_paths)
-        self.crop_config = crop_config
-        self.seed, self.rank, self.start, self.stop = seed, rank, start, stop
-
-    def __iter__(self):
-        from revealnet_core.data.crops import CropSampler
-
-        info = torch.utils.data.get_worker_info()
-        worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
-        sampler = CropSampler(self.sample_paths, self.crop_config, seed=self.seed)
-        for step in range(self.start + worker, self.stop, workers):
-            rng = np.random.default_rng([self.seed, self.rank, step])
-            yield step, crop_to_tensors(sampler.sample(rng))
-
-
-def _worker_init(_):
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
-    torch.set_num_threads(1)
-
-
-def scene_paths(data_dir: str) -> list[str]:
-    """Sorted ``*.npz`` scene files in a split directory; none is a ValueError naming it."""
-    paths = sorted(glob.glob(os.path.join(data_dir, '*.npz')))
-    if not paths:
-        raise ValueError(f'no scene files (*.npz) in {data_dir}')
-    return paths
-
-
-def build_data(
-    paths: list[str], crop_config, train_config: TrainConfig, rank: int, start: int
-) -> torch.utils.data.DataLoader:
-    """
-    The training crops of this rank for steps ``start .. train_config.steps - 1``, in order, as
-    ``(step, crop)`` pairs (``crop``: a :func:`crop_to_tensors` dict, unbatched), sampled in
-    ``train_config.num_workers`` worker processes (0: in this one).
-    """
-    workers = train_config.num_workers
-    return torch.utils.data.DataLoader(
-        CropStream(paths, crop_config, train_config.seed, rank, start, train_config.steps),
-        batch_size=None,
-        num_workers=workers,
-        worker_init_fn=_worker_init if workers else None,
-        persistent_workers=False,
-        prefetch_factor=2 if workers else None,
-    )
-
-
-def build_validation(val_dir: str, crop_config, train_config: TrainConfig) -> list[dict]:
-    """``train_config.val_crops`` fixed validation crops (:func:`crop_to_tensors` dicts)."""
-    from revealnet_core.data.crops import CropSampler
-
-    sampler = CropSampler(scene_paths(val_dir), crop_config, seed=train_config.seed)
-    return [
-        crop_to_tensors(sampler.sample(np.random.default_rng([10**6, i])))
-        for i in range(train_config.val_crops)
-    ]
-
-
-# ----------------------------------------------------------------------------- model, optimizer
-def load_or_build_model(
-    model_config: ModelConfig,
-    train_config: TrainConfig,
-    paths: list[str],
-    last_path: str,
-    resume: bool,
-    anchors_path: str | None = None,
-) -> tuple[torch.nn.Module, np.ndarray, dict | None]:
-    """
-    ``(model, anchors_vox (A, 3) float32, checkpoint or None)``, the model on the CPU.
-
-    ``resume``: the model, anchors and configuration of the checkpoint ``last_path`` (returned
-    too, for the optimizer, scheduler and step). Else a new model of ``model_config`` (seeded by
-    ``train_config.seed``) with the anchors of ``anchors_path`` or k-means over the boxes of
-    ``paths``; an existing ``last_path`` is a ValueError, so a run is never overwritten. Either
-    way ``train_config.completion_iou_loss_weight``, where set, replaces the model's.
-    """
-    from revealnet_core.model.anchors import (
-        box_sizes_from_samples,
-        DEFAULT_ANCHORS_VOX,
-        kmeans_anchors,
-        load_anchors,
-    )
-    from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
-    from revealnet_core.model.revealnet import build_model
-
-    saved = None
-    if resume:
-        saved = load_checkpoint(last_path)
-        model, anchors = model_from_checkpoint(saved, 'cpu', last_path)
-    else:
-        if os.path.exists(last_path):
-            raise ValueError(f'{last_path} exists: pass resume=True (--resume) or a new --out')
-        if anchors_path:
-            anchors = load_anchors(anchors_path)
-        else:
-            try:
-                anchors = kmeans_anchors(box_sizes_from_samples(paths), 9, seed=train_config.seed)
-            except ValueError:
-                anchors = DEFAULT_ANCHORS_VOX
-        torch.manual_seed(train_config.seed)
-        model = build_model(model_config, anchors)
-    if train_config.completion_iou_loss_weight is not None:
-        model.config = replace(
-            model.config, completion_iou_loss_weight=train_config.completion_iou_loss_weight
-        )
-    return model, anchors, saved
-
-
-def build_optimizer(
-    model: torch.nn.Module,
-    train_config: TrainConfig,
-    model_config: ModelConfig,
-    saved: dict | None = None,
-) -> torch.optim.Optimizer:
-    """
-    SGD (with ``momentum``) or Adam over ``model``'s parameters, as
-    :meth:`TrainConfig.optimizer_name` and :meth:`TrainConfig.learning_rate` say; ``saved``: an
-    ``optimizer.state_dict()`` to go on from (moments and the saved learning rates).
-    """
-    lr = train_config.learning_rate(model_config)
-    if train_config.optimizer_name(model_config) == 'sgd':
-        optimizer = torch.optim.SGD(
-            model.parameters(),
-            lr=lr,
-            momentum=train_config.momentum,
-            weight_decay=train_config.weight_decay,
-        )
-    else:
-        optimizer = torch.optim.Adam(
-            model.parameters(), lr=lr, weight_decay=train_config.weight_decay
-        )
-    if saved is not None:
-        optimizer.load_state_dict(saved)
-    return optimizer
-
-
-def build_scheduler(
-    optimizer: torch.optim.Optimizer,
-    train_config: TrainConfig,
-    saved: dict | None = None,
-    restart_lr: float | None = None,
-) -> torch.optim.lr_scheduler.StepLR:
-    """
-    Step decay: the learning rate is multiplied by ``lr_decay_gamma`` at every multiple of
-    ``lr_decay_steps`` steps (``scheduler.step()`` once per step, after ``optimizer.step()``).
-
-    ``saved`` (a ``scheduler.state_dict()``, on resume): its step count and rate go on, under
-    the decay schedule of ``train_config`` (a resumed run may change it). ``restart_lr`` (warm
-    restart on resume): every param group goes on at this rate, the step count is the saved one,
-    so the next decay comes at the same step as without a restart. The optimizer must hold its
-    resumed state already.
-
-    Public scheduler API only. A new ``StepLR``'s implicit first step is step 0, never a decay
-    step, so it records the optimizer's rates as they are (``get_last_lr()``); a warm restart
-    then takes only ``last_epoch`` from ``saved`` (torch's private counter behind its "step
-    order" warning starts anew, the rates do not depend on it). ``StepLR(last_epoch=N)`` is
-    not used: its implicit step goes on to step N + 1 and decays when that is a decay step.
-    """
-    if restart_lr is not None:
-        for group in optimizer.param_groups:
-            group['lr'] = restart_lr
-    scheduler = torch.optim.lr_scheduler.StepLR(
-        optimizer, train_config.lr_decay_steps, train_config.lr_decay_gamma
-    )
-    if restart_lr is not None:
-        scheduler.base_lrs = [restart_lr] * len(optimizer.param_groups)
-        if saved is not None:
-            scheduler.last_epoch = int(saved['last_epoch'])
-    elif saved is not None:
-        scheduler.load_state_dict(saved)
-        scheduler.step_size = train_config.lr_decay_steps
-        scheduler.gamma = train_config.lr_decay_gamma
-    return scheduler
-
-
-# ----------------------------------------------------------------------------- training
 def _distributed() -> tuple[int, int, int]:
     """Initialise the process group under torchrun; returns (rank, world_size, local_rank)."""
     world = int(os.environ.get('WORLD_SIZE', '1'))
