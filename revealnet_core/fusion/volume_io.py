@@ -1,4 +1,19 @@
-"""Reading TSDF volume files (``.npz`` of plain arrays, never pickles)."""
+"""
+Reading TSDF volume files (``.npz`` of plain arrays, never pickles).
+
+A file is checked in three steps, and each step unpacks only what the one before admitted:
+
+1. the members' ``.npy`` headers (name, shape, dtype; a header may not declare more than its
+   member holds), nothing unpacked;
+2. the small members (the scalars, ``config_json``, ``lo_index``: at most ``MAX_SMALL_BYTES``
+   each) unpacked, and the big arrays' headers checked against them and each other: ``tsdf_m``
+   / ``weight`` / ``color`` / keyframe shapes and dtypes, ``has_color`` / ``has_keyframes``,
+   the config's bounds and the memory cap;
+3. the big arrays unpacked, and their values checked (finite, within the truncation distance).
+
+So a file of a few MB that declares GiBs of zeros in arrays that do not fit each other is
+refused after reading kilobytes.
+"""
 
 import json
 import lzma
@@ -37,9 +52,26 @@ _SCALARS = {
     'has_color': 'b',
     'has_keyframes': 'b',
 }
+# The members unpacked in step 2, and the members every file has.
+_SMALL = (*_SCALARS, 'lo_index')
+_REQUIRED = {*_SMALL, 'tsdf_m', 'weight', 'color'}
+# The keyframe members (only where has_keyframes): their dtypes and numbers of dimensions.
+_KEYFRAMES = {
+    'kf_images': (np.uint8, 4),
+    'kf_depths_m': (np.float32, 3),
+    'kf_K': (np.float32, 3),
+    'kf_T_world_cam': (np.float64, 3),
+}
 
 # Arrays beyond the volume itself (keyframes, metadata) a file may hold, bytes.
 EXTRA_BYTES = 512 * 2**20
+# The most a small member (a scalar, config_json, lo_index) may hold, bytes.
+MAX_SMALL_BYTES = 2**20
+
+
+def _nbytes(header: tuple[tuple[int, ...], np.dtype]) -> int:
+    shape, dtype = header
+    return math.prod(shape) * dtype.itemsize
 
 
 def _array_headers(name: str) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
@@ -73,31 +105,139 @@ def _array_headers(name: str) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
     return headers
 
 
-def _check_headers(headers: dict, max_bytes: int, bad) -> None:
-    """Sizes and shapes from the headers, before any array is unpacked."""
-    total = sum(math.prod(shape) * dtype.itemsize for shape, dtype in headers.values())
+def _check_members(headers: dict, bad) -> None:
+    """Step 1: the file's member names, and the small members' shapes, dtypes and sizes."""
+    missing = _REQUIRED - set(headers)
+    if missing:
+        raise bad(f'missing arrays {sorted(missing)}')
+    unexpected = set(headers) - _REQUIRED - set(_KEYFRAMES)
+    if unexpected:
+        raise bad(f'unexpected arrays {sorted(unexpected)}')
+    for key, kinds in _SCALARS.items():
+        shape, dtype = headers[key]
+        if shape != () or dtype.kind not in kinds:
+            raise bad(f'{key} must be a scalar of kind {kinds!r}, got {dtype} {shape}')
+    lo_shape, lo_dtype = headers['lo_index']
+    if lo_shape != (3,) or lo_dtype != np.int64:
+        raise bad(f'lo_index must be (3,) int64, got {lo_shape} {lo_dtype}')
+    for key in _SMALL:
+        if _nbytes(headers[key]) > MAX_SMALL_BYTES:
+            raise bad(f'{key} of {_nbytes(headers[key])} bytes, above {MAX_SMALL_BYTES}')
+
+
+def _small_fields(small: dict, bad) -> dict:
+    """
+    Step 2a: the small members (unpacked; shapes and dtypes checked) as ``config`` (dict of
+    TSDFConfig fields), ``lo_index`` (3,) int64, ``frames_integrated``, ``has_color``,
+    ``has_keyframes`` and ``truncation_m`` (metres).
+    """
+    if str(small['magic']) != _MAGIC:
+        raise bad('wrong magic')
+    if int(small['version']) != _VERSION:
+        raise bad(f'unsupported version {int(small["version"])}')
+    try:
+        config = json.loads(str(small['config_json']))
+    except json.JSONDecodeError as e:
+        raise bad(f'config is not JSON: {e}') from e
+    if not isinstance(config, dict) or set(config) != _CONFIG_KEYS:
+        raise bad(f'config keys {sorted(config) if isinstance(config, dict) else config}')
+    for key in ('bounds_min_m', 'bounds_max_m'):
+        if config[key] is not None:
+            try:
+                config[key] = tuple(float(x) for x in config[key])
+            except (TypeError, ValueError) as e:
+                raise bad(f'{key} must be null or numbers, got {config[key]!r}') from e
+    try:
+        truncation_m = float(config['truncation_voxels']) * float(config['voxel_size_m'])
+    except (TypeError, ValueError) as e:
+        raise bad(f'voxel_size_m / truncation_voxels: {e}') from e
+    frames = int(small['frames_integrated'])
+    if frames < 0:
+        raise bad(f'frames_integrated must be a count >= 0, got {frames}')
+    return {
+        'config': config,
+        'lo_index': small['lo_index'],
+        'frames_integrated': frames,
+        'has_color': bool(small['has_color']),
+        'has_keyframes': bool(small['has_keyframes']),
+        'truncation_m': truncation_m,
+    }
+
+
+def _own_limit(config: dict) -> int:
+    """The file's own ``max_memory_mb`` plus ``EXTRA_BYTES``, bytes."""
+    return int(float(config['max_memory_mb']) * 2**20) + EXTRA_BYTES
+
+
+def _check_size(headers: dict, max_bytes: int, bad) -> None:
+    """Step 2b: the arrays' total size from their headers, at most ``max_bytes``."""
+    total = sum(_nbytes(header) for header in headers.values())
     if total > max_bytes:
         raise bad(
             f'its arrays would take {total / 2**20:.1f} MB, above the limit of '
             f'{max_bytes / 2**20:.1f} MB'
         )
-    if 'tsdf_m' in headers and 'weight' in headers:
-        (tsdf_shape, _), (weight_shape, _) = headers['tsdf_m'], headers['weight']
-        if len(tsdf_shape) != 3 or weight_shape != tsdf_shape:
-            raise bad(
-                f'tsdf_m shape {tsdf_shape} and weight shape {weight_shape} must be one (X, Y, Z)'
-            )
 
 
-def _own_limit(z, headers: dict) -> int:
-    """The file's own ``max_memory_mb`` plus ``EXTRA_BYTES`` (its small config read first)."""
-    shape, dtype = headers.get('config_json', ((0,), np.dtype(np.uint8)))
-    if math.prod(shape) * dtype.itemsize > 2**20:
-        raise ValueError(f'config_json of {math.prod(shape) * dtype.itemsize} bytes')
-    config = json.loads(str(z['config_json'])) if 'config_json' in headers else {}
-    if not isinstance(config, dict):  # reported as a bad config by the checks that follow
-        config = {}
-    return int(float(config.get('max_memory_mb', 0)) * 2**20) + EXTRA_BYTES
+def _check_bounds(config: dict, shape: tuple[int, int, int], bad) -> None:
+    """
+    A bounded volume's (X, Y, Z) voxels fit its bounds: the volume never grows beyond them, so
+    each dimension is below the bounds' extent in voxels plus 2 (the rounding of both ends).
+    Bounds the config itself refuses (TSDFConfig's checks) are left to those checks.
+    """
+    low, high = config['bounds_min_m'], config['bounds_max_m']
+    try:
+        voxel = float(config['voxel_size_m'])
+    except (TypeError, ValueError):
+        return
+    if low is None or high is None or len(low) != 3 or len(high) != 3 or not voxel > 0:
+        return
+    extent = [(h - lo) / voxel for lo, h in zip(low, high)]
+    if not all(math.isfinite(e) and e > 0 for e in extent):
+        return
+    if any(n > e + 2 for n, e in zip(shape, extent)):
+        raise bad(
+            f'tsdf_m of {shape} voxels is larger than the config bounds {low} .. {high} m '
+            f'at {voxel} m per voxel'
+        )
+
+
+def _check_arrays(headers: dict, fields: dict, bad) -> None:
+    """Step 2c: the big arrays' shapes and dtypes against each other, the flags and config."""
+    (tsdf_shape, tsdf_dtype), (weight_shape, weight_dtype) = headers['tsdf_m'], headers['weight']
+    if tsdf_dtype != np.float32 or weight_dtype != np.float32:
+        raise bad(
+            f'tsdf_m/weight must be float32 (X, Y, Z), got {tsdf_dtype} {tsdf_shape}, '
+            f'{weight_dtype} {weight_shape}'
+        )
+    if len(tsdf_shape) != 3 or weight_shape != tsdf_shape:
+        raise bad(
+            f'tsdf_m shape {tsdf_shape} and weight shape {weight_shape} must be one (X, Y, Z)'
+        )
+    _check_bounds(fields['config'], tsdf_shape, bad)
+    color_shape, color_dtype = headers['color']
+    if fields['has_color']:
+        if color_dtype != np.uint8 or color_shape != tsdf_shape + (3,):
+            raise bad(f'color must be uint8 {tsdf_shape + (3,)}, got {color_dtype} {color_shape}')
+    elif math.prod(color_shape):
+        raise bad(f'has_color is false, but color holds {color_shape} {color_dtype}')
+    present = [key for key in _KEYFRAMES if key in headers]
+    if not fields['has_keyframes']:
+        if present:
+            raise bad(f'has_keyframes is false, but the file holds {present}')
+        return
+    if len(present) != len(_KEYFRAMES):
+        raise bad('keyframe arrays missing')
+    for key, (dtype, ndim) in _KEYFRAMES.items():
+        shape, declared = headers[key]
+        if declared != dtype or len(shape) != ndim:
+            raise bad(f'{key} must be {ndim}-d {np.dtype(dtype)}, got {declared} {shape}')
+    # Keyframes' own shape checks, on stand-ins of the declared shapes (no memory)
+    stand_ins = (np.broadcast_to(np.zeros((), d), s) for s, d in map(headers.get, _KEYFRAMES))
+    try:
+        Keyframes(*stand_ins)
+    except ValueError as e:
+        raise bad(f'keyframes: {e}') from e
 
 
 def read_volume_file(path, max_bytes: int | None = None) -> dict:
@@ -105,8 +245,9 @@ def read_volume_file(path, max_bytes: int | None = None) -> dict:
     Load and validate a volume file written by ``TSDFVolume.save``.
 
     Only a regular file is read, and its array headers are checked (total size at most
-    ``max_bytes``, default: the file's own ``max_memory_mb`` plus ``EXTRA_BYTES``; consistent
-    shapes) before any array is unpacked.
+    ``max_bytes``, default: the file's own ``max_memory_mb`` plus ``EXTRA_BYTES``; shapes and
+    dtypes consistent with each other, the flags and the config) before any array larger than
+    ``MAX_SMALL_BYTES`` is unpacked.
 
     Returns:
         dict with ``config`` (dict of TSDFConfig fields), ``lo_index`` (3,) int64,
@@ -132,11 +273,16 @@ def read_volume_file(path, max_bytes: int | None = None) -> dict:
         raise bad('not a regular file')
     try:
         headers = _array_headers(name)
+        _check_members(headers, bad)
         with np.load(name, allow_pickle=False) as z:  # lazy: nothing unpacked yet
-            if max_bytes is None:
-                max_bytes = _own_limit(z, headers)
-            _check_headers(headers, max_bytes, bad)
-            data = {k: z[k] for k in z.files}
+            fields = _small_fields({key: z[key] for key in _SMALL}, bad)
+            limit = _own_limit(fields['config']) if max_bytes is None else max_bytes
+            _check_size(headers, limit, bad)
+            _check_arrays(headers, fields, bad)
+            big = ['tsdf_m', 'weight']
+            big += ['color'] if fields['has_color'] else []
+            big += list(_KEYFRAMES) if fields['has_keyframes'] else []
+            data = {key: z[key] for key in big}
     except ValueError as e:
         if str(e).startswith(name):
             raise
@@ -156,91 +302,24 @@ def read_volume_file(path, max_bytes: int | None = None) -> dict:
         MemoryError,
     ) as e:
         raise bad(f'{type(e).__name__}: {e}') from e
-    required = {
-        'magic',
-        'version',
-        'config_json',
-        'lo_index',
-        'frames_integrated',
-        'tsdf_m',
-        'weight',
-        'has_color',
-        'color',
-        'has_keyframes',
-    }
-    missing = required - set(data)
-    if missing:
-        raise bad(f'missing arrays {sorted(missing)}')
-    for key, kinds in _SCALARS.items():
-        if data[key].shape != () or data[key].dtype.kind not in kinds:
-            raise bad(
-                f'{key} must be a scalar of kind {kinds!r}, got {data[key].dtype} '
-                f'{data[key].shape}'
-            )
-    if str(data['magic']) != _MAGIC:
-        raise bad('wrong magic')
-    if int(data['version']) != _VERSION:
-        raise bad(f'unsupported version {int(data["version"])}')
-    try:
-        config = json.loads(str(data['config_json']))
-    except json.JSONDecodeError as e:
-        raise bad(f'config is not JSON: {e}') from e
-    if not isinstance(config, dict) or set(config) != _CONFIG_KEYS:
-        raise bad(f'config keys {sorted(config) if isinstance(config, dict) else config}')
-    for key in ('bounds_min_m', 'bounds_max_m'):
-        if config[key] is not None:
-            try:
-                config[key] = tuple(float(x) for x in config[key])
-            except (TypeError, ValueError) as e:
-                raise bad(f'{key} must be null or numbers, got {config[key]!r}') from e
     tsdf, weight = data['tsdf_m'], data['weight']
-    if tsdf.dtype != np.float32 or weight.dtype != np.float32 or tsdf.ndim != 3:
-        raise bad(
-            f'tsdf_m/weight must be float32 (X, Y, Z), got {tsdf.dtype} {tsdf.shape}, '
-            f'{weight.dtype} {weight.shape}'
-        )
-    if weight.shape != tsdf.shape:
-        raise bad(f'weight shape {weight.shape} differs from tsdf_m {tsdf.shape}')
-    frames = data['frames_integrated']
-    if frames.shape != () or frames.dtype.kind not in 'iu' or int(frames) < 0:
-        raise bad(f'frames_integrated must be a count >= 0, got {frames!r}')
-    lo = data['lo_index']
-    if lo.shape != (3,) or lo.dtype != np.int64:
-        raise bad(f'lo_index must be (3,) int64, got {lo.shape} {lo.dtype}')
-    color = None
-    if bool(data['has_color']):
-        color = data['color']
-        if color.dtype != np.uint8 or color.shape != tsdf.shape + (3,):
-            raise bad(f'color must be uint8 {tsdf.shape + (3,)}, got {color.dtype} {color.shape}')
     if not (np.isfinite(tsdf).all() and np.isfinite(weight).all() and (weight >= 0).all()):
         raise bad('non-finite TSDF or negative weight')
-    try:
-        trunc_m = float(config['truncation_voxels']) * float(config['voxel_size_m'])
-    except (TypeError, ValueError) as e:
-        raise bad(f'voxel_size_m / truncation_voxels: {e}') from e
+    trunc_m = fields['truncation_m']
     if tsdf.size and float(np.abs(tsdf).max()) > 1.001 * trunc_m + 1e-6:
         raise bad(f'TSDF values beyond the truncation distance {trunc_m} m')
     keyframes = None
-    if bool(data['has_keyframes']):
-        keys = ('kf_images', 'kf_depths_m', 'kf_K', 'kf_T_world_cam')
-        if any(k not in data for k in keys):
-            raise bad('keyframe arrays missing')
-        dtypes = (np.uint8, np.float32, np.float32, np.float64)
-        for k, dt, ndim in zip(keys, dtypes, (4, 3, 3, 3)):
-            if data[k].dtype != dt or data[k].ndim != ndim:
-                raise bad(
-                    f'{k} must be {ndim}-d {np.dtype(dt)}, got {data[k].dtype} {data[k].shape}'
-                )
+    if fields['has_keyframes']:
         try:
-            keyframes = Keyframes(*(data[k] for k in keys))
+            keyframes = Keyframes(*(data[key] for key in _KEYFRAMES))
         except ValueError as e:
             raise bad(str(e)) from e
     return {
-        'config': config,
-        'lo_index': lo.copy(),
-        'frames_integrated': int(data['frames_integrated']),
+        'config': fields['config'],
+        'lo_index': fields['lo_index'].copy(),
+        'frames_integrated': fields['frames_integrated'],
         'tsdf_m': tsdf,
         'weight': weight,
-        'color': color,
+        'color': data.get('color'),
         'keyframes': keyframes,
     }
