@@ -189,11 +189,11 @@ def test_reset_save_and_resume(tmp_path):
 
 def test_adapters_never_integrate_themselves():
     """The node and the replay hand frames to the session; neither fuses on its own."""
-    for name in ('node.py', 'replay.py', 'demo.py'):
+    for name in ('node.py', 'replay.py', 'replayer.py', 'frame_sources.py', 'demo.py'):
         with open(os.path.join(REPO, 'revealnet_ros', name)) as f:
             source = f.read()
         assert '.integrate(' not in source, name
-        assert 'ScanSession' in source or name == 'demo.py', name
+        assert 'ScanSession' in source or name not in ('node.py', 'replayer.py'), name
 
 
 def _far(distance_m: float) -> np.ndarray:

@@ -492,10 +492,10 @@ def test_mcap_scan_refuses_absurd_lengths(tmp_path):
 
 
 def test_a_crashed_out_bag_does_not_block_the_next_run(bags, predictor, tmp_path):
-    from revealnet_ros.replay import _OutputBag
+    from revealnet_ros.replay_output import OutputBag
 
     out_bag = str(tmp_path / 'out_bag')
-    crashed = _OutputBag(out_bag)  # a run that dies before closing its output bag
+    crashed = OutputBag(out_bag)  # a run that dies before closing its output bag
     empty = crashed.types.new('visualization_msgs/msg/MarkerArray', markers=[])
     crashed.write('markers', 1, empty)
     assert not os.path.exists(out_bag)  # the path never holds a partial bag
@@ -611,9 +611,9 @@ def test_a_topic_pose_of_another_frame_without_extrinsic_is_refused(predictor, t
 
 
 def test_the_output_bag_holds_the_project_interfaces(tmp_path):
-    from revealnet_ros.replay import _OutputBag
+    from revealnet_ros.replay_output import OutputBag
 
-    out = _OutputBag(str(tmp_path / 'out_bag'))
+    out = OutputBag(str(tmp_path / 'out_bag'))
     store = out.types.typestore
     for msgtype in ('vision_msgs/msg/Detection3DArray', 'moveit_msgs/msg/CollisionObject'):
         msg = out.types.new(msgtype)

@@ -27,14 +27,8 @@ from msg_adapters.types import rosbags_types
 from revealnet_core.fusion import TSDFConfig
 from revealnet_core.pipeline import SessionConfig
 from revealnet_ros.bag_io import BagReadError, BagTopic, open_bag
-from revealnet_ros.replay import (
-    _BagFrames,
-    _SensFrames,
-    camera_namespace,
-    ReplayConfig,
-    Replayer,
-    select_topics,
-)
+from revealnet_ros.frame_sources import BagFrames, SensFrames
+from revealnet_ros.replay import camera_namespace, ReplayConfig, Replayer, select_topics
 
 SESSION = SessionConfig(tsdf=TSDFConfig(max_depth_m=3.0))
 VOXEL_M = 0.0469
@@ -205,7 +199,7 @@ def write_ros1(path, messages, compression=None, chunk_bytes=None, bad_types=())
 def _fuse(path, **config):
     """Run a recording's frame source into a session (no network); ``(replayer, source)``."""
     config = ReplayConfig(progress=False, session=SESSION, voxel_size_m=VOXEL_M, **config)
-    source = _SensFrames(path, config) if str(path).endswith('.sens') else _BagFrames(path, config)
+    source = SensFrames(path, config) if str(path).endswith('.sens') else BagFrames(path, config)
     try:
         replayer = Replayer(config, predictor=None, expect_color=source.expect_color)
         source.start(replayer)
