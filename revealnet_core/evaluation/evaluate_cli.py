@@ -97,6 +97,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=option_help(InferenceConfig, 'augmentations'),
     )
     parser.add_argument(
+        '--completion-passes',
+        type=int,
+        metavar='N',
+        help=option_help(InferenceConfig, 'completion_passes'),
+    )
+    parser.add_argument(
         '--precision', choices=PRECISIONS, help=option_help(InferenceConfig, 'precision')
     )
     parser.add_argument(
@@ -398,6 +404,7 @@ def run(args: argparse.Namespace) -> int:
             inference,
             device=args.device,
             augmentations=args.augmentations,
+            completion_passes=args.completion_passes,
             precision=args.precision,
             detection=detection,
         )

@@ -26,12 +26,7 @@ from revealnet_core.geometry.augmentation import (
     world_matrix,
 )
 from revealnet_core.geometry.grid import Grid
-from revealnet_core.inference.tta import (
-    augment_scene,
-    fuse_passes,
-    pass_to_scene,
-    PassDetections,
-)
+from revealnet_core.inference.tta import augment_scene, fuse_passes, pass_to_scene
 from revealnet_core.inference.windows import (
     max_pass_voxels,
     merge_windows,
@@ -41,6 +36,12 @@ from revealnet_core.inference.windows import (
 )
 from revealnet_core.model.color import ColorViews
 from revealnet_core.model.detection_config import DetectionConfig
+from revealnet_core.model.heads import box_crop_bounds
+from revealnet_core.model.instance_completion import (
+    complete_detections,
+    CompletedDetections,
+    PassFeatures,
+)
 from revealnet_core.model.network_input import network_input, scene_arrays
 from revealnet_core.model.precision import PRECISIONS, resolve_precision, to_memory_format
 from revealnet_core.objects import CompletedObject, Keyframes
@@ -91,6 +92,15 @@ class InferenceConfig:
         'Network passes on flipped / rotated copies of the scene, whose detections are fused: '
         '8 is the most accurate, 1 about 8x faster.',
         choices=AUGMENTATION_COUNTS,
+        live=True,
+    )
+    completion_passes: int = setting(
+        1,
+        'Passes whose features complete each fused object (the first ones of the '
+        'augmentations; their occupancy probabilities are averaged): the completion head '
+        'runs once per object and pass, after the passes are fused.',
+        low=1,
+        high=max(AUGMENTATION_COUNTS),
         live=True,
     )
     cluster_iou: float = setting(
@@ -236,63 +246,82 @@ class RevealNetPredictor:
         """
         cfg = self.model.config
         channels = (cfg.color_feature_channels if cfg.use_color else 0, cfg.f5_channels)
-        max_voxels = max_pass_voxels(self.config.max_network_mb, *channels)
+        kept = min(self.config.completion_passes, self.config.augmentations)
+        max_voxels = max_pass_voxels(self.config.max_network_mb, *channels, kept_f5=kept)
         overlap = int(math.ceil(self.config.window_overlap_m / grid.voxel_size_m))
         return plan_windows(grid.dims, max_voxels, overlap)
 
     def _predict_window(
         self, tsdf_vox: np.ndarray, known: np.ndarray, grid: Grid, keyframes: Keyframes | None
     ) -> list[CompletedObject]:
-        """:meth:`predict` on one network input (the whole scene or one window)."""
+        """
+        :meth:`predict` on one network input (the whole scene or one window), a straight
+        pipeline: passes (boxes) -> fused boxes -> completion once per object -> objects.
+        """
         x_np = network_input(tsdf_vox, known)
         if keyframes is not None and len(keyframes) > 0 and self.model.config.use_color:
             keyframes = self._select_views(keyframes, tsdf_vox, known, grid)
         else:
             keyframes = None
         views = _ViewCache(keyframes, self.model, self.device, self.compute_dtype)
-        passes = [
-            self._detect_pass(x_np, grid, views, flip_x, quarter_turns)
-            for flip_x, quarter_turns in AUGMENTATIONS[: self.config.augmentations]
-        ]
-        if len(passes) > 1:
-            det = fuse_passes(passes, self.config.cluster_iou)
-            detection = self.config.detection
-            keep = np.nonzero(det.scores >= detection.score_threshold)[0]
-            keep = keep[: detection.max_objects]
-        else:
-            det = passes[0]
-            keep = np.arange(len(det))
-        return self._objects(det, keep, grid, observed_surface(tsdf_vox, known))
+        detection = self.config.detection
+        passes, features = [], []
+        for flip_x, quarter_turns in AUGMENTATIONS[: self.config.augmentations]:
+            boxes, f5, scene = self._box_pass(x_np, grid, views, flip_x, quarter_turns)
+            passes.append(boxes)
+            if len(features) < self.config.completion_passes:
+                dims = tuple(int(n) for n in scene.grid.dims)
+                features.append(PassFeatures(f5, dims, scene.M_vox, flip_x, quarter_turns))
+        fused = fuse_passes(passes, self.config.cluster_iou) if len(passes) > 1 else passes[0]
+        keep = np.nonzero(fused.scores >= detection.score_threshold)[0]
+        surface = observed_surface(tsdf_vox, known)
+        det = self._complete(fused, keep, features, surface)
+        keep = np.nonzero(det.scores >= detection.score_threshold)[0][: detection.max_objects]
+        return self._objects(det, keep, grid, surface)
 
-    def _detect_pass(
+    def _box_pass(
         self,
         x_np: np.ndarray,
         grid: Grid,
         views: '_ViewCache',
         flip_x: bool,
         quarter_turns: int,
-    ) -> PassDetections:
-        """Detections on one augmented copy of the scene, mapped back to its voxels."""
+    ):
+        """Boxes of one augmented copy of the scene (scene voxels), its F5 and the copy."""
         scene = augment_scene(x_np, grid, None, flip_x, quarter_turns)
         pass_views = views.augmented(world_matrix(scene.M_vox, grid), scene.grid)
         x = torch.from_numpy(scene.input)[None].to(self.device)
-        det = self.model.detect(x, pass_views, self.config.detection, self.compute_dtype)
-        # The 'no completion' ablation has no probabilities: its masks are certain.
-        probs = det.mask_probs or [m.float() for m in det.masks]
-        return pass_to_scene(
-            det.boxes_vox.cpu().numpy().astype(np.float64),
-            det.scores.cpu().numpy(),
-            det.classes.cpu().numpy(),
-            [p.cpu().numpy() for p in probs],
-            det.offsets,
-            scene.M_vox,
-            flip_x,
-            quarter_turns,
+        boxes, feats = self.model.detect_boxes(
+            x, pass_views, self.config.detection, self.compute_dtype
         )
+        return pass_to_scene(boxes, scene.M_vox), feats['f5'], scene
+
+    def _complete(
+        self, fused, keep: np.ndarray, features: list[PassFeatures], surface: np.ndarray
+    ) -> CompletedDetections:
+        """The fused boxes ``keep`` completed (the 'no completion' ablation: their surface)."""
+        boxes, scores, classes = fused.boxes_vox[keep], fused.scores[keep], fused.classes[keep]
+        model = self.model
+        if model.completion_head is not None and model.config.use_completion:
+            return complete_detections(
+                model.completion_head,
+                boxes,
+                scores,
+                classes,
+                features,
+                self.config.detection,
+                self.compute_dtype,
+            )
+        probs, offsets = [], []
+        for box in boxes:
+            lo, hi = box_crop_bounds(torch.from_numpy(box), surface.shape)
+            probs.append(surface[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]].astype(np.float32))
+            offsets.append(np.asarray(lo, np.int64))
+        return CompletedDetections(boxes, scores, classes, probs, offsets)
 
     @staticmethod
     def _objects(
-        det: PassDetections, keep: np.ndarray, grid: Grid, surface: np.ndarray
+        det: CompletedDetections, keep: np.ndarray, grid: Grid, surface: np.ndarray
     ) -> list[CompletedObject]:
         """``CompletedObject``\\ s (world frame) of the detections ``keep``, ids 0..K-1."""
         origin = np.asarray(grid.origin_m, dtype=np.float64)

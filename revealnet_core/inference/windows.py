@@ -37,19 +37,25 @@ _BYTES_PER_VOXEL_CHANNEL = 15.0
 _FIXED_MB = 150.0
 
 
-def _bytes_per_voxel(color_channels: int, f5_channels: int) -> float:
-    return _BYTES_PER_VOXEL_CHANNEL * (color_channels + f5_channels)
+def _bytes_per_voxel(color_channels: int, f5_channels: int, kept_f5: int = 0) -> float:
+    # kept_f5: the F5 maps (fp32) kept for the completion after the passes are fused
+    return _BYTES_PER_VOXEL_CHANNEL * (color_channels + f5_channels) + 4.0 * f5_channels * kept_f5
 
 
-def estimated_pass_mb(dims, color_channels: int, f5_channels: int) -> float:
-    """Estimated peak MiB of one network pass on a scene of ``dims`` ``(X, Y, Z)`` voxels."""
+def estimated_pass_mb(dims, color_channels: int, f5_channels: int, kept_f5: int = 0) -> float:
+    """
+    Estimated peak MiB of the network on a scene of ``dims`` ``(X, Y, Z)`` voxels: one pass,
+    plus ``kept_f5`` F5 maps kept for the completion of the fused objects.
+    """
     voxels = float(np.prod([int(d) for d in dims]))
-    return _FIXED_MB + voxels * _bytes_per_voxel(color_channels, f5_channels) / 2**20
+    return _FIXED_MB + voxels * _bytes_per_voxel(color_channels, f5_channels, kept_f5) / 2**20
 
 
-def max_pass_voxels(budget_mb: float, color_channels: int, f5_channels: int) -> int:
+def max_pass_voxels(
+    budget_mb: float, color_channels: int, f5_channels: int, kept_f5: int = 0
+) -> int:
     """The most input voxels whose :func:`estimated_pass_mb` stays within ``budget_mb`` (>= 1)."""
-    per_voxel = _bytes_per_voxel(color_channels, f5_channels)
+    per_voxel = _bytes_per_voxel(color_channels, f5_channels, kept_f5)
     return max(1, int((budget_mb - _FIXED_MB) * 2**20 / per_voxel))
 
 

@@ -23,6 +23,7 @@ from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, s
 from revealnet_core.model.config import ModelConfig
 from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.heads import box_crop_bounds, ClassificationHead, CompletionHead
+from revealnet_core.model.instance_completion import complete_detections, PassFeatures
 from revealnet_core.model.precision import autocast, kernel_shape_multiple, memory_format
 from revealnet_core.model.roi import roi_pool_3d
 from revealnet_core.model.rpn import (
@@ -44,6 +45,21 @@ class Targets:
     boxes_vox: torch.Tensor
     classes: torch.Tensor
     complete: torch.Tensor
+
+
+@dataclass
+class BoxDetections:
+    """
+    Boxes of one pass before completion, in input-voxel coordinates: boxes_vox ``(K, 6)``
+    float64, scores ``(K,)`` float64 (class probabilities), classes ``(K,)`` int64.
+    """
+
+    boxes_vox: np.ndarray
+    scores: np.ndarray
+    classes: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.scores.shape[0])
 
 
 @dataclass
@@ -269,33 +285,20 @@ class RevealNet(nn.Module):
 
     # ---------------------------------------------------------------- inference
     @torch.no_grad()
-    def detect(
+    def detect_boxes(
         self,
         x: torch.Tensor,
         views: ColorViews | None = None,
         config: DetectionConfig = DetectionConfig(),
         compute_dtype: torch.dtype = torch.float32,
-    ) -> Detections:
+    ) -> tuple[BoxDetections, dict]:
         """
-        Detect and complete the objects of one scene (class-wise NMS on refined boxes).
+        The first stage of :meth:`detect`: boxes, scores and classes of one scene, and its
+        feature maps (:meth:`features`; ``'f5'`` feeds the completion).
 
-        ``config`` sets the post-processing; its defaults are the predictor's. Detections
-        scoring below ``score_threshold`` are dropped and class-wise NMS at ``nms_iou`` keeps at
-        most ``max_objects``. With the completion head, each final box is
-        ``(1 - mask_box_weight) * regressed box + mask_box_weight * box of its completed mask``
-        (:func:`mask_box`; the mask is left as predicted; an empty mask keeps the regressed
-        box). With ``mask_scoring`` a detection's score is its class probability times the mean
-        occupancy probability of its mask's voxels (0 for an empty mask), and detections below
-        ``score_threshold`` after that are dropped: a confident, well-localised object gets a
-        confident mask. With ``recomplete`` (and ``mask_box_weight > 0``) the completion head
-        runs a second time, on the boxes moved towards their first masks, and those second
-        masks are the output (the final box is blended with the second mask's box; the scores
-        stay those of the first pass): the first crop, from a regressed box, can cut off part of
-        the object.
-
-        ``compute_dtype`` bf16 runs the colour encoder, the backbone (:meth:`features`) and the
-        completion head in bf16 (:mod:`revealnet_core.model.precision`); the RPN, the
-        classification head, decoding, NMS and thresholds stay fp32.
+        Detections scoring below ``score_threshold`` (the class probability) or under one voxel
+        on an axis are dropped and class-wise NMS at ``nms_iou`` keeps at most ``max_objects``.
+        The RPN, the classification head, decoding and NMS run in fp32.
         """
         cfg = self.config
         dims = tuple(x.shape[2:])
@@ -328,98 +331,78 @@ class RevealNet(nn.Module):
             config.nms_iou,
             max_keep=config.max_objects,
         )
-        refined, scores, classes = refined[keep], scores[keep], classes[keep]
-        masks, offsets, probs = [], [], []
-        if self.completion_head is not None and cfg.use_completion:
-            masks, offsets, probs, maskness = self._complete(
-                feats['f5'], refined, classes, dims, config.mask_scoring, compute_dtype
-            )
-            if config.mask_scoring and masks:
-                scores = scores * torch.stack(maskness).to(scores.dtype)
-                keep = torch.nonzero(scores >= config.score_threshold, as_tuple=False)[:, 0]
-                keep = keep[torch.argsort(scores[keep], descending=True)].tolist()
-                refined, scores, classes = refined[keep], scores[keep], classes[keep]
-                masks = [masks[k] for k in keep]
-                offsets = [offsets[k] for k in keep]
-                probs = [probs[k] for k in keep]
-            if config.mask_box_weight > 0 and masks:
-                refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
-                if config.recomplete:
-                    masks, offsets, probs, _ = self._complete(
-                        feats['f5'], refined, classes, dims, compute_dtype=compute_dtype
-                    )
-                    refined = _blend_mask_boxes(refined, masks, offsets, config.mask_box_weight)
-        else:
-            # 'No completion' ablation: the object is its observed surface inside the box.
-            surface = torch.from_numpy(
-                observed_surface(x[0, 0].cpu().numpy(), x[0, 1].cpu().numpy() > 0.5)
-            ).to(x.device)
-            for box in refined:
-                lo, hi_b = box_crop_bounds(box, dims)
-                masks.append(surface[lo[0] : hi_b[0], lo[1] : hi_b[1], lo[2] : hi_b[2]].clone())
-                offsets.append(lo)
-        return Detections(refined, scores, classes, masks, offsets, probs)
+        boxes = BoxDetections(
+            refined[keep].cpu().numpy().astype(np.float64),
+            scores[keep].cpu().numpy().astype(np.float64),
+            classes[keep].cpu().numpy().astype(np.int64),
+        )
+        return boxes, feats
 
-    def _complete(
+    @torch.no_grad()
+    def detect(
         self,
-        f5: torch.Tensor,
-        boxes: torch.Tensor,
-        classes: torch.Tensor,
-        dims,
-        confidences: bool = False,
+        x: torch.Tensor,
+        views: ColorViews | None = None,
+        config: DetectionConfig = DetectionConfig(),
         compute_dtype: torch.dtype = torch.float32,
-    ) -> tuple[list, list, list, list]:
+    ) -> Detections:
         """
-        Masks (probability > 0.5), crop offsets, probabilities and, if asked, mean mask
-        probabilities (the head's convolutions in ``compute_dtype``, the sigmoid in fp32).
+        Detect and complete the objects of one scene: :meth:`detect_boxes`, then
+        :func:`revealnet_core.model.instance_completion.complete_detections` on its F5.
+
+        ``config`` sets the post-processing; its defaults are the predictor's. With the
+        completion head, each final box is ``(1 - mask_box_weight) * regressed box +
+        mask_box_weight * box of its completed mask`` (an empty mask keeps the regressed box).
+        With ``mask_scoring`` a detection's score is its class probability times the mean
+        occupancy probability of its mask's voxels (0 for an empty mask), and detections below
+        ``score_threshold`` after that are dropped. With ``recomplete`` (and ``mask_box_weight >
+        0``) the completion head runs a second time, on the boxes moved towards their first
+        masks, and those second masks are the output (the final box is blended with the second
+        mask's box; the scores stay those of the first pass): the first crop, from a regressed
+        box, can cut off part of the object.
+
+        ``compute_dtype`` bf16 runs the colour encoder, the backbone (:meth:`features`) and the
+        completion head in bf16 (:mod:`revealnet_core.model.precision`); the RPN, the
+        classification head, decoding, NMS and thresholds stay fp32.
         """
-        masks, offsets, probs, maskness = [], [], [], []
-        multiple = kernel_shape_multiple(compute_dtype, f5.device)
-        with autocast(compute_dtype, f5.device):
-            outputs = self.completion_head(f5, boxes, classes, dims, multiple)
-        for logit, lo in outputs:
-            prob = torch.sigmoid(logit.float())
-            masks.append(prob > 0.5)
+        dims = tuple(x.shape[2:])
+        boxes, feats = self.detect_boxes(x, views, config, compute_dtype)
+        if self.completion_head is not None and self.config.use_completion:
+            done = complete_detections(
+                self.completion_head,
+                boxes.boxes_vox,
+                boxes.scores,
+                boxes.classes,
+                [PassFeatures.identity(feats['f5'], dims)],
+                config,
+                compute_dtype,
+            )
+            probs = [torch.from_numpy(p).to(x.device) for p in done.probs]
+            return Detections(
+                torch.from_numpy(done.boxes_vox).float().to(x.device),
+                torch.from_numpy(done.scores).float().to(x.device),
+                torch.from_numpy(done.classes).to(x.device),
+                [p > 0.5 for p in probs],
+                [[int(v) for v in lo] for lo in done.offsets],
+                probs,
+            )
+        # 'No completion' ablation: the object is its observed surface inside the box.
+        surface = torch.from_numpy(
+            observed_surface(x[0, 0].cpu().numpy(), x[0, 1].cpu().numpy() > 0.5)
+        ).to(x.device)
+        refined = torch.from_numpy(boxes.boxes_vox).float().to(x.device)
+        masks, offsets = [], []
+        for box in refined:
+            lo, hi_b = box_crop_bounds(box, dims)
+            masks.append(surface[lo[0] : hi_b[0], lo[1] : hi_b[1], lo[2] : hi_b[2]].clone())
             offsets.append(lo)
-            probs.append(prob)
-            if confidences:
-                maskness.append(prob[masks[-1]].mean() if masks[-1].any() else prob.new_zeros(()))
-        return masks, offsets, probs, maskness
-
-
-def mask_box(mask: torch.Tensor, lo: list[int]) -> torch.Tensor | None:
-    """
-    ``(6,)`` box of a completed surface mask (offset ``lo``) in input voxels, or None if empty.
-
-    It spans the centres of the extreme voxels, not their outer faces: the object's extreme
-    surface point lies somewhere inside its boundary voxel, half a voxel in on average, so the
-    voxels' outer bounds would make every box one voxel too long per axis (a 6-voxel trash bin
-    would lose a third of its box IoU).
-    """
-    idx = torch.nonzero(mask)
-    if idx.shape[0] == 0:
-        return None
-    offset = torch.as_tensor(lo, dtype=torch.float32, device=mask.device) + 0.5
-    return torch.cat([idx.min(dim=0).values + offset, idx.max(dim=0).values + offset])
-
-
-def _blend_mask_box(
-    box: torch.Tensor, mask: torch.Tensor, lo: list[int], weight: float
-) -> torch.Tensor:
-    """``(6,)`` box moved ``weight`` of the way to :func:`mask_box` (unchanged if empty)."""
-    m_box = mask_box(mask, lo)
-    if m_box is None:
-        return box
-    return (1.0 - weight) * box + weight * m_box.to(box.dtype)
-
-
-def _blend_mask_boxes(
-    boxes: torch.Tensor, masks: list, offsets: list, weight: float
-) -> torch.Tensor:
-    """``(N, 6)`` boxes each moved ``weight`` of the way to its mask's box."""
-    return torch.stack(
-        [_blend_mask_box(box, mask, lo, weight) for box, mask, lo in zip(boxes, masks, offsets)]
-    )
+        return Detections(
+            refined,
+            torch.from_numpy(boxes.scores).float().to(x.device),
+            torch.from_numpy(boxes.classes).to(x.device),
+            masks,
+            offsets,
+        )
 
 
 def build_model(config: ModelConfig, anchors_vox) -> RevealNet:

@@ -21,7 +21,8 @@ from revealnet_core.model.color import back_project, ColorEncoder, ColorViews, s
 from revealnet_core.model.config import get_config, LITE, ModelConfig, PAPER
 from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.heads import box_crop_bounds, CompletionHead
-from revealnet_core.model.revealnet import _blend_mask_box, build_model, mask_box, Targets
+from revealnet_core.model.instance_completion import blend_mask_boxes, mask_box_np
+from revealnet_core.model.revealnet import build_model, Targets
 from revealnet_core.model.roi import roi_pool_3d
 from revealnet_core.model.rpn import (
     decode_deltas,
@@ -356,12 +357,12 @@ def test_detect_any_size(dims):
 def test_mask_box_spans_the_centres_of_the_extreme_voxels():
     # Voxels 1..5 along x: the extreme surface points lie somewhere in [1, 2) and [5, 6), so
     # the box spans the centres 1.5 .. 5.5 (expected error 1/4 voxel, outer faces: 1/2).
-    mask = torch.zeros(8, 4, 4, dtype=torch.bool)
+    mask = np.zeros((8, 4, 4), dtype=bool)
     mask[1:6, 1, 1] = True
     mask[3, 2, 1] = True
-    box = mask_box(mask, [10, 20, 30])
+    box = mask_box_np(mask, [10, 20, 30])
     assert box.tolist() == [11.5, 21.5, 31.5, 15.5, 22.5, 31.5]
-    assert mask_box(torch.zeros(2, 2, 2, dtype=torch.bool), [0, 0, 0]) is None
+    assert mask_box_np(np.zeros((2, 2, 2), dtype=bool), [0, 0, 0]) is None
 
 
 @pytest.mark.slow
@@ -407,8 +408,10 @@ def test_recomplete_completes_again_on_the_blended_boxes():
         assert twice.offsets[k] == lo
         assert torch.equal(twice.masks[k], torch.sigmoid(logit) > 0.5)
         # ... and its boxes are blended again with the second masks.
-        expect = _blend_mask_box(once.boxes_vox[k], twice.masks[k], lo, 0.75)
-        assert torch.allclose(twice.boxes_vox[k], expect)
+        expect = blend_mask_boxes(
+            once.boxes_vox[k : k + 1].double().numpy(), [twice.mask_probs[k].numpy()], [lo], 0.75
+        )[0]
+        assert np.allclose(twice.boxes_vox[k].numpy(), expect, atol=1e-5)
         moved += int(twice.offsets[k] != once.offsets[k])
     assert moved > 0
     # Without the mask box there is nothing to complete again on.

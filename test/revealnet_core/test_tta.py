@@ -12,12 +12,8 @@ from revealnet_core.geometry.augmentation import (
 )
 from revealnet_core.geometry.grid import Grid
 from revealnet_core.inference import InferenceConfig, untrained_predictor
-from revealnet_core.inference.tta import (
-    augment_scene,
-    fuse_passes,
-    pass_to_scene,
-    PassDetections,
-)
+from revealnet_core.inference.tta import augment_scene, fuse_passes, pass_to_scene
+from revealnet_core.model.revealnet import BoxDetections
 from revealnet_core.objects import Keyframes
 
 
@@ -29,34 +25,12 @@ def test_unaugment_array_inverts_augment_array(flip_x, quarter_turns):
 
 
 @pytest.mark.parametrize('flip_x,quarter_turns', AUGMENTATIONS)
-def test_pass_to_scene_maps_an_augmented_detection_back(flip_x, quarter_turns):
-    """A crop of probabilities cut from the augmented scene lands where it came from."""
+def test_pass_to_scene_maps_an_augmented_box_back(flip_x, quarter_turns):
     dims = (12, 9, 5)
-    rng = np.random.default_rng(1)
-    scene = rng.random(dims).astype(np.float32)
-    lo, size = np.array([2, 3, 1]), np.array([4, 5, 3])
     box = np.array([[2.5, 3.2, 1.0, 5.5, 7.9, 4.0]])
     M, _ = augmentation_matrix_vox(dims, flip_x, quarter_turns)
-    augmented = augment_array(scene, flip_x, quarter_turns)
-    crop_box = augment_boxes(np.concatenate([lo, lo + size])[None], M)[0]
-    a_lo = np.rint(crop_box[:3]).astype(int)
-    a_hi = np.rint(crop_box[3:]).astype(int)
-    a_crop = augmented[a_lo[0] : a_hi[0], a_lo[1] : a_hi[1], a_lo[2] : a_hi[2]]
-    det = pass_to_scene(
-        augment_boxes(box, M),
-        np.array([0.9]),
-        np.array([3]),
-        [a_crop],
-        [a_lo.tolist()],
-        M,
-        flip_x,
-        quarter_turns,
-    )
+    det = pass_to_scene(BoxDetections(augment_boxes(box, M), np.array([0.9]), np.array([3])), M)
     np.testing.assert_allclose(det.boxes_vox, box, atol=1e-9)
-    np.testing.assert_array_equal(det.offsets[0], lo)
-    np.testing.assert_array_equal(
-        det.probs[0], scene[lo[0] : lo[0] + 4, lo[1] : lo[1] + 5, lo[2] : lo[2] + 3]
-    )
     assert det.classes.tolist() == [3] and det.scores.tolist() == [0.9]
 
 
@@ -114,18 +88,9 @@ def test_shared_pass_views_equal_per_pass_keyframes_and_encode_twice():
     assert _ViewCache(None, model, 'cpu', torch.float32).augmented(np.eye(4), grid) is None
 
 
-def _pass(boxes, scores, classes, probs=None, offsets=None):
+def _pass(boxes, scores, classes):
     boxes = np.asarray(boxes, np.float64).reshape(-1, 6)
-    n = boxes.shape[0]
-    probs = probs if probs is not None else [np.full((2, 2, 2), 0.8, np.float32)] * n
-    offsets = offsets if offsets is not None else [boxes[i, :3].astype(np.int64) for i in range(n)]
-    return PassDetections(
-        boxes,
-        np.asarray(scores, np.float64),
-        np.asarray(classes, np.int64),
-        list(probs),
-        list(offsets),
-    )
+    return BoxDetections(boxes, np.asarray(scores, np.float64), np.asarray(classes, np.int64))
 
 
 def test_fuse_passes_clusters_same_class_overlapping_boxes():
@@ -144,18 +109,6 @@ def test_fuse_passes_takes_one_detection_per_pass_and_cluster():
     fused = fuse_passes([a, _pass(np.zeros((0, 6)), [], [])])
     assert len(fused) == 2
     np.testing.assert_allclose(fused.scores, [0.45, 0.4])
-
-
-def test_fuse_passes_averages_probabilities_over_the_union_of_crops():
-    p1 = np.full((2, 2, 2), 0.9, np.float32)
-    p2 = np.full((2, 2, 2), 0.3, np.float32)
-    a = _pass([[0, 0, 0, 10, 10, 10]], [0.9], [1], [p1], [np.array([4, 4, 4])])
-    b = _pass([[0, 0, 0, 10, 10, 10]], [0.9], [1], [p2], [np.array([5, 4, 4])])
-    fused = fuse_passes([a, b])
-    np.testing.assert_array_equal(fused.offsets[0], [4, 4, 4])
-    prob = fused.probs[0]
-    assert prob.shape == (3, 2, 2)
-    np.testing.assert_allclose(prob[:, 0, 0], [0.45, 0.6, 0.15])
 
 
 def test_fuse_passes_needs_a_pass():
@@ -196,6 +149,8 @@ def test_predictor_with_augmentations_returns_objects_inside_the_scene(augmentat
         assert (np.asarray(o.box_max_m) > np.asarray(o.box_min_m)).all()
 
 
-def test_pass_detections_check_their_lengths():
-    with pytest.raises(ValueError, match='PassDetections of 1 scores'):
-        PassDetections(np.zeros((1, 6)), np.ones(1), np.zeros(1, np.int64), [], [])
+def test_completed_detections_check_their_lengths():
+    from revealnet_core.model.instance_completion import CompletedDetections
+
+    with pytest.raises(ValueError, match='CompletedDetections of 1 scores'):
+        CompletedDetections(np.zeros((1, 6)), np.ones(1), np.zeros(1, np.int64), [], [])
