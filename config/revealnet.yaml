@@ -79,6 +79,24 @@
       max_centre_distance_m: 0.3
       # Let an object match a tracked one of another class (it then takes the new class).
       match_across_classes: false
+    live:
+      # Side of the floor-plan tiles whose change is tracked (m): a live completion re-runs
+      # the network on the changed tiles only (plus context_m around them). Range [0.1,
+      # 100].
+      tile_m: 1.0
+      # The network sees the changed tiles grown by this on every side (m): objects whose
+      # centre is in a changed tile and up to twice this in extent are seen whole. Range
+      # [0, 100].
+      context_m: 1.25
+      # A tile is re-run once at least this many of its voxels were newly observed or their
+      # TSDF moved by more than change_tsdf_vox since its last run. Range [1, 1e+09].
+      min_changed_voxels: 50
+      # A known voxel whose TSDF moved by more than this (voxels) since its tile last ran
+      # counts as changed. Range [0, 10].
+      change_tsdf_vox: 0.5
+      # Network passes of a live completion (the ~/complete service uses
+      # inference.augmentations).
+      augmentations: 1
     # A warning for the same cause is repeated at most once per this period (s). Range [0,
     # 3600].
     warn_throttle_s: 10.0
@@ -146,6 +164,11 @@
       # Network passes on flipped / rotated copies of the scene, whose detections are
       # fused: 8 is the most accurate, 1 about 8x faster. Live (ros2 param set applies it).
       augmentations: 8
+      # Passes whose features complete each fused object (the first ones of the
+      # augmentations; their occupancy probabilities are averaged): the completion head
+      # runs once per object and pass, after the passes are fused. Range [1, 8]. Live (ros2
+      # param set applies it).
+      completion_passes: 1
       # Detections of the same class from different passes whose boxes overlap by at least
       # this IoU are fused into one object (used with augmentations > 1). Range [0.01, 1].
       # Live (ros2 param set applies it).
@@ -194,6 +217,10 @@
     # Run completion periodically at this rate; 0 = only on ~/complete. Range [0, 100]. Live
     # (ros2 param set applies it).
     complete_rate_hz: 0.0
+    # What the periodic completion runs: 'live' re-runs the network only on the floor-plan
+    # tiles whose fused voxels changed since their last run (live.*) and publishes what
+    # changed; 'full' the whole volume, as ~/complete does. Live (ros2 param set applies it).
+    periodic_completion: 'live'
     # Also publish the fused surface on ~/scene/mesh at this rate (it is always published
     # after a completion); 0 = only after completions. Range [0, 100].
     mesh_rate_hz: 0.0

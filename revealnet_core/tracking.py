@@ -177,11 +177,16 @@ class ObjectTracker:
     def __len__(self) -> int:
         return len(self._tracks)
 
-    def update(self, objects: list[CompletedObject]) -> TrackUpdate:
+    def update(
+        self, objects: list[CompletedObject], unseen_ids: frozenset[int] = frozenset()
+    ) -> TrackUpdate:
         """
         Match one completion's ``objects`` (their ``id`` is ignored) to the tracks.
 
-        The input is not modified: the returned objects are ``dataclasses.replace`` copies.
+        ``unseen_ids``: tracks this completion did not look at (a live completion that re-ran
+        another part of the scene): when no object matches one, it stays missing without
+        counting a miss. The input is not modified: the returned objects are
+        ``dataclasses.replace`` copies.
         Raises ValueError (tracker unchanged) when an object's box is not finite or inverted.
         """
         cfg = self.config
@@ -242,7 +247,8 @@ class ObjectTracker:
         for t in tracks:
             if t.id in seen:
                 continue
-            t = replace(t, misses=t.misses + 1)
+            if t.id not in unseen_ids:
+                t = replace(t, misses=t.misses + 1)
             if t.misses >= cfg.keep_missing:
                 del self._tracks[t.id]
                 removed.append(t.id)

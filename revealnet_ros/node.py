@@ -35,8 +35,9 @@ shared with ``revealnet replay``.
 Parameters (``revealnet_ros.node_config``): dotted names of the composed configs (``tsdf.*``,
 ``keyframes.*``, ``fusion.*``, ``sync.*``, ``inference.*``) and the node's own; each declared with
 its range and read-only flag. The ``inference.*`` post-processing parameters are live (``ros2
-param set`` applies them at the next completion), and so are ``complete_rate_hz`` and
-``tsdf.min_depth_m`` / ``tsdf.max_depth_m``; the others are read-only.
+param set`` applies them at the next completion), and so are ``complete_rate_hz``,
+``periodic_completion`` and ``tsdf.min_depth_m`` / ``tsdf.max_depth_m``; the others are
+read-only.
 
 Threads: one SingleThreadedExecutor runs every ROS callback; subscription callbacks only convert
 and queue (a bounded queue, the newest frames kept). Fusion runs in its own thread, woken when
@@ -632,16 +633,24 @@ class RevealNetNode(Node):
         return super().destroy_node()
 
     # ---------------------------------------------------------------- completion
-    def complete(self) -> tuple[bool, str]:
-        """Run the network on the fused volume, publish the objects; (success, message)."""
+    def complete(self, live: bool = False) -> tuple[bool, str]:
+        """
+        Run the network on the fused volume, publish the objects; (success, message).
+
+        ``live``: only where the volume changed (``ScanSession.complete_live``); nothing is
+        published when nothing changed, and the mesh is left to ``mesh_rate_hz``.
+        """
         try:
-            completion = self.session.complete()
+            completion = self.session.complete_live() if live else self.session.complete()
         except CompletionError as e:
             if e.cause == 'completion_failed':
                 self.get_logger().error(str(e))
             return False, str(e)
+        if live and len(completion.region.tiles) == 0:
+            return True, json.dumps(completion.summary(self.config.world_frame))
         self.publish_objects(completion)
-        self._submit(self.publish_mesh, 'mesh')  # the surface follows, after this call
+        if not live:
+            self._submit(self.publish_mesh, 'mesh')  # the surface follows, after this call
         return True, json.dumps(completion.summary(self.config.world_frame))
 
     def _data_stamp_ns(self, stamp_ns: int | None = None) -> int:
@@ -706,7 +715,7 @@ class RevealNetNode(Node):
     def _complete_if_ready(self) -> None:
         """The periodic completion: only once something is fused and the model loaded."""
         if self.session.frames_fused > 0 and self.session.predictor is not None:
-            self.complete()
+            self.complete(live=self.config.periodic_completion == 'live')
 
     def publish_mesh(self) -> None:
         """Publish the fused surface (the session copies the volume under its lock)."""

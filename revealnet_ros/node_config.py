@@ -129,6 +129,14 @@ class NodeConfig:
         high=100.0,
         live=True,
     )
+    periodic_completion: str = setting(
+        'live',
+        "What the periodic completion runs: 'live' re-runs the network only on the floor-plan "
+        'tiles whose fused voxels changed since their last run (live.*) and publishes what '
+        "changed; 'full' the whole volume, as ~/complete does.",
+        choices=('live', 'full'),
+        live=True,
+    )
     mesh_rate_hz: float = setting(
         0.0,
         'Also publish the fused surface on ~/scene/mesh at this rate (it is always published '

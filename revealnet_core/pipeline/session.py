@@ -31,6 +31,7 @@ from revealnet_core.geometry.transforms import rigid_error
 from revealnet_core.io.atomic import atomic_write
 from revealnet_core.objects import CompletedObject
 from revealnet_core.pipeline.frame import Frame, FrameRejected
+from revealnet_core.pipeline.live import ChangeTracker, crop_to, LiveConfig, LiveRegion
 from revealnet_core.pipeline.stats import PipelineStats, StatsSnapshot, WarnThrottle
 from revealnet_core.settings import group, setting, validate
 from revealnet_core.tracking import ObjectTracker, TrackerConfig, TrackUpdate
@@ -64,6 +65,7 @@ class SessionConfig:
     keyframes: KeyframeConfig = group(KeyframeConfig)
     fusion: FusionConfig = group(FusionConfig)
     tracking: TrackerConfig = group(TrackerConfig)
+    live: LiveConfig = group(LiveConfig)
     warn_throttle_s: float = setting(
         10.0,
         'A warning for the same cause is repeated at most once per this period (s).',
@@ -84,6 +86,7 @@ class Completion:
     stamp_ns: int | None  # stamp of the newest frame fused then (the data's time); None: resumed
     seconds: float  # wall time of the completion
     tracks: TrackUpdate | None = field(default=None, repr=False)  # ids added / updated / removed
+    region: LiveRegion | None = field(default=None, repr=False)  # a live completion's re-run
 
     def summary(self, frame_id: str) -> dict:
         """The JSON summary of ``~/complete`` (objects in ``frame_id``, metres)."""
@@ -171,6 +174,7 @@ class ScanSession:
         self.volume = TSDFVolume(config.tsdf, device=config.fusion.device)
         self.keyframe_store = KeyframeStore(config.keyframes)
         self.tracker = ObjectTracker(config.tracking)  # ids that persist across completions
+        self.changes = ChangeTracker(config.live, config.tsdf.voxel_size_m)  # live completion
         self.objects: list[CompletedObject] = []  # the last completion's
         self.last_completion: Completion | None = None
         self.newest_stamp_ns: int | None = None  # newest fused frame
@@ -298,6 +302,20 @@ class ScanSession:
         ``completion_failed``); the first two are counted as refused requests (``refuse``),
         apart from the dropped inputs.
         """
+        return self._complete(live=False)
+
+    def complete_live(self) -> Completion:
+        """
+        Re-run the network only where the fused volume changed since the last completion there
+        (:mod:`revealnet_core.pipeline.live`) and merge its objects with the kept ones.
+
+        ``Completion.region`` says what was re-run (no tiles: nothing changed, the objects are
+        the last ones); ``tracks.updated`` holds only the re-computed objects' ids. Raises as
+        :meth:`complete`.
+        """
+        return self._complete(live=True)
+
+    def _complete(self, live: bool) -> Completion:
         if self.predictor is None:
             reason = self.stats.snapshot().model_error or 'no network loaded'
             self.refuse('model_unavailable', reason)
@@ -317,21 +335,65 @@ class ScanSession:
             if grid is None:
                 self.refuse('empty_volume', 'completion requested on an empty volume')
                 raise CompletionError('empty_volume', 'volume is empty: no frame fused yet')
+            region, fresh = None, None
             try:
-                objects = self.predictor.predict(crop.tsdf_vox, crop.known, grid, keyframes)
+                if live:
+                    region = self.changes.region(
+                        self.changes.changed_tiles(crop.tsdf_vox, crop.known, grid), grid
+                    )
+                    objects, fresh = self._live_objects(crop, grid, keyframes, region)
+                else:
+                    objects = self.predictor.predict(crop.tsdf_vox, crop.known, grid, keyframes)
             except Exception as e:  # noqa: BLE001 - report, keep the session usable
                 raise CompletionError(
                     'completion_failed', f'completion failed: {type(e).__name__}: {e}'
                 ) from e
             with self.lock:  # reset() may clear the tracks meanwhile
-                tracks = self.tracker.update(objects)
+                unseen = frozenset()
+                if region is not None:  # live: tracks outside the re-run tiles were not looked at
+                    alive = self.tracker.tracked
+                    inside = region.contains_boxes(
+                        np.array([t.box_min_m for t in alive]).reshape(-1, 3),
+                        np.array([t.box_max_m for t in alive]).reshape(-1, 3),
+                    )
+                    unseen = frozenset(t.id for t, a in zip(alive, inside) if not a)
+                tracks = self.tracker.update(objects, unseen)
+                if fresh is not None:  # live: the kept objects are not updates
+                    ids = {tracks.objects[k].id for k in fresh}
+                    tracks = replace(tracks, updated=[i for i in tracks.updated if i in ids])
+                tiles = region.tiles if region is not None else None
+                self.changes.mark_current(tiles, crop.tsdf_vox, crop.known, grid)
             completion = Completion(
-                tracks.objects, frames, stamp_ns, time.monotonic() - t0, tracks=tracks
+                tracks.objects,
+                frames,
+                stamp_ns,
+                time.monotonic() - t0,
+                tracks=tracks,
+                region=region,
             )
             self.objects = tracks.objects
             self.last_completion = completion
             self.stats.completed(completion.seconds, len(objects))
         return completion
+
+    def _live_objects(self, crop, grid, keyframes, region: LiveRegion):
+        """The kept objects plus those re-computed in ``region``, by decreasing score, and the
+        indices of the re-computed ones."""
+        if region.grid is None:
+            return list(self.objects), []
+        tsdf_vox, known = crop_to(crop.tsdf_vox, crop.known, grid, region.grid)
+        base = self.predictor.config
+        self.predictor.config = replace(base, augmentations=self.config.live.augmentations)
+        try:
+            new = self.predictor.predict(tsdf_vox, known, region.grid, keyframes)
+        finally:
+            self.predictor.config = base
+        new = [o for o, inside in zip(new, region.contains(new)) if inside]
+        kept = [o for o, inside in zip(self.objects, region.contains(self.objects)) if not inside]
+        merged = sorted(
+            [(o, False) for o in kept] + [(o, True) for o in new], key=lambda e: -e[0].score
+        )
+        return [o for o, _ in merged], [k for k, (_, is_new) in enumerate(merged) if is_new]
 
     # ------------------------------------------------------------ state
     def mesh(self, margin_voxels: int = 1):
@@ -366,6 +428,7 @@ class ScanSession:
             self.objects = []
             self.last_completion = None
             self.newest_stamp_ns = None
+            self.changes.reset()
             return self.tracker.reset()
 
     def save(self, path: str) -> int:
@@ -411,6 +474,7 @@ class ScanSession:
                 tracker = ObjectTracker(self.config.tracking)
         with self.lock:
             self.volume, self.keyframe_store, self.tracker = volume, store, tracker
+            self.changes.reset()
         return volume.frames_integrated, len(store)
 
 

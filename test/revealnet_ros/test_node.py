@@ -230,7 +230,13 @@ def test_save_restart_resumes_and_reset(node, graph, start_node, node_params, vo
 
     graph.clear('diagnostics')
     restarted = start_node(
-        dict(node_params, volume_path=volume_path, complete_rate_hz=2.0), name='restarted'
+        dict(
+            node_params,
+            volume_path=volume_path,
+            complete_rate_hz=2.0,
+            periodic_completion='full',
+        ),
+        name='restarted',
     )
     assert 'resumed from' in restarted.log()
     # complete_rate_hz: completions run and publish by themselves on the resumed volume
