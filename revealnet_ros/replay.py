@@ -9,11 +9,16 @@ node's :class:`FrameSynchronizer` and decoded (``sensor_msgs/Image`` or ``Compre
 JPEG / PNG colour, ``compressedDepth``, 16-bit PNG depth; :mod:`msg_adapters.compressed`); a
 ``.sens`` scan's frames are streamed with their poses and depth intrinsics. Either way the
 frames go to the same :class:`~revealnet_core.pipeline.ScanSession` the node uses (validation,
-fusion, keyframes, drop counters, completion), completed at the end (and every
-``complete_every`` fused frames). Results go to files through :mod:`revealnet_core.io.results`
-and, optionally, to an MCAP bag of the node's output topics (its typestore also holds the
-project's interfaces, ``revealnet_ros.interfaces.register_bag_types``); with ``scan2cad`` a
-report against the scan's Scan2CAD boxes (:mod:`revealnet_ros.scan2cad_report`).
+fusion, keyframes, drop counters, completion), completed at the end. With ``complete_every``
+N a *live* completion (``ScanSession.complete_live``: the network re-run only on the tiles whose
+fused voxels changed, as the node's periodic completion) runs after every N-th fused frame: one
+log line each, recorded in ``run.live_completions`` of ``objects.json``, its objects written to
+the output bag when something changed; the final full completion follows them, so the ids
+persist across all of them. Results go to files through :mod:`revealnet_core.io.results` and,
+optionally, to an MCAP bag of the node's output topics (markers, points, detections, collision
+objects and the mesh; its typestore also holds the project's interfaces,
+``revealnet_ros.interfaces.register_bag_types``); with ``scan2cad`` a report against the scan's
+Scan2CAD boxes (:mod:`revealnet_ros.scan2cad_report`).
 
 One module per part: :mod:`~revealnet_ros.replay_config` (:class:`ReplayConfig`),
 :mod:`~revealnet_ros.replay_topics` (the topics of a bag), :mod:`~revealnet_ros.frame_sources`
@@ -81,6 +86,7 @@ def run_replay(
     import time
 
     from tqdm import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
 
     bag_path = os.fspath(bag_path)
     check_output_dir(out_dir, config.out_bag, config.keep_entries)
@@ -95,9 +101,12 @@ def run_replay(
         source.start(replayer)
         out_bag = OutputBag(config.out_bag) if config.out_bag else None
         started = time.perf_counter()
-        with tqdm(
-            total=source.total, unit=source.unit, desc='replay', disable=not config.progress
-        ) as bar:
+        with (
+            tqdm(
+                total=source.total, unit=source.unit, desc='replay', disable=not config.progress
+            ) as bar,
+            logging_redirect_tqdm(),  # log lines (live completions) above the bar
+        ):
             for frame in source.frames(replayer, bar):
                 if _fuse_one(replayer, frame, out_bag):
                     break
@@ -112,23 +121,21 @@ def run_replay(
                 f'{bag_path}: no frame could be fused ({source.what_was_read()}; '
                 f'{dict(counts)})' + (f'; {error}' if error else '')
             )
-        done = bool(replayer.completions) and (
-            replayer.completions[-1]['frames_fused'] == replayer.session.frames_fused
-        )
-        objects = replayer.objects if done else replayer.complete()
+        completion = replayer.complete()
+        objects = completion.objects
         if out_bag is not None:
             frame_id, stamp_ns = replayer.world_frame or 'world', replayer.last_stamp_ns
-            if not done:
-                out_bag.write_objects(objects, frame_id, stamp_ns)
+            out_bag.write_objects(objects, frame_id, stamp_ns, completion.tracks)
             out_bag.write_mesh(replayer.session.mesh(), frame_id, stamp_ns)
             out_bag.close()
         run = dict(
             source.run_info(replayer),
             world_frame=replayer.world_frame or 'world',
             completions=replayer.completions,
+            **({'live_completions': replayer.live_completions} if config.complete_every else {}),
             error=error,
             out_bag=config.out_bag,
-            # reading, decoding and fusing (periodic completions included), not the final one
+            # reading, decoding and fusing (live completions included), not the final one
             stream_seconds=round(stream_s, 3),
         )
         report = None
@@ -166,15 +173,21 @@ def scan_id_of(path: str) -> str:
 
 
 def _fuse_one(replayer: Replayer, frame: Frame, out_bag: OutputBag | None) -> bool:
-    """Fuse a frame, run the periodic completion; True when ``max_frames`` is reached."""
+    """Fuse a frame, run the live completion; True when ``max_frames`` is reached."""
     config = replayer.config
     if not replayer.session.fuse(frame):
         return False
     fused = replayer.session.frames_fused
     if config.complete_every and fused % config.complete_every == 0:
-        objects = replayer.complete()
-        if out_bag is not None:
-            out_bag.write_objects(objects, replayer.world_frame or 'world', replayer.last_stamp_ns)
+        completion = replayer.complete_live()
+        # as the node: nothing is published when nothing changed
+        if out_bag is not None and completion is not None and len(completion.region.tiles):
+            out_bag.write_objects(
+                completion.objects,
+                replayer.world_frame or 'world',
+                replayer.last_stamp_ns,
+                completion.tracks,
+            )
     return config.max_frames is not None and fused >= config.max_frames
 
 

@@ -16,6 +16,7 @@ from revealnet_core.model.detection_config import DetectionConfig
 from revealnet_core.model.precision import PRECISIONS
 from revealnet_core.settings import option_help, with_values
 from revealnet_ros.frame_sync import SyncConfig
+from revealnet_ros.replay_config import ReplayConfig
 from revealnet_ros.tf_poses import POSE_SOURCES, TFPoseConfig
 
 
@@ -75,7 +76,7 @@ def add_arguments(parser) -> None:
         '--complete-every',
         type=int,
         metavar='N',
-        help='also complete every N fused frames (written to --out-bag; default: only at the end)',
+        help=option_help(ReplayConfig, 'complete_every'),
     )
     fusion = parser.add_argument_group('fusion')
     fusion.add_argument(
@@ -140,9 +141,7 @@ def inference_config(args) -> InferenceConfig:
     )
 
 
-def config_from_args(args):
-    from revealnet_ros.replay import ReplayConfig
-
+def config_from_args(args) -> ReplayConfig:
     base = ReplayConfig()
     session = base.session
     tsdf = with_values(

@@ -5,6 +5,7 @@
 from dataclasses import dataclass, field
 
 from revealnet_core.pipeline import SessionConfig
+from revealnet_core.settings import setting, validate
 from revealnet_ros.frame_sync import SyncConfig
 from revealnet_ros.tf_poses import POSE_SOURCES, TFPoseConfig
 
@@ -24,7 +25,13 @@ class ReplayConfig:
     session: SessionConfig = field(default_factory=SessionConfig)  # fusion, keyframes
     sync: SyncConfig = field(default_factory=SyncConfig)
     voxel_size_m: float | None = None  # None: the predictor's voxel size (else session's tsdf)
-    complete_every: int = 0  # also complete every N fused frames (0: only at the end)
+    complete_every: int = setting(
+        0,
+        'Also run a live completion (session.live.*: the network re-run only on the floor-plan '
+        'tiles whose fused voxels changed) after every N-th fused frame, logged and written to '
+        '--out-bag; 0 = only the full completion at the end.',
+        low=0,
+    )
     max_frames: int | None = None  # stop after this many fused frames
     world_frame: str | None = None  # None: the poses' frame id; tf: 'map', else the tree's root
     camera: str | None = None  # namespace of the camera to replay (a bag of several cameras)
@@ -38,14 +45,13 @@ class ReplayConfig:
     progress: bool = True
 
     def __post_init__(self):
+        validate(self)
         if self.pose_source not in POSE_SOURCES:
             raise ValueError(
                 f'pose_source must be one of {POSE_SOURCES}, got {self.pose_source!r}'
             )
         if self.world_frame is not None and not self.world_frame.lstrip('/'):
             raise ValueError(f'world_frame must name a frame, got {self.world_frame!r}')
-        if self.complete_every < 0:
-            raise ValueError(f'complete_every must be >= 0, got {self.complete_every}')
         if self.max_frames is not None and self.max_frames < 1:
             raise ValueError(f'max_frames must be >= 1, got {self.max_frames}')
         if self.voxel_size_m is not None and not self.voxel_size_m > 0:

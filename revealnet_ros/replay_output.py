@@ -7,6 +7,8 @@ of the node's output topics (:class:`OutputBag`).
 import os
 import shutil
 
+from msg_adapters.collision import collision_object_from_object, collision_remove
+from msg_adapters.detections import detection3d_array_from_objects
 from msg_adapters.mesh import mesh_marker_from_trimesh
 from msg_adapters.objects import marker_array_from_objects, point_cloud_from_objects
 from revealnet_core.io.results import RESULT_ENTRIES
@@ -16,6 +18,8 @@ OUTPUT_TOPICS = {
     'markers': ('/revealnet/objects/markers', 'visualization_msgs/msg/MarkerArray'),
     'points': ('/revealnet/objects/points', 'sensor_msgs/msg/PointCloud2'),
     'mesh': ('/revealnet/scene/mesh', 'visualization_msgs/msg/Marker'),
+    'detections': ('/revealnet/detections', 'vision_msgs/msg/Detection3DArray'),
+    'collision': ('/collision_object', 'moveit_msgs/msg/CollisionObject'),
 }
 
 
@@ -62,8 +66,12 @@ class OutputBag:
         self._writer.write(self._connections[key], int(stamp_ns), raw)
         self.messages += 1
 
-    def write_objects(self, objects, frame_id: str, stamp_ns: int) -> None:
-        """The objects' markers and points at ``stamp_ns`` (ns), in frame ``frame_id``."""
+    def write_objects(self, objects, frame_id: str, stamp_ns: int, tracks=None) -> None:
+        """
+        The objects as the node publishes them, at ``stamp_ns`` (ns), in frame ``frame_id``:
+        markers, points, detections and, with ``tracks`` (the completion's ``TrackUpdate``), a
+        CollisionObject ADD per object added or updated and a REMOVE per id removed.
+        """
         types = self.types
         self.write(
             'markers',
@@ -73,6 +81,25 @@ class OutputBag:
         self.write(
             'points', stamp_ns, point_cloud_from_objects(objects, frame_id, stamp_ns, types=types)
         )
+        self.write(
+            'detections',
+            stamp_ns,
+            detection3d_array_from_objects(objects, frame_id, stamp_ns, types=types),
+        )
+        if tracks is None:
+            return
+        changed = set(tracks.added) | set(tracks.updated)
+        for obj in objects:  # ADD replaces an object of the same id in MoveIt's scene
+            if obj.id in changed:
+                self.write(
+                    'collision',
+                    stamp_ns,
+                    collision_object_from_object(obj, frame_id, stamp_ns, types=types),
+                )
+        for object_id in tracks.removed:
+            self.write(
+                'collision', stamp_ns, collision_remove(object_id, frame_id, stamp_ns, types)
+            )
 
     def write_mesh(self, mesh, frame_id: str, stamp_ns: int) -> None:
         """The scene mesh (a trimesh) at ``stamp_ns`` (ns), in frame ``frame_id``."""

@@ -1,7 +1,7 @@
 """
 :class:`Replayer`: one recording's messages or frames into a
 :class:`~revealnet_core.pipeline.ScanSession` (the node's frame synchroniser and tf pose stage,
-the decoding of synced frames, the periodic and final completions, the frame counts).
+the decoding of synced frames, the live (periodic) and final completions, the frame counts).
 """
 
 from collections import Counter
@@ -13,7 +13,7 @@ from msg_adapters.compressed import depth_m_from_message, rgb_from_message
 from msg_adapters.image import decode_drop_cause
 from msg_adapters.pose import POSE_READERS
 from msg_adapters.types import header_stamp_ns
-from revealnet_core.pipeline import Frame, ScanSession
+from revealnet_core.pipeline import Completion, CompletionError, Frame, ScanSession
 from revealnet_ros.frame_sync import FrameSynchronizer
 from revealnet_ros.replay_config import ReplayConfig
 from revealnet_ros.tf_poses import (
@@ -52,7 +52,9 @@ class Replayer:
         self.pose_child = ''  # child_frame_id of the topic poses ('' for PoseStamped)
         self.tf_poses = TFPoseSource(config.tf, world_frame=config.world_frame)
         self.world_frame = config.world_frame
-        self.completions = []
+        self.completions = []  # the full completions (the final one)
+        self.live_completions = []  # every live completion's live_completion_entry
+        self._live_refused = set()  # CompletionError causes of live completions, warned once
 
     @property
     def objects(self) -> list:
@@ -153,7 +155,8 @@ class Replayer:
         frame = self.frame(synced)
         return frame is not None and self.session.fuse(frame)
 
-    def complete(self) -> list:
+    def complete(self) -> Completion:
+        """The full completion of the fused volume, recorded in ``completions``."""
         completion = self.session.complete()
         self.completions.append(
             {
@@ -164,7 +167,29 @@ class Replayer:
                 'seconds': round(completion.seconds, 3),
             }
         )
-        return completion.objects
+        return completion
+
+    def complete_live(self) -> Completion | None:
+        """
+        A live completion (``ScanSession.complete_live``: only the changed tiles re-run),
+        recorded in ``live_completions`` and logged as :func:`live_completion_line`; None when
+        it could not run (a ``CompletionError``, warned once per cause: the replay goes on).
+        """
+        try:
+            completion = self.session.complete_live()
+        except CompletionError as err:
+            if err.cause not in self._live_refused:
+                self._live_refused.add(err.cause)
+                log.warning(
+                    'live completion at frame %d: %s; fusing on without it',
+                    self.session.frames_fused,
+                    err,
+                )
+            return None
+        entry = live_completion_entry(completion)
+        self.live_completions.append(entry)
+        log.info(live_completion_line(len(self.live_completions), entry))
+        return completion
 
     @property
     def last_stamp_ns(self) -> int:
@@ -182,3 +207,37 @@ class Replayer:
         if snapshot.time_jumps:
             counts['time jumps'] = snapshot.time_jumps
         return counts
+
+
+def live_completion_entry(completion: Completion) -> dict:
+    """
+    What ``objects.json`` records of a live completion: frames fused, the newest frame's stamp
+    (ns), the tiles re-run (0: nothing changed) and the dims (voxels, x y z) of the grid they ran
+    on (None), the seconds, the object count and ids, and the ids added / updated / removed.
+    """
+    region, tracks = completion.region, completion.tracks
+    return {
+        'frames_fused': int(completion.frames_fused),
+        'stamp_ns': int(completion.stamp_ns or 0),
+        'tiles': len(region.tiles),
+        'dims': None if region.grid is None else [int(n) for n in region.grid.dims],
+        'seconds': round(completion.seconds, 3),
+        'objects': len(completion.objects),
+        'ids': [int(o.id) for o in completion.objects],
+        'added': [int(i) for i in tracks.added],
+        'updated': [int(i) for i in tracks.updated],
+        'removed': [int(i) for i in tracks.removed],
+    }
+
+
+def live_completion_line(number: int, entry: dict) -> str:
+    """The log line of the ``number``-th live completion (1-based) of ``entry``."""
+    if entry['dims'] is None:
+        rerun = 'nothing changed, 0 tiles re-run'
+    else:
+        rerun = f'{entry["tiles"]} tiles re-run on {" x ".join(map(str, entry["dims"]))} voxels'
+    return (
+        f'live completion {number} at frame {entry["frames_fused"]}: {rerun} in '
+        f'{entry["seconds"]:.2f} s; objects {entry["objects"]} (added {entry["added"]}, '
+        f'updated {entry["updated"]}, removed {entry["removed"]})'
+    )

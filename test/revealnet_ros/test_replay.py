@@ -9,6 +9,7 @@ import pytest
 import trimesh
 
 from msg_adapters.camera_info import camera_info_from_intrinsics
+from msg_adapters.collision import ADD, object_id_of, operation_of, REMOVE
 from msg_adapters.image import image_from_array, image_from_depth_m
 from msg_adapters.objects import points_from_point_cloud
 from msg_adapters.pose import pose_stamped_from_matrix, transform_stamped_from_matrix
@@ -95,6 +96,7 @@ def write_bag(
     world='map',
     tf_until=None,
     bad_tf=False,
+    pose_at=None,
 ):
     """
     A bag of ``frames`` rendered RGB-D frames around a box on a floor (poses in 'map').
@@ -104,6 +106,7 @@ def write_bag(
     odom -> base_link; odom drifts against map) written after each depth image, /tf_static
     (base_link -> camera_link -> cam) at the start, also written with ``static_tf``. Frames from
     ``tf_until`` on get no /tf; ``bad_tf`` adds a /tf message with a NaN quaternion.
+    ``pose_at(i)``: ``T_map_cam`` of frame ``i`` instead of the arc (pose topics only).
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -141,7 +144,7 @@ def write_bag(
         ]
         write('tf_static', t0, _tf_message(types, extrinsics))
     for i in range(frames):
-        T = _camera_pose(i, frames)
+        T = _camera_pose(i, frames) if pose_at is None else pose_at(i)
         depth_m, face = render_depth(scene, K, T, H, W)
         rgb = np.where(face[..., None] >= 0, (face[..., None] * [37, 91, 53]) % 200 + 40, 0)
         rgb = rgb.astype(np.uint8)
@@ -283,7 +286,7 @@ def test_replay_writes_everything(storage, bags, predictor, tmp_path):
 
 
 @pytest.mark.slow
-def test_depth_only_bag_and_periodic_completion(predictor, tmp_path):
+def test_depth_only_bag_and_live_completions(predictor, tmp_path):
     bag = write_bag(str(tmp_path / 'bag'), 'mcap', color=None, frames=4)
     out_bag = str(tmp_path / 'out_bag')
     result = run_replay(
@@ -294,15 +297,28 @@ def test_depth_only_bag_and_periodic_completion(predictor, tmp_path):
     )
     assert result.counts['frames fused'] == 4
     assert result.counts['frames fused without color'] == 4
-    completions = result.summary['run']['completions']
-    assert [c['frames_fused'] for c in completions] == [2, 4]  # no duplicate at the end
-    # ids persist: objects.json has the last completion's (tracked) ids, never renumbered
-    assert completions[-1]['ids'] == [o['id'] for o in result.summary['objects']]
-    for c in completions:
+    run = result.summary['run']
+    live = run['live_completions']
+    assert [c['frames_fused'] for c in live] == [2, 4]
+    assert live[0]['tiles'] > 0 and live[0]['added'] == live[0]['ids']  # everything is new
+    # the final full completion runs after them: ids persist, objects.json has its ids
+    assert [c['frames_fused'] for c in run['completions']] == [4]
+    assert run['completions'][-1]['ids'] == [o['id'] for o in result.summary['objects']]
+    for c in live + run['completions']:
         assert len(set(c['ids'])) == len(c['ids'])
     assert result.summary['volume']['keyframes'] == 0
     topics = _read_output_bag(out_bag)
-    assert len(topics['/revealnet/objects/markers']) == 2
+    written = 1 + sum(c['tiles'] > 0 for c in live)  # the final + the live ones that changed
+    assert len(topics['/revealnet/objects/markers']) == written
+    assert len(topics['/revealnet/detections']) == written
+    # ADD per object added / updated, REMOVE per id removed (the final completion's too)
+    collision = topics.get('/collision_object', [])
+    added = [object_id_of(m) for m in collision if operation_of(m) == ADD]
+    removed = [object_id_of(m) for m in collision if operation_of(m) == REMOVE]
+    assert len(added) >= sum(len(c['added']) + len(c['updated']) for c in live if c['tiles'])
+    assert set(sum((c['removed'] for c in live), [])) <= set(removed)
+    final_ids = {o['id'] for o in result.summary['objects']}
+    assert final_ids <= set(added) and not final_ids & set(removed)  # ids are never reused
     assert len(topics['/revealnet/scene/mesh']) == 1
 
 
