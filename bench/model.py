@@ -12,11 +12,20 @@ CUDA), in fp32 and in bf16 (``revealnet_core.model.precision``: autocast + chann
 CPUs without native bf16 it is emulated and slow). Then, per precision, one ``lite`` training
 step (forward, backward, Adam) on a default-size training crop with 5 views, and the backbone on
 two same-shape passes as one batch of 2 against two batches of 1 (is batching test-time
-augmentation passes worth it?). Every case runs in a fresh process so peaks do not mix. The last
-lines are the bf16 / fp32 speed-ups of the training step and of the ``lite`` forward at
-124 x 136 on the CPU.
+augmentation passes worth it?). Every case runs in a fresh process so peaks do not mix.
+
+``--stages`` (alone, or with the rest) says where the time goes, stage by stage: the shipped
+weights complete a generated synthetic scene (``generate_scene(seed 2,000,000)``, the first test
+scene, 122 x 88 x 48 voxels) with the predictor's defaults and with one pass, and one ``lite``
+training step runs on a default-size crop of it; each stage's time comes from timers around the
+network's parts (colour encoder, back-projection, backbone, RPN, box head, completion head per
+object, test-time-augmentation fusion; post-processing is the rest of the predictor's time;
+backward and optimizer for the training step). The last lines are the bf16 / fp32 speed-ups of
+the training step and of the ``lite`` forward at 124 x 136 on the CPU, then with ``--stages``
+``complete_default_s``, ``complete_one_pass_s`` and ``train_crops_per_s``.
 
     .venv/bin/python bench/model.py [--device cpu|cuda|auto] [--threads 2] [--precisions fp32]
+    .venv/bin/python bench/model.py --stages-only
 """
 
 import argparse
@@ -273,6 +282,156 @@ def run_batch_case(device, threads, precision, queue, footprint=(124, 136)):
     queue.put(result)
 
 
+class StageTimer:
+    """Seconds and calls per stage, from wrappers around functions and methods."""
+
+    def __init__(self, device: str):
+        self.device = device
+        self.seconds: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        self.items: dict[str, int] = {}
+
+    def wrap(self, owner, name: str, stage: str, items=None) -> None:
+        """Time ``owner.name`` as ``stage``; ``items(args)`` counts what one call handles."""
+        inner = getattr(owner, name)
+
+        def timed(*args, **kwargs):
+            _sync(self.device)
+            t0 = time.perf_counter()
+            out = inner(*args, **kwargs)
+            _sync(self.device)
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - t0
+            self.calls[stage] = self.calls.get(stage, 0) + 1
+            if items is not None:
+                self.items[stage] = self.items.get(stage, 0) + int(items(args))
+            return out
+
+        setattr(owner, name, timed)
+
+    def reset(self) -> None:
+        self.seconds.clear()
+        self.calls.clear()
+        self.items.clear()
+
+    def rows(self, total_s: float, rest: str) -> list[tuple[str, float, int, int]]:
+        """``(stage, seconds, calls, items)`` per stage, plus ``rest`` = total - the stages."""
+        rows = [(k, v, self.calls[k], self.items.get(k, 0)) for k, v in self.seconds.items()]
+        rows.append((rest, total_s - sum(self.seconds.values()), 1, 0))
+        return rows
+
+
+def _stage_model(model, timer: StageTimer) -> None:
+    """Wrap the network's parts (instance attributes: only this model is timed)."""
+    import revealnet_core.model.revealnet as revealnet
+
+    timer.wrap(model, 'encode_images', 'colour encoder (2D)')
+    timer.wrap(revealnet, 'back_project', 'back-projection')
+    timer.wrap(model.backbone, 'forward', 'backbone')
+    timer.wrap(model.rpn, 'forward', 'RPN')
+    timer.wrap(revealnet, 'select_proposals', 'RPN proposals + NMS')
+    timer.wrap(model, '_pool', 'box head: RoI pooling')
+    timer.wrap(model.box_head, 'forward', 'box head: MLP')
+    timer.wrap(
+        model.completion_head, 'forward', 'completion head', items=lambda args: len(args[1])
+    )
+
+
+def run_stage_case(device, threads, queue):
+    """Stage times of the predictor (defaults, one pass) and of one training step."""
+    from dataclasses import replace
+
+    import torch
+
+    from revealnet_core.data.crops import CropConfig, make_crop
+    from revealnet_core.data.synthetic.scene import generate_scene
+    import revealnet_core.inference.predictor as predictor_module
+    from revealnet_core.inference.predictor import InferenceConfig, RevealNetPredictor
+    from revealnet_core.training.data import batch_inputs, crop_to_tensors
+
+    torch.set_num_threads(threads)
+    scene = generate_scene(2_000_000)
+    predictor = RevealNetPredictor(InferenceConfig(device=device))
+    timer = StageTimer(device)
+    _stage_model(predictor.model, timer)
+    timer.wrap(predictor_module, 'fuse_passes', 'test-time-augmentation fusion')
+    args = (scene.tsdf_vox, scene.known, scene.grid, scene.keyframes)
+    result = {'scene': 'x'.join(str(n) for n in scene.grid.dims), 'device': device}
+    default = predictor.config
+    for label, config in (
+        ('default', default),
+        ('one_pass', replace(default, augmentations=1)),
+    ):
+        predictor.config = config
+        predictor.predict(*args)  # warm-up: oneDNN builds its kernels per new shape
+        timer.reset()
+        _sync(device)
+        t0 = time.perf_counter()
+        objects = predictor.predict(*args)
+        total = time.perf_counter() - t0
+        result[label] = {
+            'seconds': total,
+            'passes': config.augmentations,
+            'objects': len(objects),
+            'rows': timer.rows(total, 'post-processing (the rest)'),
+        }
+    # One training step (forward, backward, Adam) on a training crop of the scene.
+    model = predictor.model.train()
+    for p in model.parameters():
+        p.requires_grad_(True)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-5)
+    crop = make_crop(scene, (0, 0, 0))  # 96 x 96 x 48 voxels from the scene's corner
+    batch = crop_to_tensors(crop)
+    backward_timer = StageTimer(device)
+    steps = []
+    for step in range(4):  # the first warms up
+        timer.reset()
+        backward_timer.reset()
+        x, views, targets = batch_inputs(batch, device)
+        _sync(device)
+        t0 = time.perf_counter()
+        out = model(x, views, targets, torch.Generator().manual_seed(step))
+        t1 = time.perf_counter()
+        optimizer.zero_grad(set_to_none=True)
+        out['total'].backward()
+        _sync(device)
+        t2 = time.perf_counter()
+        optimizer.step()
+        _sync(device)
+        t3 = time.perf_counter()
+        forward = timer.rows(t1 - t0, 'forward: matching, sampling, losses (the rest)')
+        rows = forward + [('backward', t2 - t1, 1, 0), ('optimizer (Adam)', t3 - t2, 1, 0)]
+        steps.append((t3 - t0, rows))
+    total, rows = sorted(steps[1:], key=lambda s: s[0])[len(steps[1:]) // 2]  # the median
+    result['train_step'] = {
+        'seconds': total,
+        'crop': 'x'.join(str(n) for n in CropConfig().size_vox),
+        'rows': rows,
+    }
+    queue.put(result)
+
+
+def _stage_table(title: str, case: dict) -> str:
+    lines = [
+        f'{title}: {case["seconds"]:.2f} s',
+        '| stage | s | share | calls | objects |',
+        '|---|--:|--:|--:|--:|',
+    ]
+    for stage, seconds, calls, items in case['rows']:
+        share = 100 * seconds / case['seconds'] if case['seconds'] else 0.0
+        per = f'{items} ({1e3 * seconds / items:.0f} ms each)' if items else ''
+        lines.append(f'| {stage} | {seconds:.3f} | {share:.0f} % | {calls} | {per} |')
+    return '\n'.join(lines)
+
+
+def print_stages(result: dict) -> None:
+    """The stage tables of :func:`run_stage_case`."""
+    d, one, train = result['default'], result['one_pass'], result['train_step']
+    print(f'stages on the {result["scene"]} test scene ({result["device"]}), shipped weights:')
+    print(_stage_table(f'completion, defaults ({d["passes"]} passes, {d["objects"]} objects)', d))
+    print(_stage_table(f'completion, one pass ({one["objects"]} objects)', one))
+    print(_stage_table(f'training step on a {train["crop"]} crop', train))
+
+
 def _run(ctx, target, args):
     """``target(*args, queue)`` in a fresh process; its result or None."""
     q = ctx.Queue()
@@ -307,6 +466,10 @@ def main(argv=None) -> int:
         help='skip cases whose estimated peak exceeds this (default: 60%% of RAM)',
     )
     parser.add_argument('--no-train', action='store_true', help='skip the training step')
+    parser.add_argument('--stages', action='store_true', help='also time the stages')
+    parser.add_argument(
+        '--stages-only', action='store_true', help='only the stage timings (see the docstring)'
+    )
     args = parser.parse_args(argv)
     import torch
 
@@ -316,6 +479,8 @@ def main(argv=None) -> int:
     avail = os.sysconf('SC_AVPHYS_PAGES') * os.sysconf('SC_PAGE_SIZE') / 2**20
     max_mb = args.max_mb or 0.6 * avail
     ctx = mp.get_context('spawn')
+    if args.stages_only:
+        return _stages(ctx, devices, args.threads)
     rows = []
     for device in devices:
         for name in args.configs:
@@ -373,6 +538,24 @@ def main(argv=None) -> int:
     }
     if 'fp32' in forward and 'bf16' in forward:
         print(f'bf16_vs_fp32_forward_speedup: {forward["fp32"] / forward["bf16"]:.2f}')
+    if args.stages:
+        return _stages(ctx, devices, args.threads)
+    return 0
+
+
+def _stages(ctx, devices, threads) -> int:
+    """The stage timings per device; the last lines are the first device's totals."""
+    results = [_run(ctx, run_stage_case, (device, threads)) for device in devices]
+    results = [r for r in results if r is not None]
+    for result in results:
+        print()
+        print_stages(result)
+    if not results:
+        return 1
+    first = results[0]
+    print(f'complete_default_s: {first["default"]["seconds"]:.2f}')
+    print(f'complete_one_pass_s: {first["one_pass"]["seconds"]:.2f}')
+    print(f'train_crops_per_s: {1.0 / first["train_step"]["seconds"]:.3f}')
     return 0
 
 
