@@ -12,40 +12,48 @@ from revealnet_core.model.precision import memory_format
 
 class _ChannelsLastConv3d(torch.autograd.Function):
     """
-    A stride-1 3D convolution computed in ``channels_last_3d`` whose backward runs in the
-    default layout, for fp32 where ``precision.memory_format`` picks ``channels_last_3d`` (CPUs
-    without AVX-512). There, oneDNN's fp32 kernels for the completion head's
-    large kernels are fast forward in ``channels_last_3d`` only (4.5 s -> 32 ms for a 9^3
-    convolution of a 22 x 33 x 26 crop) and backward in the default layout only (12-17 s ->
-    0.5-0.9 s for crops less than about 28 voxels long in x); which kernel it picks depends on
-    the crop's shape. Same values as ``F.conv3d``.
+    A stride-1 'same' 3D convolution whose forward and backward are both forward convolutions
+    in ``channels_last_3d``, for fp32 where ``precision.memory_format`` picks
+    ``channels_last_3d`` (CPUs without AVX-512). There, oneDNN's fp32 kernels for the completion
+    head's large kernels are fast forward in ``channels_last_3d`` only (4.5 s -> 32 ms for a 9^3
+    convolution of a 22 x 33 x 26 crop), and its convolution backward is slow in either layout
+    (0.4-0.8 s for a 9^3 crop of 18-43 voxels in the default layout; 12-17 s in
+    ``channels_last_3d``). So the backward is written as forward convolutions:
+
+    - input gradient: the output gradient convolved with the flipped kernel, in and out
+      channels swapped (a transposed convolution of stride 1 is a convolution), in
+      ``channels_last_3d``: 32-65 ms for those crops;
+    - weight gradient: the padded input correlated with the output gradient, as a convolution
+      whose batch is the input's channels and whose kernel is the output gradient (47-157 ms);
+    - bias gradient: the output gradient summed.
+
+    Same values as ``F.conv3d`` and its autograd, up to float rounding.
     """
 
     @staticmethod
     def forward(ctx, x, weight, bias, padding):
         ctx.save_for_backward(x, weight)
-        ctx.padding, ctx.has_bias = padding, bias is not None
+        ctx.padding, ctx.has_bias = tuple(padding), bias is not None
         cl = torch.channels_last_3d
         return F.conv3d(x.contiguous(memory_format=cl), weight, bias, padding=padding)
 
     @staticmethod
     def backward(ctx, grad):
         x, weight = ctx.saved_tensors
-        p = list(ctx.padding)
-        grad_x, grad_w, grad_b = torch.ops.aten.convolution_backward(
-            grad.contiguous(),
-            x.contiguous(),
-            weight.contiguous(),
-            [weight.shape[0]] if ctx.has_bias else None,
-            [1, 1, 1],
-            p,
-            [1, 1, 1],
-            False,
-            [0, 0, 0],
-            1,
-            [ctx.needs_input_grad[0], ctx.needs_input_grad[1], ctx.has_bias],
-        )
-        return grad_x, grad_w, grad_b if ctx.has_bias else None, None
+        p = ctx.padding
+        cl = torch.channels_last_3d
+        grad_x = grad_w = grad_b = None
+        if ctx.needs_input_grad[0]:
+            flipped = weight.flip(2, 3, 4).transpose(0, 1).contiguous(memory_format=cl)
+            grad_x = F.conv3d(grad.contiguous(memory_format=cl), flipped, padding=p)
+        if ctx.needs_input_grad[1]:
+            padded = F.pad(x, (p[2], p[2], p[1], p[1], p[0], p[0]))
+            grad_w = F.conv3d(
+                padded.transpose(0, 1).contiguous(), grad.transpose(0, 1).contiguous()
+            ).transpose(0, 1)
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            grad_b = grad.sum(dim=(0, 2, 3, 4))
+        return grad_x, grad_w, grad_b, None
 
 
 def _conv_split_layouts(conv: nn.Conv3d, x: torch.Tensor) -> torch.Tensor:

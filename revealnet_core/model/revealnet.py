@@ -110,12 +110,17 @@ class RevealNet(nn.Module):
         x: torch.Tensor,
         views: ColorViews | None = None,
         compute_dtype: torch.dtype = torch.float32,
+        training_layout: bool = False,
     ) -> dict:
         """
         Backbone feature maps of the padded input (see :meth:`Backbone.forward`), fp32.
 
         With ``compute_dtype`` bf16 the 2D colour encoder and the backbone run under autocast in
-        ``channels_last_3d``; the back-projection (index operations) stays fp32.
+        ``channels_last_3d``; the back-projection (index operations) stays fp32. With
+        ``training_layout`` (the training forward) fp32 inputs are also in
+        ``precision.memory_format``'s layout: on CPUs without AVX-512 oneDNN's fp32 convolution
+        backward is faster in ``channels_last_3d`` (1.0 -> 0.44 s for the backbone's
+        full-resolution 3^3 convolution of a 96 x 96 x 48 crop on an AVX2 AMD EPYC).
         """
         if x.ndim != 5 or x.shape[:2] != (1, 2):
             raise ValueError(f'x must be (1, 2, X, Y, Z), got {tuple(x.shape)}')
@@ -141,9 +146,13 @@ class RevealNet(nn.Module):
         geo = F.pad(x[:, :1], (0, pad[2], 0, pad[1], 0, pad[0]), value=-3.0)
         known = F.pad(x[:, 1:], (0, pad[2], 0, pad[1], 0, pad[0]), value=0.0)
         inputs = torch.cat([geo, known], dim=1)
-        if not amp:
+        if not amp and not training_layout:
             return self.backbone(inputs, color)
         fmt = memory_format(compute_dtype, inputs.device)
+        if not amp:
+            if color is not None:
+                color = color.contiguous(memory_format=fmt)
+            return self.backbone(inputs.contiguous(memory_format=fmt), color)
         if color is not None:
             color = color.contiguous(memory_format=fmt)
         with autocast(compute_dtype, x.device):
@@ -197,7 +206,7 @@ class RevealNet(nn.Module):
             raise ValueError(
                 f'targets.complete must be ({gt.shape[0]}, {dims}), got {tuple(complete.shape)}'
             )
-        feats = self.features(x, views, compute_dtype)
+        feats = self.features(x, views, compute_dtype, training_layout=True)
         out = {}
         # RPN.
         anchors, logits, deltas, _ = self.rpn(feats['f2'], feats['f3'])

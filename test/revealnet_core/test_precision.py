@@ -178,8 +178,8 @@ def test_fp32_layout_follows_the_cpu():
 
 def test_split_layout_completion_head_has_the_plain_values_and_gradients(monkeypatch):
     """In fp32 on a CPU without AVX-512 the completion head runs each conv through
-    _ChannelsLastConv3d (forward channels_last, backward default layout), whatever the weights'
-    layout: same logits and gradients as plain convolutions."""
+    _ChannelsLastConv3d (forward and backward as channels_last forward convolutions), whatever
+    the weights' layout: same logits and gradients as plain convolutions."""
     from revealnet_core.model import heads, precision
 
     head = untrained_predictor().model.completion_head
