@@ -194,7 +194,12 @@ class RevealNetPredictor:
         )
 
     def predict(
-        self, tsdf_vox: np.ndarray, known: np.ndarray, grid: Grid, keyframes: Keyframes | None
+        self,
+        tsdf_vox: np.ndarray,
+        known: np.ndarray,
+        grid: Grid,
+        keyframes: Keyframes | None,
+        keep=None,
     ) -> list[CompletedObject]:
         """
         Detect and complete the objects of a scene.
@@ -204,6 +209,10 @@ class RevealNetPredictor:
             known: ``(X, Y, Z)`` bool, observed at least once.
             grid: the lattice-aligned grid of the arrays (its voxel size must be the model's).
             keyframes: colour keyframes (``None`` or empty: no colour).
+            keep: optional filter of the fused boxes before they are completed, an object with
+                ``contains_boxes(box_min_m (N, 3), box_max_m (N, 3)) -> (N,) bool`` (world
+                frame), e.g. a live completion's ``LiveRegion``: only the objects it keeps are
+                completed and returned.
 
         Returns:
             objects by decreasing score, ids 0..K-1.
@@ -224,7 +233,7 @@ class RevealNetPredictor:
             return []
         windows = self.windows(grid)
         if len(windows) == 1:
-            return self._predict_window(tsdf_vox, known, grid, keyframes)
+            return self._predict_window(tsdf_vox, known, grid, keyframes, keep)
         found = []
         for window in windows:
             lo, hi = window.lo, window.hi
@@ -234,7 +243,7 @@ class RevealNetPredictor:
                 grid.voxel_size_m,
                 tuple(int(n) for n in hi - lo),
             )
-            objects = self._predict_window(tsdf_vox[sl], known[sl], sub, keyframes)
+            objects = self._predict_window(tsdf_vox[sl], known[sl], sub, keyframes, keep)
             found.append(WindowObjects(window, objects))
         merged = merge_windows(found, grid.origin_m, grid.voxel_size_m, grid.dims)
         return merged[: self.config.detection.max_objects]
@@ -252,7 +261,12 @@ class RevealNetPredictor:
         return plan_windows(grid.dims, max_voxels, overlap)
 
     def _predict_window(
-        self, tsdf_vox: np.ndarray, known: np.ndarray, grid: Grid, keyframes: Keyframes | None
+        self,
+        tsdf_vox: np.ndarray,
+        known: np.ndarray,
+        grid: Grid,
+        keyframes: Keyframes | None,
+        keep=None,
     ) -> list[CompletedObject]:
         """
         :meth:`predict` on one network input (the whole scene or one window), a straight
@@ -273,11 +287,15 @@ class RevealNetPredictor:
                 dims = tuple(int(n) for n in scene.grid.dims)
                 features.append(PassFeatures(f5, dims, scene.M_vox, flip_x, quarter_turns))
         fused = fuse_passes(passes, self.config.cluster_iou) if len(passes) > 1 else passes[0]
-        keep = np.nonzero(fused.scores >= detection.score_threshold)[0]
+        selected = np.nonzero(fused.scores >= detection.score_threshold)[0]
+        if keep is not None and len(selected):
+            origin = np.asarray(grid.origin_m, np.float64)
+            boxes_m = origin + fused.boxes_vox[selected].reshape(-1, 2, 3) * grid.voxel_size_m
+            selected = selected[keep.contains_boxes(boxes_m[:, 0], boxes_m[:, 1])]
         surface = observed_surface(tsdf_vox, known)
-        det = self._complete(fused, keep, features, surface)
-        keep = np.nonzero(det.scores >= detection.score_threshold)[0][: detection.max_objects]
-        return self._objects(det, keep, grid, surface)
+        det = self._complete(fused, selected, features, surface)
+        selected = np.nonzero(det.scores >= detection.score_threshold)[0]
+        return self._objects(det, selected[: detection.max_objects], grid, surface)
 
     def _box_pass(
         self,

@@ -148,13 +148,13 @@ class ProcessPredictor:
     def pid(self) -> int | None:
         return None if self._process is None else self._process.pid
 
-    def predict(self, tsdf_vox, known, grid, keyframes) -> list:
+    def predict(self, tsdf_vox, known, grid, keyframes, keep=None) -> list:
         """:meth:`RevealNetPredictor.predict` in the child; RuntimeError if it fails or dies."""
         with self._lock:
             if self._process is None or not self._process.is_alive():
                 self.info = self._start()  # the last one died: a fresh child
             try:
-                self._conn.send(('predict', self.config, (tsdf_vox, known, grid, keyframes)))
+                self._conn.send(('predict', self.config, (tsdf_vox, known, grid, keyframes, keep)))
                 kind, payload = self._conn.recv()
             except (EOFError, BrokenPipeError, ConnectionResetError):
                 self._process.join(5)

@@ -385,7 +385,8 @@ class ScanSession:
         base = self.predictor.config
         self.predictor.config = replace(base, augmentations=self.config.live.augmentations)
         try:
-            new = self.predictor.predict(tsdf_vox, known, region.grid, keyframes)
+            # only objects centred in a changed tile are completed (the others are kept)
+            new = self.predictor.predict(tsdf_vox, known, region.grid, keyframes, keep=region)
         finally:
             self.predictor.config = base
         new = [o for o, inside in zip(new, region.contains(new)) if inside]

@@ -151,3 +151,30 @@ def test_more_completion_passes_average_more_passes():
         for o, t in zip(one, two)
     ]
     assert any(differ)
+
+
+class _KeepLowX:
+    """Keeps the boxes whose centre has x below ``x_m`` (world frame)."""
+
+    def __init__(self, x_m):
+        self.x_m = x_m
+
+    def contains_boxes(self, box_min_m, box_max_m):
+        return (box_min_m[:, 0] + box_max_m[:, 0]) / 2 < self.x_m
+
+
+def test_the_keep_filter_completes_only_what_it_keeps():
+    predictor = untrained_predictor(score_threshold=0.0, max_objects=8)
+    predictor.config = replace(predictor.config, augmentations=1)
+    tsdf, known = _scene()
+    grid = Grid((0.0, 0.0, 0.0), predictor.model.config.voxel_size_m, tsdf.shape)
+    every = predictor.predict(tsdf, known, grid, None)
+    centres = sorted(float(o.box_min_m[0] + o.box_max_m[0]) / 2 for o in every)
+    assert len(centres) > 1
+    cut = (centres[0] + centres[-1]) / 2
+    kept = predictor.predict(tsdf, known, grid, None, keep=_KeepLowX(cut))
+    assert 0 < len(kept) < len(every)
+    # the kept objects are those of the unfiltered run (their boxes before completion were
+    # left of the cut; the completed boxes may move a little)
+    assert all(float(o.box_min_m[0] + o.box_max_m[0]) / 2 < cut + 0.5 for o in kept)
+    assert predictor.predict(tsdf, known, grid, None, keep=_KeepLowX(-1e9)) == []

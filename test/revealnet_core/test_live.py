@@ -56,9 +56,9 @@ class _WallPredictor:
         self.config = InferenceConfig()
         self.calls = []
 
-    def predict(self, tsdf_vox, known, grid, keyframes):
+    def predict(self, tsdf_vox, known, grid, keyframes, keep=None):
         assert tsdf_vox.shape == known.shape == tuple(grid.dims)
-        self.calls.append((grid, self.config.augmentations))
+        self.calls.append((grid, self.config.augmentations, keep))
         lo, hi = np.asarray(grid.origin_m), grid.max_m
         return [
             _object(c)
@@ -125,6 +125,7 @@ def test_live_completion_reruns_only_where_the_scan_changed_and_keeps_ids():
     first = session.complete_live()
     observed = session.volume.observed_grid()
     assert len(predictor.calls) == 1 and predictor.calls[0][1] == 1  # one pass by default
+    assert predictor.calls[0][2].grid == predictor.calls[0][0]  # the changed tiles filter
     assert predictor.calls[0][0].dims[:2] == observed.dims[:2]  # everything was new
     assert [o.box_min_m[0] for o in first.objects] == [pytest.approx(0.1)]
     assert first.tracks.added == [first.objects[0].id]
@@ -146,6 +147,7 @@ def test_live_completion_reruns_only_where_the_scan_changed_and_keeps_ids():
     assert moved.tracks.added == [ids[3.1]]
     # a full completion afterwards looks at everything and keeps both ids
     full = session.complete()
+    assert predictor.calls[-1][2] is None  # no filter: every object
     assert predictor.calls[-1][1] == InferenceConfig().augmentations
     assert sorted(o.id for o in full.objects) == sorted(ids.values())
 

@@ -30,7 +30,7 @@ class _BoxPredictor:
         self.grids = []
         self.fail_first = fail_first
 
-    def predict(self, tsdf_vox, known, grid, keyframes):
+    def predict(self, tsdf_vox, known, grid, keyframes, keep=None):
         self.grids.append(tuple(grid.dims))
         if len(self.grids) <= self.fail_first:
             raise RuntimeError('out of memory')
