@@ -97,6 +97,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=option_help(InferenceConfig, 'augmentations'),
     )
     parser.add_argument(
+        '--completion',
+        choices=('per_pass', 'fused'),
+        help=option_help(InferenceConfig, 'completion'),
+    )
+    parser.add_argument(
         '--completion-passes',
         type=int,
         metavar='N',
@@ -404,6 +409,7 @@ def run(args: argparse.Namespace) -> int:
             inference,
             device=args.device,
             augmentations=args.augmentations,
+            completion=args.completion,
             completion_passes=args.completion_passes,
             precision=args.precision,
             detection=detection,

@@ -44,6 +44,7 @@ from revealnet_core.model.instance_completion import (
 )
 from revealnet_core.model.network_input import network_input, scene_arrays
 from revealnet_core.model.precision import PRECISIONS, resolve_precision, to_memory_format
+from revealnet_core.model.revealnet import BoxDetections
 from revealnet_core.objects import CompletedObject, Keyframes
 from revealnet_core.settings import group, setting, validate
 
@@ -94,11 +95,19 @@ class InferenceConfig:
         choices=AUGMENTATION_COUNTS,
         live=True,
     )
+    completion: str = setting(
+        'per_pass',
+        'per_pass: every pass completes its own detections and the fused object averages '
+        "its members' occupancy (the most accurate); fused: the passes give boxes only and "
+        'each fused object is completed once per completion pass (faster, less accurate: '
+        'see the README results).',
+        choices=('per_pass', 'fused'),
+        live=True,
+    )
     completion_passes: int = setting(
-        1,
-        'Passes whose features complete each fused object (the first ones of the '
-        'augmentations; their occupancy probabilities are averaged): the completion head '
-        'runs once per object and pass, after the passes are fused.',
+        8,
+        'With completion: fused, the passes (the first ones of the augmentations) whose '
+        'features complete each fused object, their occupancy probabilities averaged.',
         low=1,
         high=max(AUGMENTATION_COUNTS),
         live=True,
@@ -255,7 +264,9 @@ class RevealNetPredictor:
         """
         cfg = self.model.config
         channels = (cfg.color_feature_channels if cfg.use_color else 0, cfg.f5_channels)
-        kept = min(self.config.completion_passes, self.config.augmentations)
+        kept = 0
+        if self.config.completion == 'fused':
+            kept = min(self.config.completion_passes, self.config.augmentations)
         max_voxels = max_pass_voxels(self.config.max_network_mb, *channels, kept_f5=kept)
         overlap = int(math.ceil(self.config.window_overlap_m / grid.voxel_size_m))
         return plan_windows(grid.dims, max_voxels, overlap)
@@ -270,7 +281,8 @@ class RevealNetPredictor:
     ) -> list[CompletedObject]:
         """
         :meth:`predict` on one network input (the whole scene or one window), a straight
-        pipeline: passes (boxes) -> fused boxes -> completion once per object -> objects.
+        pipeline: passes -> fused detections -> objects, the completion per pass
+        (``completion: per_pass``) or once per fused object (``fused``).
         """
         x_np = network_input(tsdf_vox, known)
         if keyframes is not None and len(keyframes) > 0 and self.model.config.use_color:
@@ -279,21 +291,23 @@ class RevealNetPredictor:
             keyframes = None
         views = _ViewCache(keyframes, self.model, self.device, self.compute_dtype)
         detection = self.config.detection
+        per_pass = self.config.completion == 'per_pass'
+        surface = observed_surface(tsdf_vox, known)
         passes, features = [], []
         for flip_x, quarter_turns in AUGMENTATIONS[: self.config.augmentations]:
             boxes, f5, scene = self._box_pass(x_np, grid, views, flip_x, quarter_turns)
-            passes.append(boxes)
-            if len(features) < self.config.completion_passes:
-                dims = tuple(int(n) for n in scene.grid.dims)
-                features.append(PassFeatures(f5, dims, scene.M_vox, flip_x, quarter_turns))
-        fused = fuse_passes(passes, self.config.cluster_iou) if len(passes) > 1 else passes[0]
-        selected = np.nonzero(fused.scores >= detection.score_threshold)[0]
-        if keep is not None and len(selected):
-            origin = np.asarray(grid.origin_m, np.float64)
-            boxes_m = origin + fused.boxes_vox[selected].reshape(-1, 2, 3) * grid.voxel_size_m
-            selected = selected[keep.contains_boxes(boxes_m[:, 0], boxes_m[:, 1])]
-        surface = observed_surface(tsdf_vox, known)
-        det = self._complete(fused, selected, features, surface)
+            dims = tuple(int(n) for n in scene.grid.dims)
+            pass_features = PassFeatures(f5, dims, scene.M_vox, flip_x, quarter_turns)
+            if per_pass:
+                passes.append(self._complete(_kept(boxes, keep, grid), [pass_features], surface))
+            else:
+                passes.append(boxes)
+                if len(features) < self.config.completion_passes:
+                    features.append(pass_features)
+        det = fuse_passes(passes, self.config.cluster_iou) if len(passes) > 1 else passes[0]
+        if not per_pass:
+            selected = _kept(det.take(det.scores >= detection.score_threshold), keep, grid)
+            det = self._complete(selected, features, surface)
         selected = np.nonzero(det.scores >= detection.score_threshold)[0]
         return self._objects(det, selected[: detection.max_objects], grid, surface)
 
@@ -315,27 +329,27 @@ class RevealNetPredictor:
         return pass_to_scene(boxes, scene.M_vox), feats['f5'], scene
 
     def _complete(
-        self, fused, keep: np.ndarray, features: list[PassFeatures], surface: np.ndarray
+        self, boxes: BoxDetections, features: list[PassFeatures], surface: np.ndarray
     ) -> CompletedDetections:
-        """The fused boxes ``keep`` completed (the 'no completion' ablation: their surface)."""
-        boxes, scores, classes = fused.boxes_vox[keep], fused.scores[keep], fused.classes[keep]
+        """``boxes`` (scene voxels) completed on ``features`` (the 'no completion' ablation:
+        their observed surface)."""
         model = self.model
         if model.completion_head is not None and model.config.use_completion:
             return complete_detections(
                 model.completion_head,
-                boxes,
-                scores,
-                classes,
+                boxes.boxes_vox,
+                boxes.scores,
+                boxes.classes,
                 features,
                 self.config.detection,
                 self.compute_dtype,
             )
         probs, offsets = [], []
-        for box in boxes:
+        for box in boxes.boxes_vox:
             lo, hi = box_crop_bounds(torch.from_numpy(box), surface.shape)
             probs.append(surface[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]].astype(np.float32))
             offsets.append(np.asarray(lo, np.int64))
-        return CompletedDetections(boxes, scores, classes, probs, offsets)
+        return CompletedDetections(boxes.boxes_vox, boxes.scores, boxes.classes, probs, offsets)
 
     @staticmethod
     def _objects(
@@ -374,6 +388,15 @@ class RevealNetPredictor:
             return []
         crop = volume.extract(grid)
         return self.predict(crop.tsdf_vox, crop.known, crop.grid, keyframes)
+
+
+def _kept(boxes: BoxDetections, keep, grid: Grid) -> BoxDetections:
+    """The boxes (scene voxels on ``grid``) that ``keep`` keeps (all without a filter)."""
+    if keep is None or len(boxes) == 0:
+        return boxes
+    origin = np.asarray(grid.origin_m, np.float64)
+    boxes_m = origin + boxes.boxes_vox.reshape(-1, 2, 3) * grid.voxel_size_m
+    return boxes.take(keep.contains_boxes(boxes_m[:, 0], boxes_m[:, 1]))
 
 
 class _ViewCache:

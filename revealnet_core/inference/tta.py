@@ -7,18 +7,21 @@ followed by quarter turns, :mod:`revealnet_core.geometry.augmentation`), so ever
 scene is in the training distribution; ``n`` passes use the first ``n`` of their list
 ``AUGMENTATIONS`` (identity, flip, half turn, flipped half turn, then the quarter turns). A pass
 augments the network input, the grid and the colour keyframes exactly as training does, detects,
-and maps its boxes back to the scene's voxels. :func:`fuse_passes` then clusters the boxes of all
-passes (same class, box IoU at least ``cluster_iou``, one detection per pass and cluster;
-weighted box fusion):
+and maps its detections back to the scene's voxels. :func:`fuse_passes` then clusters the
+detections of all passes (same class, box IoU at least ``cluster_iou``, one detection per pass
+and cluster; weighted box fusion):
 
 - box: score-weighted mean of its members' boxes;
 - score: sum of its members' scores / number of passes (a detection missed by half the passes
-  keeps half its score).
+  keeps half its score);
+- completion (``InferenceConfig.completion: per_pass``, each pass completed its own
+  detections): mean of its members' occupancy probabilities (0 outside a member's crop),
+  occupied where it exceeds 0.5.
 
-The fused boxes are completed once, afterwards, on the F5 of the first passes
-(:mod:`revealnet_core.model.instance_completion`, which averages their probabilities): the
-completion head is the network's most expensive part, and completing every pass's detections
-before fusing them spent it on duplicates and on detections the fusion drops.
+With ``completion: fused`` the passes give boxes only and the fused boxes are completed once,
+afterwards, on the F5 of the first ``completion_passes`` passes
+(:mod:`revealnet_core.model.instance_completion`): fewer runs of the completion head, the
+network's most expensive part, at a measured cost in accuracy (the README's results).
 
 Boxes are in scene voxel coordinates ``(min_xyz, max_xyz)``, voxel ``i`` spanning ``[i, i + 1)``.
 """
@@ -37,6 +40,7 @@ from revealnet_core.geometry.augmentation import (
 )
 from revealnet_core.geometry.boxes import box_iou
 from revealnet_core.geometry.grid import Grid
+from revealnet_core.model.instance_completion import CompletedDetections, mean_probability
 from revealnet_core.model.revealnet import BoxDetections
 from revealnet_core.objects import Keyframes
 
@@ -75,12 +79,16 @@ def pass_to_scene(boxes: BoxDetections, M_vox: np.ndarray) -> BoxDetections:
     )
 
 
-def fuse_passes(passes: list[BoxDetections], cluster_iou: float = 0.4) -> BoxDetections:
+def fuse_passes(passes: list, cluster_iou: float = 0.4):
     """
-    Fuse the boxes of several passes (see the module docstring).
+    Fuse the detections of several passes (see the module docstring).
+
+    ``passes``: :class:`BoxDetections` (boxes only), or ``CompletedDetections`` (each pass's
+    completed detections): then each fused object's probabilities are the mean of its members'
+    (0 outside a member's crop), as ``CompletedDetections``.
 
     Returns:
-        the fused boxes by decreasing score.
+        the fused detections by decreasing score, of the passes' type.
     """
     if not passes:
         raise ValueError('fuse_passes needs at least one pass')
@@ -100,17 +108,32 @@ def fuse_passes(passes: list[BoxDetections], cluster_iou: float = 0.4) -> BoxDet
             if iou.max() >= cluster_iou:
                 best = clusters[int(iou.argmax())]
         if best is None:
-            best = {'class': cls, 'passes': set(), 'weight': 0.0, 'sum_box': np.zeros(6)}
+            best = {
+                'class': cls,
+                'passes': set(),
+                'members': [],
+                'weight': 0.0,
+                'sum_box': np.zeros(6),
+            }
             clusters.append(best)
         best['passes'].add(n)
+        best['members'].append((n, i))
         best['weight'] += score
         best['sum_box'] += score * box
         best['box'] = best['sum_box'] / max(best['weight'], 1e-12)
     num = len(passes)
     scores = np.asarray([c['weight'] / num for c in clusters], np.float64).reshape(-1)
     order = np.argsort(-scores, kind='stable')
-    return BoxDetections(
-        np.asarray([c['box'] for c in clusters], np.float64).reshape(-1, 6)[order],
-        scores[order],
-        np.asarray([c['class'] for c in clusters], np.int64).reshape(-1)[order],
-    )
+    boxes = np.asarray([c['box'] for c in clusters], np.float64).reshape(-1, 6)[order]
+    classes = np.asarray([c['class'] for c in clusters], np.int64).reshape(-1)[order]
+    if not all(isinstance(p, CompletedDetections) for p in passes):
+        return BoxDetections(boxes, scores[order], classes)
+    probs, offsets = [], []
+    for k in order:
+        members = clusters[k]['members']
+        prob, lo = mean_probability(
+            [passes[n].probs[i] for n, i in members], [passes[n].offsets[i] for n, i in members]
+        )
+        probs.append(prob)
+        offsets.append(lo)
+    return CompletedDetections(boxes, scores[order], classes, probs, offsets)

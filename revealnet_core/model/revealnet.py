@@ -61,6 +61,10 @@ class BoxDetections:
     def __len__(self) -> int:
         return int(self.scores.shape[0])
 
+    def take(self, index: np.ndarray) -> 'BoxDetections':
+        """The detections ``index`` (an index or bool array)."""
+        return BoxDetections(self.boxes_vox[index], self.scores[index], self.classes[index])
+
 
 @dataclass
 class Detections:

@@ -225,6 +225,7 @@ def test_inference_settings_are_described():
         'precision',
         'max_views',
         'augmentations',
+        'completion',
         'completion_passes',
         'cluster_iou',
         'max_network_mb',

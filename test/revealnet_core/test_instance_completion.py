@@ -141,7 +141,9 @@ def test_more_completion_passes_average_more_passes():
     predictor = untrained_predictor(score_threshold=0.0, max_objects=4)
     tsdf, known = _scene()
     grid = Grid((0.0, 0.0, 0.0), predictor.model.config.voxel_size_m, tsdf.shape)
-    predictor.config = replace(predictor.config, augmentations=2, completion_passes=1)
+    predictor.config = replace(
+        predictor.config, augmentations=2, completion='fused', completion_passes=1
+    )
     one = predictor.predict(tsdf, known, grid, None)
     predictor.config = replace(predictor.config, completion_passes=2)
     two = predictor.predict(tsdf, known, grid, None)
@@ -163,9 +165,10 @@ class _KeepLowX:
         return (box_min_m[:, 0] + box_max_m[:, 0]) / 2 < self.x_m
 
 
-def test_the_keep_filter_completes_only_what_it_keeps():
-    predictor = untrained_predictor(score_threshold=0.0, max_objects=8)
-    predictor.config = replace(predictor.config, augmentations=1)
+@pytest.mark.parametrize('completion', ['per_pass', 'fused'])
+def test_the_keep_filter_completes_only_what_it_keeps(completion):
+    predictor = untrained_predictor(score_threshold=0.0, max_objects=64)
+    predictor.config = replace(predictor.config, augmentations=2, completion=completion)
     tsdf, known = _scene()
     grid = Grid((0.0, 0.0, 0.0), predictor.model.config.voxel_size_m, tsdf.shape)
     every = predictor.predict(tsdf, known, grid, None)
@@ -178,3 +181,16 @@ def test_the_keep_filter_completes_only_what_it_keeps():
     # left of the cut; the completed boxes may move a little)
     assert all(float(o.box_min_m[0] + o.box_max_m[0]) / 2 < cut + 0.5 for o in kept)
     assert predictor.predict(tsdf, known, grid, None, keep=_KeepLowX(-1e9)) == []
+
+
+def test_per_pass_and_fused_completion_are_one_pipeline_for_one_pass():
+    predictor = untrained_predictor(score_threshold=0.0, max_objects=6)
+    tsdf, known = _scene()
+    grid = Grid((0.0, 0.0, 0.0), predictor.model.config.voxel_size_m, tsdf.shape)
+    results = []
+    for completion in ('per_pass', 'fused'):
+        predictor.config = replace(predictor.config, augmentations=1, completion=completion)
+        results.append(predictor.predict(tsdf, known, grid, None))
+    assert len(results[0]) == len(results[1]) > 0
+    for a, b in zip(*results):
+        assert a.score == b.score and np.array_equal(a.occupancy, b.occupancy)

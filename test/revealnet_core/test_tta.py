@@ -111,6 +111,22 @@ def test_fuse_passes_takes_one_detection_per_pass_and_cluster():
     np.testing.assert_allclose(fused.scores, [0.45, 0.4])
 
 
+def test_fuse_passes_averages_the_members_probabilities_over_the_union_of_crops():
+    from revealnet_core.model.instance_completion import CompletedDetections
+
+    def completed(prob, offset):
+        box = np.array([[0.0, 0, 0, 10, 10, 10]])
+        return CompletedDetections(box, np.array([0.9]), np.array([1]), [prob], [offset])
+
+    a = completed(np.full((2, 2, 2), 0.9, np.float32), np.array([4, 4, 4]))
+    b = completed(np.full((2, 2, 2), 0.3, np.float32), np.array([5, 4, 4]))
+    fused = fuse_passes([a, b])
+    np.testing.assert_array_equal(fused.offsets[0], [4, 4, 4])
+    prob = fused.probs[0]
+    assert prob.shape == (3, 2, 2)
+    np.testing.assert_allclose(prob[:, 0, 0], [0.45, 0.6, 0.15])
+
+
 def test_fuse_passes_needs_a_pass():
     with pytest.raises(ValueError, match='at least one pass'):
         fuse_passes([])
