@@ -164,11 +164,15 @@
       # Network passes on flipped / rotated copies of the scene, whose detections are
       # fused: 8 is the most accurate, 1 about 8x faster. Live (ros2 param set applies it).
       augmentations: 8
-      # Passes whose features complete each fused object (the first ones of the
-      # augmentations; their occupancy probabilities are averaged): the completion head
-      # runs once per object and pass, after the passes are fused. Range [1, 8]. Live (ros2
-      # param set applies it).
-      completion_passes: 1
+      # per_pass: every pass completes its own detections and the fused object averages its
+      # members' occupancy (the most accurate); fused: the passes give boxes only and each
+      # fused object is completed once per completion pass (faster, less accurate: see the
+      # README results). Live (ros2 param set applies it).
+      completion: 'per_pass'
+      # With completion: fused, the passes (the first ones of the augmentations) whose
+      # features complete each fused object, their occupancy probabilities averaged. Range
+      # [1, 8]. Live (ros2 param set applies it).
+      completion_passes: 8
       # Detections of the same class from different passes whose boxes overlap by at least
       # this IoU are fused into one object (used with augmentations > 1). Range [0.01, 1].
       # Live (ros2 param set applies it).
