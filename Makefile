@@ -1,6 +1,6 @@
 # The two commands of the README: `make demo` (the main job) and `make test` (lint, format check
 # and the whole suite; .ci/run calls it). `make check`: lint, format check and the fast tests
-# (no `ros` and no `slow` marker, see pytest.ini), under a minute on a 2-core CPU.
+# (no `ros` and no `slow` marker, see pytest.ini), about 3 minutes on a 2-core CPU.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python

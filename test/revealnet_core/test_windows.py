@@ -112,7 +112,7 @@ def _fake_window_network(origin):
     """A stand-in for the network on one window: it finds every GT object the window shows,
     whole when inside, else the part inside (a cut object), with window-dependent jitter."""
 
-    def predict_window(tsdf_vox, known, grid, keyframes):
+    def predict_window(tsdf_vox, known, grid, keyframes, keep=None):
         w_lo = np.rint((np.asarray(grid.origin_m) - origin) / VOXEL_M)
         w_hi = w_lo + np.asarray(grid.dims)
         jitter = 0.01 * (w_lo[0] % 7 + 1)
