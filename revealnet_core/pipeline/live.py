@@ -88,7 +88,6 @@ class LiveRegion:
     tiles: np.ndarray
     tile_vox: int
     grid: Grid | None
-
     voxel_size_m: float
 
     def contains(self, objects: list[CompletedObject]) -> np.ndarray:
