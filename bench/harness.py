@@ -148,3 +148,76 @@ def wait_ready(
                 print(f.read())
             raise SystemExit('the node did not start')
         time.sleep(0.1)
+
+
+class CameraStream:
+    """
+    The streamed camera of the live-node benchmarks on an rclpy node: colour (rgb8), depth
+    (16UC1), camera info and PoseStamped publishers with sensor-data QoS, and every view's
+    messages built once; :meth:`publish` sends one view stamped now.
+    """
+
+    def __init__(self, client, views, width: int, height: int):
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.qos import qos_profile_sensor_data
+        from sensor_msgs.msg import CameraInfo, Image
+
+        from msg_adapters import camera_info_from_intrinsics, image_from_array, image_from_depth_m
+
+        qos = qos_profile_sensor_data
+        self.client = client
+        self.views = views
+        self.pubs = {
+            'color': client.create_publisher(Image, 'color/image', qos),
+            'depth': client.create_publisher(Image, 'depth/image', qos),
+            'info': client.create_publisher(CameraInfo, 'color/camera_info', qos),
+            'pose': client.create_publisher(PoseStamped, 'pose', qos),
+        }
+        self.depth = [image_from_depth_m(d, '16UC1', 'camera') for d, _, _, _ in views]
+        self.color = [image_from_array(c, 'rgb8', 'camera') for _, c, _, _ in views]
+        self.info = camera_info_from_intrinsics(views[0][2], width, height, frame_id='camera')
+
+    def wait_for_subscribers(self) -> None:
+        while any(p.get_subscription_count() == 0 for p in self.pubs.values()):
+            time.sleep(0.05)
+
+    def publish(self, k: int) -> None:
+        """View ``k``: camera info, pose (``map``), colour and depth, stamped with the clock."""
+        from msg_adapters import pose_stamped_from_matrix
+
+        stamp = self.client.get_clock().now().to_msg()
+        pose = pose_stamped_from_matrix(self.views[k][3], 'map')
+        for msg in (self.info, pose, self.color[k], self.depth[k]):
+            msg.header.stamp = stamp
+        self.pubs['info'].publish(self.info)
+        self.pubs['pose'].publish(pose)
+        self.pubs['color'].publish(self.color[k])
+        self.pubs['depth'].publish(self.depth[k])
+
+
+def listen_to_diagnostics(client, latest: dict) -> None:
+    """Keep the newest revealnet status of /diagnostics in ``latest['values']`` (key: value)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name.startswith('revealnet'):
+                latest['values'] = {kv.key: kv.value for kv in status.values}
+
+    client.create_subscription(
+        DiagnosticArray,
+        '/diagnostics',
+        on_diagnostics,
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+    )
+
+
+def wait_until_stable(read, stable_s: float, poll_s: float = 0.2) -> None:
+    """Return once ``read()`` has not changed for ``stable_s`` seconds (a queue drained)."""
+    previous, stable_since = None, time.monotonic()
+    while time.monotonic() - stable_since < stable_s:
+        counted = read()
+        if counted != previous:
+            previous, stable_since = counted, time.monotonic()
+        time.sleep(poll_s)

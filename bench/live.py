@@ -29,11 +29,14 @@ import time
 
 from harness import (
     add_stream_arguments,
+    CameraStream,
+    listen_to_diagnostics,
     node_command,
     render_views,
     ros_environment,
     use_environment,
     wait_ready,
+    wait_until_stable,
 )
 import numpy as np
 
@@ -83,38 +86,20 @@ def main(argv=None) -> int:
 
 
 def run_bench(args, views, node, node_log: str) -> int:
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseStamped
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import CameraInfo, Image
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from vision_msgs.msg import Detection3DArray
 
-    from msg_adapters import (
-        camera_info_from_intrinsics,
-        image_from_array,
-        image_from_depth_m,
-        pose_stamped_from_matrix,
-    )
     from msg_adapters.types import header_stamp_ns
 
     wait_ready(node, node_log)
     rclpy.init()
     client = rclpy.create_node('revealnet_live_bench')
-    pubs = {
-        'color': client.create_publisher(Image, 'color/image', qos_profile_sensor_data),
-        'depth': client.create_publisher(Image, 'depth/image', qos_profile_sensor_data),
-        'info': client.create_publisher(CameraInfo, 'color/camera_info', qos_profile_sensor_data),
-        'pose': client.create_publisher(PoseStamped, 'pose', qos_profile_sensor_data),
-    }
+    stream = CameraStream(client, views, args.width, args.height)
     latest, completions, lock = {}, [], threading.Lock()
+    listen_to_diagnostics(client, latest)
     clock = client.get_clock()
-
-    def on_diagnostics(msg):
-        for status in msg.status:
-            if status.name.startswith('revealnet'):
-                latest['values'] = {kv.key: kv.value for kv in status.values}
 
     def on_detections(msg):
         now_ns = clock.now().nanoseconds
@@ -127,8 +112,6 @@ def run_bench(args, views, node, node_log: str) -> int:
             flush=True,
         )
 
-    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    client.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, reliable)
     latched = QoSProfile(
         depth=1,
         reliability=ReliabilityPolicy.RELIABLE,
@@ -138,12 +121,7 @@ def run_bench(args, views, node, node_log: str) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(client)
     threading.Thread(target=executor.spin, daemon=True).start()
-    while any(p.get_subscription_count() == 0 for p in pubs.values()):
-        time.sleep(0.05)
-
-    depth_msgs = [image_from_depth_m(d, '16UC1', 'camera') for d, _, _, _ in views]
-    color_msgs = [image_from_array(c, 'rgb8', 'camera') for _, c, _, _ in views]
-    info_msg = camera_info_from_intrinsics(views[0][2], args.width, args.height, frame_id='camera')
+    stream.wait_for_subscribers()
     n_frames = int(round(args.duration_s * args.rate_hz))
     period = 1.0 / args.rate_hz
     start = time.monotonic()
@@ -152,24 +130,15 @@ def run_bench(args, views, node, node_log: str) -> int:
         now = time.monotonic()
         if now < target:
             time.sleep(target - now)
-        k = min(len(views) - 1, i * len(views) // n_frames)  # one turn over the stream
-        stamp = clock.now().to_msg()
-        pose = pose_stamped_from_matrix(views[k][3], 'map')
-        for msg in (info_msg, pose, color_msgs[k], depth_msgs[k]):
-            msg.header.stamp = stamp
-        pubs['info'].publish(info_msg)
-        pubs['pose'].publish(pose)
-        pubs['color'].publish(color_msgs[k])
-        pubs['depth'].publish(depth_msgs[k])
+        stream.publish(min(len(views) - 1, i * len(views) // n_frames))  # one turn in all
     end = time.monotonic()
+
     # the queue drains and the last completions come in: wait until the counts stop changing
-    previous, stable_since = None, time.monotonic()
-    while time.monotonic() - stable_since < 3.0:
+    def counts():
         with lock:
-            counted = (latest.get('values', {}).get('frames_fused'), len(completions))
-        if counted != previous:
-            previous, stable_since = counted, time.monotonic()
-        time.sleep(0.2)
+            return latest.get('values', {}).get('frames_fused'), len(completions)
+
+    wait_until_stable(counts, 3.0)
     values = dict(latest.get('values', {}))
     with lock:
         during = [c for c in completions if c[0] <= end]

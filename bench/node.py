@@ -27,13 +27,16 @@ import time
 
 from harness import (
     add_stream_arguments,
+    CameraStream,
     cpu_s,
+    listen_to_diagnostics,
     node_command,
     render_views,
     ros_environment,
     rss_mb,
     use_environment,
     wait_ready,
+    wait_until_stable,
 )
 import numpy as np
 
@@ -112,56 +115,23 @@ def main(argv=None) -> int:
 
 
 def run_bench(args, views, node, node_log: str, weights: str) -> int:
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseStamped
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import CameraInfo, Image
     from std_srvs.srv import Trigger
-
-    from msg_adapters import (
-        camera_info_from_intrinsics,
-        image_from_array,
-        image_from_depth_m,
-        pose_stamped_from_matrix,
-    )
 
     wait_ready(node, node_log)
     rclpy.init()
     client = rclpy.create_node('revealnet_bench')
-    pubs = {
-        'color': client.create_publisher(Image, 'color/image', qos_profile_sensor_data),
-        'depth': client.create_publisher(Image, 'depth/image', qos_profile_sensor_data),
-        'info': client.create_publisher(CameraInfo, 'color/camera_info', qos_profile_sensor_data),
-        'pose': client.create_publisher(PoseStamped, 'pose', qos_profile_sensor_data),
-    }
+    stream = CameraStream(client, views, args.width, args.height)
     latest = {}
-
-    def on_diagnostics(msg):
-        for status in msg.status:
-            if status.name.startswith('revealnet'):
-                latest['values'] = {kv.key: kv.value for kv in status.values}
-
-    client.create_subscription(
-        DiagnosticArray,
-        '/diagnostics',
-        on_diagnostics,
-        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
-    )
+    listen_to_diagnostics(client, latest)
     complete = client.create_client(Trigger, 'revealnet/complete')
     executor = SingleThreadedExecutor()
     executor.add_node(client)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
-    while any(p.get_subscription_count() == 0 for p in pubs.values()):
-        time.sleep(0.05)
+    stream.wait_for_subscribers()
     complete.wait_for_service(timeout_sec=30)
-
-    depth_msgs = [image_from_depth_m(d, '16UC1', 'camera') for d, _, _, _ in views]
-    color_msgs = [image_from_array(c, 'rgb8', 'camera') for _, c, _, _ in views]
-    K = views[0][2]
-    info_msg = camera_info_from_intrinsics(K, args.width, args.height, frame_id='camera')
 
     rss = {'start': rss_mb(node.pid)}
     cpu_node0, cpu_self0 = cpu_s(node.pid), time.process_time()
@@ -182,15 +152,7 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
         if now < target:
             time.sleep(target - now)
         late.append(time.monotonic() - target)
-        k = i % len(views)
-        stamp = client.get_clock().now().to_msg()
-        pose = pose_stamped_from_matrix(views[k][3], 'map')
-        for msg in (info_msg, pose, color_msgs[k], depth_msgs[k]):
-            msg.header.stamp = stamp
-        pubs['info'].publish(info_msg)
-        pubs['pose'].publish(pose)
-        pubs['color'].publish(color_msgs[k])
-        pubs['depth'].publish(depth_msgs[k])
+        stream.publish(i % len(views))
         if i == len(views) - 1:
             rss['after_first_turn'] = rss_mb(node.pid)
         if i % int(args.rate_hz) == 0:
@@ -203,13 +165,10 @@ def run_bench(args, views, node, node_log: str, weights: str) -> int:
     cpu_node, cpu_self = cpu_s(node.pid) - cpu_node0, time.process_time() - cpu_self0
 
     # let the queue drain: wait until the fused count stops changing
-    previous, stable_since = None, time.monotonic()
-    while time.monotonic() - stable_since < 2.0:
-        values = latest.get('values', {})
-        counted = (values.get('frames_fused'), values.get('frames_dropped'))
-        if counted != previous:
-            previous, stable_since = counted, time.monotonic()
-        time.sleep(0.2)
+    wait_until_stable(
+        lambda: tuple(latest.get('values', {}).get(k) for k in ('frames_fused', 'frames_dropped')),
+        2.0,
+    )
     rss['end'] = rss_mb(node.pid)
     values = dict(latest['values'])
 
