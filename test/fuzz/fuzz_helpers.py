@@ -33,3 +33,31 @@ def bounded_memory(limit: int = MAX_ALLOC_BYTES):
         if started:
             tracemalloc.stop()
     assert peak <= limit, f'allocated {peak / 2**20:.1f} MB, above {limit / 2**20:.0f} MB'
+
+
+def write_volume_file(path: str, rich: bool, max_memory_mb: float) -> str:
+    """
+    Save a small seeded TSDF volume (one 20 x 16 depth frame, 0.1 m voxels) to ``path``: with
+    ``rich`` also colour and one keyframe. Returns ``path``.
+    """
+    import numpy as np
+
+    from revealnet_core.fusion import TSDFConfig, TSDFVolume
+    from revealnet_core.objects import Keyframes
+
+    K = np.array([[14.0, 0, 9.5], [0, 14.0, 7.5], [0, 0, 1.0]])
+    volume = TSDFVolume(TSDFConfig(voxel_size_m=0.1, max_memory_mb=max_memory_mb))
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.6, 1.2, (16, 20)).astype(np.float32)
+    color = rng.integers(0, 256, (16, 20, 3), dtype=np.uint8) if rich else None
+    volume.integrate(depth, K, np.eye(4), color=color)
+    keyframes = None
+    if rich:
+        keyframes = Keyframes(
+            rng.integers(0, 256, (1, 4, 5, 3), dtype=np.uint8),
+            rng.random((1, 4, 5)).astype(np.float32),
+            K[None].astype(np.float32),
+            np.eye(4)[None],
+        )
+    volume.save(path, keyframes=keyframes)
+    return path

@@ -19,18 +19,16 @@ import tempfile
 import warnings
 import zipfile
 
-from fuzz_helpers import bounded_memory, examples, SCALE
+from fuzz_helpers import bounded_memory, examples, SCALE, write_volume_file
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
 
 from revealnet_core.fusion import TSDFConfig, TSDFVolume
-from revealnet_core.objects import Keyframes
 
 pytestmark = pytest.mark.timeout(60 * SCALE)  # a hang fails, it does not stall CI
 
-K = np.array([[14.0, 0, 9.5], [0, 14.0, 7.5], [0, 0, 1.0]])
 HUGE = [0, 1, 2**16 - 1, 2**31 - 1, 2**32 - 1, 2**63 - 1, 2**64 - 1]
 ODD_VALUES = [
     math.nan,
@@ -52,23 +50,8 @@ ODD_VALUES = [
 
 
 def _volume_file(folder: str, rich: bool) -> str:
-    config = TSDFConfig(voxel_size_m=0.1, max_memory_mb=64.0)
-    volume = TSDFVolume(config)
-    rng = np.random.default_rng(0)
-    depth = rng.uniform(0.6, 1.2, (16, 20)).astype(np.float32)
-    color = rng.integers(0, 256, (16, 20, 3), dtype=np.uint8) if rich else None
-    volume.integrate(depth, K, np.eye(4), color=color)
-    keyframes = None
-    if rich:
-        keyframes = Keyframes(
-            rng.integers(0, 256, (1, 4, 5, 3), dtype=np.uint8),
-            rng.random((1, 4, 5)).astype(np.float32),
-            K[None].astype(np.float32),
-            np.eye(4)[None],
-        )
     path = os.path.join(folder, f'{"rich" if rich else "plain"}.npz')
-    volume.save(path, keyframes=keyframes)
-    return path
+    return write_volume_file(path, rich, max_memory_mb=64.0)
 
 
 class Saved:

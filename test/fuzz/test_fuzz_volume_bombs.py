@@ -19,17 +19,15 @@ import sys
 import tempfile
 import zlib
 
-from fuzz_helpers import bounded_memory, examples
+from fuzz_helpers import bounded_memory, examples, write_volume_file
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
 
 from revealnet_core.fusion import TSDFConfig, TSDFVolume
-from revealnet_core.objects import Keyframes
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-K = np.array([[14.0, 0, 9.5], [0, 14.0, 7.5], [0, 0, 1.0]])
 GIB = 2**30
 ZERO_CHUNK_BYTES = 16 * 2**20
 # Peak RSS growth allowed while refusing the file of two 1 GiB members.
@@ -141,22 +139,9 @@ def _bomb(path: str, arrays: dict, zeros: dict, **changes) -> str:
 def saved(tmp_path_factory):
     """``{rich: arrays}`` of a small saved volume with the default config (4096 MiB cap)."""
     folder = tmp_path_factory.mktemp('volumes')
-    rng = np.random.default_rng(0)
     out = {}
     for rich in (False, True):
-        volume = TSDFVolume(TSDFConfig(voxel_size_m=0.1))
-        color = rng.integers(0, 256, (16, 20, 3), dtype=np.uint8) if rich else None
-        volume.integrate(rng.uniform(0.6, 1.2, (16, 20)).astype(np.float32), K, np.eye(4), color)
-        keyframes = None
-        if rich:
-            keyframes = Keyframes(
-                rng.integers(0, 256, (1, 4, 5, 3), dtype=np.uint8),
-                rng.random((1, 4, 5)).astype(np.float32),
-                K[None].astype(np.float32),
-                np.eye(4)[None],
-            )
-        path = str(folder / f'{rich}.npz')
-        volume.save(path, keyframes=keyframes)
+        path = write_volume_file(str(folder / f'{rich}.npz'), rich, TSDFConfig().max_memory_mb)
         with np.load(path, allow_pickle=False) as z:
             out[rich] = {k: z[k] for k in z.files}
     return out
