@@ -153,14 +153,13 @@ class RevealNet(nn.Module):
         if not amp and not training_layout:
             return self.backbone(inputs, color)
         fmt = memory_format(compute_dtype, inputs.device)
-        if not amp:
-            if color is not None:
-                color = color.contiguous(memory_format=fmt)
-            return self.backbone(inputs.contiguous(memory_format=fmt), color)
+        inputs = inputs.contiguous(memory_format=fmt)
         if color is not None:
             color = color.contiguous(memory_format=fmt)
+        if not amp:
+            return self.backbone(inputs, color)
         with autocast(compute_dtype, x.device):
-            feats = self.backbone(inputs.contiguous(memory_format=fmt), color)
+            feats = self.backbone(inputs, color)
         return {k: v.float().contiguous() for k, v in feats.items()}
 
     def encode_images(
