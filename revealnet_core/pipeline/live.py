@@ -190,10 +190,10 @@ class ChangeTracker:
     ) -> None:
         """The voxels of ``tiles`` as in ``tsdf_vox`` / ``known`` on ``grid`` become their
         reference (all of ``grid`` with ``tiles`` None); other tiles keep theirs."""
-        ref_tsdf, ref_known = self._reference_on(grid)
         if tiles is None:
             ref_tsdf, ref_known = tsdf_vox.copy(), known.copy()
         else:
+            ref_tsdf, ref_known = self._reference_on(grid)
             tx, ty = self._tile_index(grid)
             for i, j in np.asarray(tiles, np.int64).reshape(-1, 2):
                 xs, ys = np.nonzero(tx == i)[0], np.nonzero(ty == j)[0]
