@@ -25,7 +25,7 @@ the training step and of the ``lite`` forward at 124 x 136 on the CPU, then with
 ``complete_default_s``, ``complete_one_pass_s`` and ``train_crops_per_s``.
 
     .venv/bin/python bench/model.py [--device cpu|cuda|auto] [--threads 2] [--precisions fp32]
-    .venv/bin/python bench/model.py --stages-only
+    .venv/bin/python bench/model.py --stages-only [--weights FILE]
 """
 
 import argparse
@@ -336,7 +336,7 @@ def _stage_model(model, timer: StageTimer) -> None:
     )
 
 
-def run_stage_case(device, threads, queue):
+def run_stage_case(device, threads, weights, queue):
     """Stage times of the predictor (defaults, one pass) and of one training step."""
     from dataclasses import replace
 
@@ -350,12 +350,16 @@ def run_stage_case(device, threads, queue):
 
     torch.set_num_threads(threads)
     scene = generate_scene(2_000_000)
-    predictor = RevealNetPredictor(InferenceConfig(device=device))
+    predictor = RevealNetPredictor(InferenceConfig(device=device, weights_path=weights))
     timer = StageTimer(device)
     _stage_model(predictor.model, timer)
     timer.wrap(predictor_module, 'fuse_passes', 'test-time-augmentation fusion')
     args = (scene.tsdf_vox, scene.known, scene.grid, scene.keyframes)
-    result = {'scene': 'x'.join(str(n) for n in scene.grid.dims), 'device': device}
+    result = {
+        'scene': 'x'.join(str(n) for n in scene.grid.dims),
+        'device': device,
+        'weights': f'weights {weights}' if weights else 'shipped weights',
+    }
     default = predictor.config
     for label, config in (
         ('default', default),
@@ -426,7 +430,7 @@ def _stage_table(title: str, case: dict) -> str:
 def print_stages(result: dict) -> None:
     """The stage tables of :func:`run_stage_case`."""
     d, one, train = result['default'], result['one_pass'], result['train_step']
-    print(f'stages on the {result["scene"]} test scene ({result["device"]}), shipped weights:')
+    print(f'stages on the {result["scene"]} test scene ({result["device"]}), {result["weights"]}:')
     print(_stage_table(f'completion, defaults ({d["passes"]} passes, {d["objects"]} objects)', d))
     print(_stage_table(f'completion, one pass ({one["objects"]} objects)', one))
     print(_stage_table(f'training step on a {train["crop"]} crop', train))
@@ -470,6 +474,9 @@ def main(argv=None) -> int:
     parser.add_argument(
         '--stages-only', action='store_true', help='only the stage timings (see the docstring)'
     )
+    parser.add_argument(
+        '--weights', default=None, help='weights of the stage timings (default: the shipped ones)'
+    )
     args = parser.parse_args(argv)
     import torch
 
@@ -480,7 +487,7 @@ def main(argv=None) -> int:
     max_mb = args.max_mb or 0.6 * avail
     ctx = mp.get_context('spawn')
     if args.stages_only:
-        return _stages(ctx, devices, args.threads)
+        return _stages(ctx, devices, args.threads, args.weights)
     rows = []
     for device in devices:
         for name in args.configs:
@@ -539,13 +546,13 @@ def main(argv=None) -> int:
     if 'fp32' in forward and 'bf16' in forward:
         print(f'bf16_vs_fp32_forward_speedup: {forward["fp32"] / forward["bf16"]:.2f}')
     if args.stages:
-        return _stages(ctx, devices, args.threads)
+        return _stages(ctx, devices, args.threads, args.weights)
     return 0
 
 
-def _stages(ctx, devices, threads) -> int:
+def _stages(ctx, devices, threads, weights=None) -> int:
     """The stage timings per device; the last lines are the first device's totals."""
-    results = [_run(ctx, run_stage_case, (device, threads)) for device in devices]
+    results = [_run(ctx, run_stage_case, (device, threads, weights)) for device in devices]
     results = [r for r in results if r is not None]
     for result in results:
         print()

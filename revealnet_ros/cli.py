@@ -16,6 +16,10 @@ SUBCOMMANDS = {
         'the main job: scan a synthetic room from one side, replay it and complete its objects',
     ),
     'train': ('revealnet_core.training.train_cli', 'train RevealNet on generated scenes'),
+    'train-head': (
+        'revealnet_core.training.head_cli',
+        'retrain the completion head alone on a frozen network (e.g. factorised kernels)',
+    ),
     'anchors': ('revealnet_core.model.anchors_cli', 'k-means anchor sizes of a training split'),
     'evaluate': (
         'revealnet_core.evaluation.evaluate_cli',

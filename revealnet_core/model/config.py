@@ -52,6 +52,9 @@ class ModelConfig:
     # Completion head.
     completion_channels: int = 8  # paper 32 (= F5)
     completion_kernels: tuple[int, ...] = (9, 7, 5, 3, 1)
+    # Kernels above 3 as (k,1,1)(1,k,1)(1,1,k) convolutions (heads.FactorisedConv3d; not the
+    # paper's): the same receptive field at a fraction of the cost.
+    completion_factorised: bool = False
     completion_iou: float = 0.5  # proposals with IoU >= this to a GT box train it
     completion_max_boxes: int = 8  # per crop (GT boxes + positive proposals)
     completion_margin_vox: int = 2  # crop = box grown by this per side (paper: 0)

@@ -61,6 +61,29 @@ def _conv_split_layouts(conv: nn.Conv3d, x: torch.Tensor) -> torch.Tensor:
     return _ChannelsLastConv3d.apply(x, conv.weight, conv.bias, conv.padding)
 
 
+class FactorisedConv3d(nn.Sequential):
+    """
+    A 'same' ``k x k x k`` convolution factorised into ``(k, 1, 1)``, ``(1, k, 1)`` and
+    ``(1, 1, k)`` ones, no non-linearity between them: the same receptive field with ``3 k``
+    instead of ``k^3`` weights per channel pair (9^3: 27x fewer multiply-adds per voxel), the
+    rank-limited kernel of separable filters. ``(B, Cin, X, Y, Z) -> (B, Cout, X, Y, Z)``; one
+    bias, on the last convolution.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel: int):
+        p = kernel // 2
+        super().__init__(
+            nn.Conv3d(in_channels, out_channels, (kernel, 1, 1), padding=(p, 0, 0), bias=False),
+            nn.Conv3d(out_channels, out_channels, (1, kernel, 1), padding=(0, p, 0), bias=False),
+            nn.Conv3d(out_channels, out_channels, (1, 1, kernel), padding=(0, 0, p)),
+        )
+
+
+def _convs(conv: nn.Module) -> list[nn.Conv3d]:
+    """The convolutions of one completion layer, in order (one, or three when factorised)."""
+    return list(conv) if isinstance(conv, FactorisedConv3d) else [conv]
+
+
 class ClassificationHead(nn.Module):
     """
     ``(N, C, S, S, S)`` pooled features -> class logits ``(N, K + 1)`` (last = background) and
@@ -120,7 +143,9 @@ class CompletionHead(nn.Module):
     Five 3D convs with kernels (9, 7, 5, 3, 1) keep the resolution of the crop; IN + ReLU between
     them; the last one outputs one logit channel per class. The crop is the box grown by
     ``margin_vox`` voxels per side, so that an object whose box was regressed a little too small
-    can still be completed whole (and a margin of empty space is learnt to stay empty).
+    can still be completed whole (and a margin of empty space is learnt to stay empty). With
+    ``factorised``, every kernel above 3 is a :class:`FactorisedConv3d` (same receptive field,
+    a fraction of the cost; not the paper's).
     """
 
     def __init__(
@@ -130,12 +155,16 @@ class CompletionHead(nn.Module):
         num_classes: int,
         kernels: tuple[int, ...] = (9, 7, 5, 3, 1),
         margin_vox: int = 0,
+        factorised: bool = False,
     ):
         super().__init__()
         self.margin_vox = int(margin_vox)
         layers, c = [], in_channels
         for k in kernels[:-1]:
-            layers.append(conv_norm_relu(c, channels, k))
+            layer = conv_norm_relu(c, channels, k)
+            if factorised and k > 3:
+                layer[0] = FactorisedConv3d(c, channels, k)
+            layers.append(layer)
             c = channels
         layers.append(nn.Conv3d(c, num_classes, kernels[-1], padding=kernels[-1] // 2))
         self.layers = nn.Sequential(*layers)
@@ -164,32 +193,35 @@ class CompletionHead(nn.Module):
             per box ``(logits (dx, dy, dz), lo)`` with ``lo`` the crop's voxel offset.
         """
         dims = tuple(f5.shape[2:]) if dims is None else tuple(dims)
-        weight = self.layers[0][0].weight
-        # fp32 where precision.memory_format picks channels_last_3d (a CPU without AVX-512):
-        # each direction in the layout oneDNN is fast in (_ChannelsLastConv3d), whatever the
-        # layout of the weights.
-        split = (
-            weight.dtype == torch.float32
-            and not torch.is_autocast_enabled(f5.device.type)
-            and memory_format(torch.float32, f5.device) == torch.channels_last_3d
-        )
         out = []
         for box, cls in zip(boxes_vox, classes.tolist()):
             lo, hi = box_crop_bounds(box, dims, margin=self.margin_vox)
             crop = f5[:, :, lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
-            if shape_multiple > 1:
-                logits = self._padded_layers(crop, shape_multiple)
-            elif split:
-                logits = self._layers_split(crop)
-            else:
-                logits = self.layers(crop)
-            out.append((logits[0, cls], lo))
+            out.append((self.crop_logits(crop, shape_multiple)[0, cls], lo))
         return out
+
+    def crop_logits(self, crop: torch.Tensor, shape_multiple: int = 1) -> torch.Tensor:
+        """Every class channel's logits ``(1, K, dx, dy, dz)`` of one ``(1, C, dx, dy, dz)``
+        crop of F5 (``shape_multiple`` as in :meth:`forward`)."""
+        if shape_multiple > 1:
+            return self._padded_layers(crop, shape_multiple)
+        # fp32 where precision.memory_format picks channels_last_3d (a CPU without AVX-512):
+        # each direction in the layout oneDNN is fast in (_ChannelsLastConv3d), whatever the
+        # layout of the weights.
+        if (
+            self.layers[-1].weight.dtype == torch.float32
+            and not torch.is_autocast_enabled(crop.device.type)
+            and memory_format(torch.float32, crop.device) == torch.channels_last_3d
+        ):
+            return self._layers_split(crop)
+        return self.layers(crop)
 
     def _layers_split(self, x: torch.Tensor) -> torch.Tensor:
         """``self.layers(x)`` with every convolution through :class:`_ChannelsLastConv3d`."""
         for conv, norm, relu in self.layers[:-1]:
-            x = relu(norm(_conv_split_layouts(conv, x)))
+            for part in _convs(conv):
+                x = _conv_split_layouts(part, x)
+            x = relu(norm(x))
         return _conv_split_layouts(self.layers[-1], x)
 
     def _padded_layers(self, crop: torch.Tensor, multiple: int) -> torch.Tensor:
@@ -208,7 +240,8 @@ class CompletionHead(nn.Module):
         valid = torch.zeros((1, 1, *x.shape[2:]), dtype=torch.bool, device=x.device)
         valid[inside] = True
         for conv, norm, relu in self.layers[:-1]:
-            x = conv(x)
+            for part in _convs(conv):
+                x = part(x) * valid  # each convolution sees zeros beyond the crop
             stats = x[inside].float()
             mean = stats.mean(dim=(2, 3, 4), keepdim=True)
             var = stats.var(dim=(2, 3, 4), unbiased=False, keepdim=True)

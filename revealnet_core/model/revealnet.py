@@ -447,6 +447,7 @@ def build_model(config: ModelConfig, anchors_vox) -> RevealNet:
             config.num_classes,
             config.completion_kernels,
             config.completion_margin_vox,
+            config.completion_factorised,
         )
         if config.use_completion
         else None

@@ -58,3 +58,33 @@ class TrainConfig:
         if self.lr is not None:
             return self.lr
         return 0.005 if self.optimizer_name(model_config) == 'sgd' else 0.001
+
+
+@dataclass(frozen=True)
+class HeadTrainConfig:
+    """
+    Settings of a retraining of the completion head alone on a frozen network
+    (:mod:`revealnet_core.training.completion_head`: the cache of crops, then the training).
+    """
+
+    factorised: bool = True  # the new head's kernels above 3 factorised (ModelConfig field)
+    channels: int = 0  # the new head's width (ModelConfig.completion_channels); 0: the source's
+    crops_per_scene: int = 2  # augmented crops of each training scene in the cache
+    match_iou: float = 0.5  # a detection with this IoU to a GT box is completed against it
+    max_unmatched: int = 2  # detections of no object kept per crop (teacher target only)
+    steps: int = 3000
+    boxes_per_step: int = 8
+    lr: float = 1e-3
+    lr_decay_steps: int = 1500  # x0.1 every this many steps
+    distill_weight: float = 0.5  # loss = (1 - w) * GT loss + w * teacher BCE (GT-less: teacher)
+    val_every: int = 250
+    checkpoint_every_s: float = 120.0
+    seed: int = 0
+
+    def __post_init__(self):
+        if not 0.0 <= self.distill_weight <= 1.0:
+            raise ValueError(f'distill_weight must be in [0, 1], got {self.distill_weight}')
+        if self.channels < 0 or self.channels == 1:
+            raise ValueError(f"channels must be 0 (the source's) or >= 2, got {self.channels}")
+        if self.crops_per_scene < 1 or self.boxes_per_step < 1 or self.steps < 1:
+            raise ValueError('crops_per_scene, boxes_per_step and steps must be >= 1')
