@@ -10,6 +10,30 @@ from revealnet_core.model.backbone import conv_norm_relu
 from revealnet_core.model.precision import memory_format
 
 
+def _conv3d_channels_last(x, weight, bias, padding) -> torch.Tensor:
+    """
+    A stride-1 3D convolution of ``x`` in ``channels_last_3d``, by oneDNN wherever it can.
+
+    PyTorch's dispatch picks its own slow reference kernel (``slow_conv3d``) over oneDNN for
+    small fp32 inputs, which are what the completion head's crops are: on the 2-core AMD EPYC
+    a (9, 1, 1) 16 -> 16 convolution of a 22 x 26 x 24 crop takes 5.3 ms that way and 0.8 ms
+    in oneDNN, a 3^3 one 11.4 against 1.1 ms; on large inputs both paths are the same kernel.
+    So on a CPU with oneDNN, fp32, the oneDNN convolution is called directly (same values up
+    to float rounding); elsewhere ``F.conv3d``.
+    """
+    x = x.contiguous(memory_format=torch.channels_last_3d)
+    if (
+        x.device.type == 'cpu'
+        and x.dtype == torch.float32
+        and weight.dtype == torch.float32
+        and torch.backends.mkldnn.is_available()
+        and torch.backends.mkldnn.enabled
+    ):
+        one = [1, 1, 1]
+        return torch.mkldnn_convolution(x, weight, bias, list(padding), one, one, 1)
+    return F.conv3d(x, weight, bias, padding=padding)
+
+
 class _ChannelsLastConv3d(torch.autograd.Function):
     """
     A stride-1 'same' 3D convolution whose forward and backward are both forward convolutions
@@ -34,8 +58,7 @@ class _ChannelsLastConv3d(torch.autograd.Function):
     def forward(ctx, x, weight, bias, padding):
         ctx.save_for_backward(x, weight)
         ctx.padding, ctx.has_bias = tuple(padding), bias is not None
-        cl = torch.channels_last_3d
-        return F.conv3d(x.contiguous(memory_format=cl), weight, bias, padding=padding)
+        return _conv3d_channels_last(x, weight, bias, padding)
 
     @staticmethod
     def backward(ctx, grad):
@@ -45,7 +68,7 @@ class _ChannelsLastConv3d(torch.autograd.Function):
         grad_x = grad_w = grad_b = None
         if ctx.needs_input_grad[0]:
             flipped = weight.flip(2, 3, 4).transpose(0, 1).contiguous(memory_format=cl)
-            grad_x = F.conv3d(grad.contiguous(memory_format=cl), flipped, padding=p)
+            grad_x = _conv3d_channels_last(grad, flipped, None, p)
         if ctx.needs_input_grad[1]:
             padded = F.pad(x, (p[2], p[2], p[1], p[1], p[0], p[0]))
             grad_w = F.conv3d(

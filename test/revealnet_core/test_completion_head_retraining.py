@@ -5,12 +5,13 @@ import signal
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from revealnet_core.data.crops import CropConfig
 from revealnet_core.inference.predictor import DEFAULT_WEIGHTS, InferenceConfig, RevealNetPredictor
 from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
 from revealnet_core.model.config import LITE, ModelConfig
-from revealnet_core.model.heads import CompletionHead, FactorisedConv3d
+from revealnet_core.model.heads import _conv3d_channels_last, CompletionHead, FactorisedConv3d
 from revealnet_core.training.completion_head import (
     build_head_cache,
     export_head_weights,
@@ -120,3 +121,19 @@ def test_train_head_command(data_dir, tmp_path):
     state = load_checkpoint(str(out / 'weights.pt'))
     assert state['config']['completion_factorised'] is True
     assert np.isfinite(torch.load(out / 'best.pt', weights_only=True)['best_iou'])
+
+
+@pytest.mark.parametrize('kernel', [(9, 1, 1), (1, 1, 7), (3, 3, 3), (1, 1, 1)])
+def test_the_direct_onednn_convolution_equals_conv3d(kernel, monkeypatch):
+    torch.manual_seed(0)
+    x = torch.randn(1, 6, 13, 9, 11)
+    weight, bias = torch.randn(5, 6, *kernel), torch.randn(5)
+    padding = tuple(k // 2 for k in kernel)
+    expected = F.conv3d(x, weight, bias, padding=padding)
+    out = _conv3d_channels_last(x, weight, bias, padding)
+    assert out.is_contiguous(memory_format=torch.channels_last_3d)
+    torch.testing.assert_close(out, expected, atol=1e-4, rtol=1e-4)
+    monkeypatch.setattr(torch.backends.mkldnn, 'enabled', False)  # the F.conv3d fallback
+    torch.testing.assert_close(
+        _conv3d_channels_last(x, weight, bias, padding), expected, atol=1e-4, rtol=1e-4
+    )
