@@ -12,6 +12,8 @@ every axis (:class:`revealnet_core.model.revealnet.RevealNet` pads them).
 import torch
 from torch import nn
 
+from revealnet_core.model.conv import SplitConv3d
+
 
 def conv_norm_relu(
     in_channels: int, out_channels: int, kernel: int, stride: int = 1, transposed: bool = False
@@ -21,7 +23,7 @@ def conv_norm_relu(
         conv = nn.ConvTranspose3d(in_channels, out_channels, kernel, stride=stride)
     else:
         padding = kernel // 2 if stride == 1 else 0
-        conv = nn.Conv3d(in_channels, out_channels, kernel, stride=stride, padding=padding)
+        conv = SplitConv3d(in_channels, out_channels, kernel, stride=stride, padding=padding)
     return nn.Sequential(conv, nn.InstanceNorm3d(out_channels, affine=True), nn.ReLU(inplace=True))
 
 

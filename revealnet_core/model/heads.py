@@ -7,81 +7,8 @@ from torch import nn
 import torch.nn.functional as F
 
 from revealnet_core.model.backbone import conv_norm_relu
+from revealnet_core.model.conv import conv_split_layouts as _conv_split_layouts
 from revealnet_core.model.precision import memory_format
-
-
-def _conv3d_channels_last(x, weight, bias, padding) -> torch.Tensor:
-    """
-    A stride-1 3D convolution of ``x`` in ``channels_last_3d``, by oneDNN wherever it can.
-
-    PyTorch's dispatch picks its own slow reference kernel (``slow_conv3d``) over oneDNN for
-    small fp32 inputs, which are what the completion head's crops are: on the 2-core AMD EPYC
-    a (9, 1, 1) 16 -> 16 convolution of a 22 x 26 x 24 crop takes 5.3 ms that way and 0.8 ms
-    in oneDNN, a 3^3 one 11.4 against 1.1 ms; on large inputs both paths are the same kernel.
-    So on a CPU with oneDNN, fp32, the oneDNN convolution is called directly (same values up
-    to float rounding); elsewhere ``F.conv3d``.
-    """
-    x = x.contiguous(memory_format=torch.channels_last_3d)
-    if (
-        x.device.type == 'cpu'
-        and x.dtype == torch.float32
-        and weight.dtype == torch.float32
-        and torch.backends.mkldnn.is_available()
-        and torch.backends.mkldnn.enabled
-    ):
-        one = [1, 1, 1]
-        return torch.mkldnn_convolution(x, weight, bias, list(padding), one, one, 1)
-    return F.conv3d(x, weight, bias, padding=padding)
-
-
-class _ChannelsLastConv3d(torch.autograd.Function):
-    """
-    A stride-1 'same' 3D convolution whose forward and backward are both forward convolutions
-    in ``channels_last_3d``, for fp32 where ``precision.memory_format`` picks
-    ``channels_last_3d`` (CPUs without AVX-512). There, oneDNN's fp32 kernels for the completion
-    head's large kernels are fast forward in ``channels_last_3d`` only (4.5 s -> 32 ms for a 9^3
-    convolution of a 22 x 33 x 26 crop), and its convolution backward is slow in either layout
-    (0.4-0.8 s for a 9^3 crop of 18-43 voxels in the default layout; 12-17 s in
-    ``channels_last_3d``). So the backward is written as forward convolutions:
-
-    - input gradient: the output gradient convolved with the flipped kernel, in and out
-      channels swapped (a transposed convolution of stride 1 is a convolution), in
-      ``channels_last_3d``: 32-65 ms for those crops;
-    - weight gradient: the padded input correlated with the output gradient, as a convolution
-      whose batch is the input's channels and whose kernel is the output gradient (47-157 ms);
-    - bias gradient: the output gradient summed.
-
-    Same values as ``F.conv3d`` and its autograd, up to float rounding.
-    """
-
-    @staticmethod
-    def forward(ctx, x, weight, bias, padding):
-        ctx.save_for_backward(x, weight)
-        ctx.padding, ctx.has_bias = tuple(padding), bias is not None
-        return _conv3d_channels_last(x, weight, bias, padding)
-
-    @staticmethod
-    def backward(ctx, grad):
-        x, weight = ctx.saved_tensors
-        p = ctx.padding
-        cl = torch.channels_last_3d
-        grad_x = grad_w = grad_b = None
-        if ctx.needs_input_grad[0]:
-            flipped = weight.flip(2, 3, 4).transpose(0, 1).contiguous(memory_format=cl)
-            grad_x = _conv3d_channels_last(grad, flipped, None, p)
-        if ctx.needs_input_grad[1]:
-            padded = F.pad(x, (p[2], p[2], p[1], p[1], p[0], p[0]))
-            grad_w = F.conv3d(
-                padded.transpose(0, 1).contiguous(), grad.transpose(0, 1).contiguous()
-            ).transpose(0, 1)
-        if ctx.has_bias and ctx.needs_input_grad[2]:
-            grad_b = grad.sum(dim=(0, 2, 3, 4))
-        return grad_x, grad_w, grad_b, None
-
-
-def _conv_split_layouts(conv: nn.Conv3d, x: torch.Tensor) -> torch.Tensor:
-    """``conv(x)`` (stride 1) through :class:`_ChannelsLastConv3d`."""
-    return _ChannelsLastConv3d.apply(x, conv.weight, conv.bias, conv.padding)
 
 
 class FactorisedConv3d(nn.Sequential):
@@ -229,7 +156,7 @@ class CompletionHead(nn.Module):
         if shape_multiple > 1:
             return self._padded_layers(crop, shape_multiple)
         # fp32 where precision.memory_format picks channels_last_3d (a CPU without AVX-512):
-        # each direction in the layout oneDNN is fast in (_ChannelsLastConv3d), whatever the
+        # each direction in the layout oneDNN is fast in (conv.ChannelsLastConv3d), whatever the
         # layout of the weights.
         if (
             self.layers[-1].weight.dtype == torch.float32
@@ -240,7 +167,7 @@ class CompletionHead(nn.Module):
         return self.layers(crop)
 
     def _layers_split(self, x: torch.Tensor) -> torch.Tensor:
-        """``self.layers(x)`` with every convolution through :class:`_ChannelsLastConv3d`."""
+        """``self.layers(x)``, every convolution through ``conv.ChannelsLastConv3d``."""
         for conv, norm, relu in self.layers[:-1]:
             for part in _convs(conv):
                 x = _conv_split_layouts(part, x)

@@ -11,7 +11,8 @@ from revealnet_core.data.crops import CropConfig
 from revealnet_core.inference.predictor import DEFAULT_WEIGHTS, InferenceConfig, RevealNetPredictor
 from revealnet_core.model.checkpoint import load_checkpoint, model_from_checkpoint
 from revealnet_core.model.config import LITE, ModelConfig
-from revealnet_core.model.heads import _conv3d_channels_last, CompletionHead, FactorisedConv3d
+from revealnet_core.model.conv import _conv3d_channels_last
+from revealnet_core.model.heads import CompletionHead, FactorisedConv3d
 from revealnet_core.training.completion_head import (
     build_head_cache,
     export_head_weights,

@@ -178,7 +178,7 @@ def test_fp32_layout_follows_the_cpu():
 
 def test_split_layout_completion_head_has_the_plain_values_and_gradients(monkeypatch):
     """In fp32 on a CPU without AVX-512 the completion head runs each conv through
-    _ChannelsLastConv3d (forward and backward as channels_last forward convolutions), whatever
+    conv.ChannelsLastConv3d (forward and backward as channels_last forward convolutions), whatever
     the weights' layout: same logits and gradients as plain convolutions."""
     from revealnet_core.model import heads, precision
 
@@ -219,3 +219,35 @@ def test_split_layout_completion_head_has_the_plain_values_and_gradients(monkeyp
         scale = max(float(a.abs().max()) for a in plain[2])
         for a, b in zip(plain[2], split[2]):
             torch.testing.assert_close(b, a, rtol=1e-3, atol=1e-4 * scale)
+
+
+def test_split_conv3d_has_the_plain_values_and_gradients_and_keeps_its_state_dict(monkeypatch):
+    """SplitConv3d (the backbone's and RPN's convolutions): on the channels-last fp32 path a
+    stride-1 kernel above 1 goes through ChannelsLastConv3d, others through nn.Conv3d; the
+    values, gradients and state dict are nn.Conv3d's."""
+    from revealnet_core.model import conv, precision
+
+    calls = []
+    apply = conv.ChannelsLastConv3d.apply
+    monkeypatch.setattr(conv.ChannelsLastConv3d, 'apply', lambda *a: calls.append(a) or apply(*a))
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(1, 5, 12, 10, 8, generator=g)
+    for kernel, stride, expect_split in [(3, 1, True), (1, 1, False), (2, 2, False)]:
+        plain = torch.nn.Conv3d(
+            5, 4, kernel, stride=stride, padding=kernel // 2 if stride == 1 else 0
+        )
+        split = conv.SplitConv3d(5, 4, kernel, stride=stride, padding=plain.padding)
+        split.load_state_dict(plain.state_dict())
+        assert split.state_dict().keys() == plain.state_dict().keys()
+        grads = []
+        for module, prefers in ((plain, False), (split, True)):
+            monkeypatch.setattr(precision, 'cpu_fp32_prefers_channels_last', lambda p=prefers: p)
+            calls.clear()
+            xi = x.clone().requires_grad_()
+            out = module(xi)
+            (out * torch.arange(out.numel()).view_as(out)).mean().backward()
+            grads.append((out.detach(), xi.grad, module.weight.grad, module.bias.grad))
+            if module is split:
+                assert bool(calls) == expect_split
+        for a, b in zip(*grads):
+            torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)
