@@ -37,6 +37,7 @@ from revealnet_core.model import losses as L
 from revealnet_core.model.checkpoint import _write_state, load_checkpoint, model_from_checkpoint
 from revealnet_core.model.config import ModelConfig
 from revealnet_core.model.heads import CompletionHead
+from revealnet_core.model.precision import to_memory_format
 from revealnet_core.training.callbacks import SignalStop
 from revealnet_core.training.config import HeadTrainConfig
 
@@ -111,7 +112,7 @@ def build_head_cache(
     crop_config = CropConfig() if crop_config is None else crop_config
 
     model, _ = model_from_checkpoint(load_checkpoint(weights), 'cpu', weights)
-    model.eval()
+    model = to_memory_format(model, torch.float32).eval()  # the predictor's layout
     os.makedirs(out_dir, exist_ok=True)
     paths = []
     for d in data_dirs:

@@ -1,5 +1,6 @@
 """The factorised completion head and its retraining on a frozen network (``train-head``)."""
 
+import os
 import signal
 
 import numpy as np
@@ -138,3 +139,16 @@ def test_the_direct_onednn_convolution_equals_conv3d(kernel, monkeypatch):
     torch.testing.assert_close(
         _conv3d_channels_last(x, weight, bias, padding), expected, atol=1e-4, rtol=1e-4
     )
+
+
+def test_the_shipped_fast_weights_are_the_shipped_network_with_a_factorised_head():
+    fast_path = os.path.join(os.path.dirname(DEFAULT_WEIGHTS), 'lite_fast.pt')
+    default, fast = load_checkpoint(DEFAULT_WEIGHTS), load_checkpoint(fast_path)
+    assert fast['config']['completion_factorised'] is True
+    assert fast['config']['completion_channels'] == 16
+    for k, v in default['model'].items():
+        if not k.startswith('completion_head.'):
+            assert torch.equal(fast['model'][k], v), k
+    model, _ = model_from_checkpoint(fast, path=fast_path)
+    params = sum(p.numel() for p in model.completion_head.parameters())
+    assert params < sum(v.numel() for k, v in default['model'].items() if 'completion_head' in k)
