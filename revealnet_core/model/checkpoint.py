@@ -118,12 +118,14 @@ def model_from_checkpoint(
     return model.to(device), anchors
 
 
+def without_training_state(state: dict) -> dict:
+    """``state`` without its optimizer, scheduler and RNG state (what a weights file keeps)."""
+    return {k: v for k, v in state.items() if k not in ('optimizer', 'scheduler', 'rng')}
+
+
 def export_weights(src: str, dst: str) -> None:
     """Copy a training checkpoint without optimizer / scheduler state (the shipped file)."""
-    state = load_checkpoint(src)
-    for key in ('optimizer', 'scheduler', 'rng'):
-        state.pop(key, None)
-    _write_state(dst, state)
+    _write_state(dst, without_training_state(load_checkpoint(src)))
 
 
 def average_weights(sources: list[str], dst: str, fractions: list[float] | None = None) -> None:

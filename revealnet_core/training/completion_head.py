@@ -34,7 +34,12 @@ import torch.nn.functional as F
 
 from revealnet_core.geometry.boxes import box_iou
 from revealnet_core.model import losses as L
-from revealnet_core.model.checkpoint import _write_state, load_checkpoint, model_from_checkpoint
+from revealnet_core.model.checkpoint import (
+    _write_state,
+    load_checkpoint,
+    model_from_checkpoint,
+    without_training_state,
+)
 from revealnet_core.model.config import ModelConfig
 from revealnet_core.model.heads import CompletionHead
 from revealnet_core.model.precision import to_memory_format
@@ -63,18 +68,18 @@ def cache_crop_entries(model, crop_tensors: dict, config: HeadTrainConfig) -> li
     gt = targets.boxes_vox.float().reshape(-1, 6)
     det_boxes = torch.from_numpy(dets.boxes_vox).float()
     boxes, classes, which = [gt], [targets.classes], [torch.arange(gt.shape[0])]
-    if len(dets) and gt.shape[0]:
-        iou, match = box_iou(det_boxes, gt).max(dim=1)
-        good = iou >= config.match_iou
+    if len(dets):
+        if gt.shape[0]:
+            iou, match = box_iou(det_boxes, gt).max(dim=1)
+            good = iou >= config.match_iou
+        else:  # no object in the crop: every detection is unmatched
+            match = torch.zeros(len(dets), dtype=torch.long)
+            good = torch.zeros(len(dets), dtype=torch.bool)
         bad = torch.nonzero(~good)[:, 0][: config.max_unmatched]
-        boxes += [det_boxes[good], det_boxes[bad]]
         det_cls = torch.from_numpy(dets.classes)
+        boxes += [det_boxes[good], det_boxes[bad]]
         classes += [det_cls[good], det_cls[bad]]
         which += [match[good], torch.full((bad.numel(),), -1)]
-    elif len(dets):
-        boxes.append(det_boxes[: config.max_unmatched])
-        classes.append(torch.from_numpy(dets.classes)[: config.max_unmatched])
-        which.append(torch.full((min(len(dets), config.max_unmatched),), -1))
     boxes, classes, which = torch.cat(boxes), torch.cat(classes), torch.cat(which)
     head = model.completion_head
     preds = head(feats['f5'], boxes, classes, dims)
@@ -295,9 +300,7 @@ def export_head_weights(weights: str, head_checkpoint: str, dst: str) -> None:
     model = {k: v for k, v in state['model'].items() if not k.startswith('completion_head.')}
     model.update({f'completion_head.{k}': v for k, v in head_state['head'].items()})
     config = dict(state['config'], completion_factorised=factorised, completion_channels=channels)
-    out = dict(state, model=model, config=config)
-    for key in ('optimizer', 'scheduler', 'rng'):
-        out.pop(key, None)
+    out = without_training_state(dict(state, model=model, config=config))
     out['extra'] = dict(
         out.get('extra') or {},
         completion_head_retrained=f'{head_state["step"]} steps on a frozen network',
