@@ -18,6 +18,14 @@ def add_arguments(parser) -> None:
     scene = SceneConfig()
     parser.add_argument('--split', required=True, choices=('train', 'val', 'test'))
     parser.add_argument('--scenes', type=int, required=True, help='number of scenes')
+    parser.add_argument(
+        '--first-scene',
+        type=int,
+        default=0,
+        metavar='N',
+        help="start at the split's scene N (its seed is the split's first plus N), so that "
+        'several runs or presets get other rooms (default: 0)',
+    )
     parser.add_argument('--out', required=True, help='output directory (split subfolder added)')
     parser.add_argument(
         '--workers', type=int, default=os.cpu_count() or 1, help='processes (default: all cores)'
@@ -74,10 +82,17 @@ def _generate_one(job) -> tuple[int, float]:
 
 
 def generate_split(
-    split: str, num_scenes: int, out_dir: str, workers: int = 1, config=None, progress: bool = True
+    split: str,
+    num_scenes: int,
+    out_dir: str,
+    workers: int = 1,
+    config=None,
+    progress: bool = True,
+    first_scene: int = 0,
 ) -> dict:
     """
-    Generate the first ``num_scenes`` scenes of ``split`` into ``out_dir/<split>/``.
+    Generate ``num_scenes`` scenes of ``split``, from its scene ``first_scene`` on, into
+    ``out_dir/<split>/``.
 
     Returns:
         ``{'written': n, 'skipped': n, 'seconds': s, 'scenes_per_minute': r}``.
@@ -96,7 +111,7 @@ def generate_split(
     directory = os.path.join(out_dir, split)
     os.makedirs(directory, exist_ok=True)
     jobs = []
-    for seed in split_seeds(split, num_scenes):
+    for seed in split_seeds(split, num_scenes, first_scene):
         path = os.path.join(directory, scene_filename(seed))
         if not os.path.exists(path):
             jobs.append((seed, path, config))
@@ -127,6 +142,7 @@ def generate_split(
 
 
 def run(args) -> int:
+    from revealnet_core.data.splits import split_seeds
     from revealnet_core.data.synthetic.realism import RealismConfig
     from revealnet_core.data.synthetic.scene import SceneConfig
     from revealnet_core.settings import with_values
@@ -134,7 +150,9 @@ def run(args) -> int:
     if args.scenes < 0:
         print(f'--scenes must be >= 0, got {args.scenes}')
         return 2
+    first_scene = getattr(args, 'first_scene', 0)
     try:
+        split_seeds(args.split, args.scenes, first_scene)  # the range exists
         config = with_values(
             SceneConfig(),
             num_frames=args.frames,
@@ -145,7 +163,9 @@ def run(args) -> int:
     except ValueError as e:
         print(e)
         return 2
-    stats = generate_split(args.split, args.scenes, args.out, args.workers, config)
+    stats = generate_split(
+        args.split, args.scenes, args.out, args.workers, config, first_scene=first_scene
+    )
     print(
         f'wrote {stats["written"]} scenes, skipped {stats["skipped"]} existing, '
         f'{stats["seconds"]:.1f} s, {stats["scenes_per_minute"]:.1f} scenes/min '

@@ -12,14 +12,22 @@ SPLIT_SEEDS = {
 }
 
 
-def split_seeds(split: str, num_scenes: int) -> list[int]:
-    """The seeds of the first ``num_scenes`` scenes of ``split``."""
+def split_seeds(split: str, num_scenes: int, first: int = 0) -> list[int]:
+    """
+    The seeds of scenes ``first`` to ``first + num_scenes - 1`` of ``split`` (``first`` > 0:
+    other rooms than the split's first scenes, e.g. more training data of another preset).
+    """
     if split not in SPLIT_SEEDS:
         raise ValueError(f'split must be one of {sorted(SPLIT_SEEDS)}, got {split!r}')
     seeds = SPLIT_SEEDS[split]
-    if not 0 <= num_scenes <= len(seeds):
-        raise ValueError(f'num_scenes must be in [0, {len(seeds)}] for {split}, got {num_scenes}')
-    return list(seeds[:num_scenes])
+    if not 0 <= first < len(seeds):
+        raise ValueError(f'first must be in [0, {len(seeds) - 1}] for {split}, got {first}')
+    if not 0 <= num_scenes <= len(seeds) - first:
+        raise ValueError(
+            f'num_scenes must be in [0, {len(seeds) - first}] for {split} from scene {first}, '
+            f'got {num_scenes}'
+        )
+    return list(seeds[first : first + num_scenes])
 
 
 def scene_filename(seed: int) -> str:

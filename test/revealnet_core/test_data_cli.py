@@ -37,6 +37,22 @@ def test_generate_is_resumable_and_matches_direct_generation(tmp_path):
     assert len(loaded.objects) == len(direct.objects)
 
 
+def test_generate_from_a_later_scene(tmp_path, capsys):
+    stats = generate_cli.generate_split(
+        'train', 1, str(tmp_path), workers=1, config=TINY, progress=False, first_scene=7
+    )
+    assert stats['written'] == 1
+    assert [p.name for p in (tmp_path / 'train').iterdir()] == ['scene_0000007.npz']
+    parser = argparse.ArgumentParser()
+    generate_cli.add_arguments(parser)
+    args = parser.parse_args(
+        ['--split', 'val', '--scenes', '2', '--first-scene', '99999', '--out', str(tmp_path)]
+    )
+    assert generate_cli.run(args) == 2  # past the split's seeds: refused before any work
+    assert 'num_scenes must be in [0, 1]' in capsys.readouterr().out
+    assert not (tmp_path / 'val').exists()
+
+
 def test_show_writes_png(tmp_path):
     generate_cli.generate_split('test', 1, str(tmp_path), workers=1, config=TINY, progress=False)
     out = tmp_path / 'scene.png'

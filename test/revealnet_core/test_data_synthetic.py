@@ -229,5 +229,11 @@ def test_splits_are_disjoint():
         for b in ranges[i + 1 :]:
             assert a.stop <= b.start or b.stop <= a.start
     assert split_seeds('test', 3) == [2_000_000, 2_000_001, 2_000_002]
+    assert split_seeds('train', 2, first=3000) == [3000, 3001]
+    assert split_seeds('val', 1, first=99_999) == [1_099_999]
     with pytest.raises(ValueError, match='split'):
         split_seeds('holdout', 1)
+    with pytest.raises(ValueError, match='num_scenes'):
+        split_seeds('val', 2, first=99_999)  # would run into the test split's seeds
+    with pytest.raises(ValueError, match='first'):
+        split_seeds('train', 1, first=-1)
