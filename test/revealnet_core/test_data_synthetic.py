@@ -234,6 +234,6 @@ def test_splits_are_disjoint():
     with pytest.raises(ValueError, match='split'):
         split_seeds('holdout', 1)
     with pytest.raises(ValueError, match='num_scenes'):
-        split_seeds('val', 2, first=99_999)  # would run into the test split's seeds
+        split_seeds('val', 2, first=99_999)  # past the split's last seed
     with pytest.raises(ValueError, match='first'):
         split_seeds('train', 1, first=-1)
