@@ -141,14 +141,21 @@ def test_the_direct_onednn_convolution_equals_conv3d(kernel, monkeypatch):
     )
 
 
-def test_the_shipped_fast_weights_are_the_shipped_network_with_a_factorised_head():
+def test_the_shipped_fast_weights_are_the_network_with_a_factorised_head():
+    # lite_fast.pt is the 23,050-step release of lite.pt with a retrained factorised head (the
+    # model card); the default weights have trained on since, so the two share the
+    # architecture of everything but the head, not its values.
     fast_path = os.path.join(os.path.dirname(DEFAULT_WEIGHTS), 'lite_fast.pt')
     default, fast = load_checkpoint(DEFAULT_WEIGHTS), load_checkpoint(fast_path)
     assert fast['config']['completion_factorised'] is True
     assert fast['config']['completion_channels'] == 16
+    assert fast['step'] == 23_050 and default['step'] >= fast['step']
+    assert {k: c for k, c in fast['config'].items() if not k.startswith('completion_')} == {
+        k: c for k, c in default['config'].items() if not k.startswith('completion_')
+    }
     for k, v in default['model'].items():
         if not k.startswith('completion_head.'):
-            assert torch.equal(fast['model'][k], v), k
+            assert fast['model'][k].shape == v.shape, k
     model, _ = model_from_checkpoint(fast, path=fast_path)
     params = sum(p.numel() for p in model.completion_head.parameters())
     assert params < sum(v.numel() for k, v in default['model'].items() if 'completion_head' in k)
