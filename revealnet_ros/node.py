@@ -380,13 +380,16 @@ class RevealNetNode(Node):
         ``callback`` behind a last-resort handler: an exception that escaped it is counted as
         ``internal_error`` (its traceback logged once per place and type), the input is dropped,
         and the executor, the volume and the node go on. A service callback answers
-        success=False.
+        success=False. A callback that fails once the node's context has shut down (a timer
+        racing ``rclpy.shutdown``: "publisher's context is invalid") is no error and is dropped.
         """
 
         def guarded(*args):
             try:
                 return callback(*args)
             except Exception as e:  # noqa: BLE001 - nothing may reach the executor
+                if not self.context.ok():  # shutting down: nothing left to publish to
+                    return None
                 key = (where, type(e).__name__)
                 if key not in self._tracebacks_logged:
                     self._tracebacks_logged.add(key)

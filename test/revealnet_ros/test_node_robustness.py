@@ -51,6 +51,11 @@ def test_an_exception_in_a_callback_is_counted_and_contained(ros_env, monkeypatc
         response = node._guarded(broken_service, '~/reset')(Trigger.Request(), Trigger.Response())
         assert not response.success and 'RuntimeError: worse' in response.message
         assert node.session.snapshot().dropped['internal_error'] == 3
+        # A timer that fires while the context shuts down: not an internal error, not logged.
+        guarded = node._guarded(broken, 'diagnostics timer')
+        rclpy.shutdown(context=context)
+        assert guarded(object()) is None
+        assert node.session.snapshot().dropped['internal_error'] == 3
     finally:
         node.destroy_node()
-        rclpy.shutdown(context=context)
+        rclpy.try_shutdown(context=context)
